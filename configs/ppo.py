@@ -1,0 +1,83 @@
+"""PPO hyperparameters (paper Section 2.2) with rsl_rl-like defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Rollout, optimisation, loss (Eq. 11) and network settings of the learner."""
+
+    num_steps: int = 24
+    """``T``: control steps per world collected in one rollout before each update."""
+
+    num_epochs: int = 5
+    """Passes over the rollout per iteration."""
+
+    num_minibatches: int = 4
+    """Minibatches per epoch; must divide ``num_steps * num_envs``."""
+
+    clip_epsilon: float = 0.2
+    """``epsilon`` of the clipped ratio (Eq. 6), also the value-clipping range when ``clip_value_loss``."""
+
+    gamma: float = 0.99
+    """Discount factor ``gamma`` (Eq. 8)."""
+
+    gae_lambda: float = 0.95
+    """GAE ``lambda`` (Eq. 8)."""
+
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate (the only one when ``lr_schedule == "fixed"``)."""
+
+    lr_schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """``"adaptive"``: rsl_rl's KL rule adjusts the rate per minibatch; ``"fixed"``: constant rate."""
+
+    desired_kl: float = 0.01
+    """Target KL(old || new) per minibatch for the adaptive schedule."""
+
+    max_grad_norm: float = 1.0
+    """Global gradient-norm clip applied before Adam."""
+
+    value_coef: float = 1.0
+    """``c_v`` in Eq. 11, weight of the value loss (Eq. 9)."""
+
+    clip_value_loss: bool = True
+    """Clip the new value to ``old value +- clip_epsilon`` and take the larger squared error (rsl_rl)."""
+
+    entropy_coef: float = 0.01
+    """``c_e`` in Eq. 11. ``L_entropy = -E[entropy]`` (Eq. 10) enters with ``+c_e``, so a positive
+    coefficient rewards a wider policy: the loss contains ``-c_e * E[entropy]``."""
+
+    estimator_coef: float = 1.0
+    """``c_est`` in Eq. 11, weight of the velocity-estimation MSE (Eq. 4)."""
+
+    init_action_std: float = 1.0
+    """Initial standard deviation of the Gaussian policy (state-independent, learned as log-std)."""
+
+    latent_dim: int = 16
+    """Size of the estimator's dynamic latent ``z_t``."""
+
+    encoder_hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the Estimator Encoder MLP (ELU)."""
+
+    actor_hidden: tuple[int, ...] = (512, 256, 256)
+    """Hidden widths of the actor MLP (ELU)."""
+
+    critic_hidden: tuple[int, ...] = (512, 256, 256)
+    """Hidden widths of the critic MLP (ELU)."""
+
+    normalize_observations: bool = True
+    """Normalise policy and privileged observations with running mean/variance (frozen within an
+    iteration, updated from each rollout)."""
+
+    normalizer_epsilon: float = 1e-2
+    """Added to the running standard deviation before dividing (as rsl_rl's EmpiricalNormalization)."""
+
+    observation_clip: float | None = 5.0
+    """Clip normalised observations to ``[-clip, clip]``; ``None`` disables clipping."""
+
+    matmul_precision: Literal["default", "high", "highest"] = "default"
+    """``jax.default_matmul_precision`` used while tracing the training iteration ("default" allows TF32
+    on GPUs)."""
