@@ -1,0 +1,277 @@
+"""Typed configuration of the G1 quiet-walking environment.
+
+Every simulation parameter the project depends on lives here and is written into the compiled model
+by ``qw_warp.model``, whatever the menagerie file says. The three paper variants (``baseline``,
+``ablation``, ``quiet``) are short overrides in ``configs/variants.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+LEG_JOINTS: tuple[str, ...] = (
+    "left_hip_pitch_joint",
+    "left_hip_roll_joint",
+    "left_hip_yaw_joint",
+    "left_knee_joint",
+    "left_ankle_pitch_joint",
+    "left_ankle_roll_joint",
+    "right_hip_pitch_joint",
+    "right_hip_roll_joint",
+    "right_hip_yaw_joint",
+    "right_knee_joint",
+    "right_ankle_pitch_joint",
+    "right_ankle_roll_joint",
+)
+"""The 12 joints driven by the policy, in action order (paper Section 2.2: a_t in R^12)."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics settings (paper Section 3.1: policy at 50 Hz, low-level PD at 200 Hz).
+
+    Attributes:
+        timestep: physics step (s); 0.005 s is the 200 Hz PD rate.
+        substeps: physics steps per policy step; 4 x 0.005 s = 0.02 s, the 50 Hz policy rate.
+        integrator: MuJoCo integrator; implicitfast treats the PD damping implicitly.
+        solver: constraint solver.
+        cone: friction cone.
+        iterations: solver iterations (mjlab / MuJoCo Warp G1 benchmark value).
+        ls_iterations: line-search iterations.
+        nconmax: contacts allocated per world (overflow is reported as an error, never silent).
+        njmax: constraint rows allocated per world.
+    """
+
+    timestep: float = 0.005
+    substeps: int = 4
+    integrator: Literal["implicitfast", "euler"] = "implicitfast"
+    solver: Literal["newton", "cg"] = "newton"
+    cone: Literal["pyramidal", "elliptic"] = "pyramidal"
+    iterations: int = 10
+    ls_iterations: int = 20
+    nconmax: int = 48
+    njmax: int = 192
+
+    @property
+    def control_dt(self) -> float:
+        """Policy period (s)."""
+        return self.timestep * self.substeps
+
+
+@dataclass(frozen=True)
+class JointGroupGains:
+    """PD gains and effort limit shared by the joints whose names contain ``pattern``."""
+
+    pattern: str
+    kp: float
+    kd: float
+    effort_limit: float
+
+
+# Source of the gains: mjlab's `asset_zoo/robots/unitree_g1/g1_constants.py`, which sets
+# kp = armature * w^2 and kd = 2 * zeta * armature * w with w = 2*pi*10 rad/s and zeta = 2, the
+# armature being the motor's reflected inertia; effort limits are the motors' rated peak torques
+# (7520-14: 88 N m, 7520-22: 139 N m, 5020: 25 N m, dual 5020 linkage: 50 N m, 4010: 5 N m).
+# These are the values in the menagerie's g1_mjlab.xml; we set them in code so that the file cannot
+# change them behind our back. Patterns are matched in order, first match wins.
+G1_GAINS: tuple[JointGroupGains, ...] = (
+    JointGroupGains("hip_pitch", 40.179239, 2.557890, 88.0),
+    JointGroupGains("hip_yaw", 40.179239, 2.557890, 88.0),
+    JointGroupGains("waist_yaw", 40.179239, 2.557890, 88.0),
+    JointGroupGains("hip_roll", 99.098428, 6.308802, 139.0),
+    JointGroupGains("knee", 99.098428, 6.308802, 139.0),
+    JointGroupGains("ankle", 28.501246, 1.814446, 50.0),
+    JointGroupGains("waist_roll", 28.501246, 1.814446, 50.0),
+    JointGroupGains("waist_pitch", 28.501246, 1.814446, 50.0),
+    JointGroupGains("wrist_pitch", 16.778327, 1.068142, 5.0),
+    JointGroupGains("wrist_yaw", 16.778327, 1.068142, 5.0),
+    JointGroupGains("shoulder", 14.250623, 0.907223, 25.0),
+    JointGroupGains("elbow", 14.250623, 0.907223, 25.0),
+    JointGroupGains("wrist_roll", 14.250623, 0.907223, 25.0),
+)
+
+# mjlab's "knees bent" standing keyframe for the G1 (joints not listed stand at 0 rad).
+G1_STANDING_POSE: tuple[tuple[str, float], ...] = (
+    ("left_hip_pitch_joint", -0.312),
+    ("right_hip_pitch_joint", -0.312),
+    ("left_knee_joint", 0.669),
+    ("right_knee_joint", 0.669),
+    ("left_ankle_pitch_joint", -0.363),
+    ("right_ankle_pitch_joint", -0.363),
+    ("left_elbow_joint", 0.6),
+    ("right_elbow_joint", 0.6),
+    ("left_shoulder_roll_joint", 0.2),
+    ("right_shoulder_roll_joint", -0.2),
+    ("left_shoulder_pitch_joint", 0.2),
+    ("right_shoulder_pitch_joint", 0.2),
+)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Which robot, which parts of it, and how the policy drives it.
+
+    Attributes:
+        robot: mujoco-menagerie robot name.
+        entry: mujoco-menagerie entry point (model file) of that robot.
+        base_body: floating-base body (the IMU lives on it).
+        foot_bodies: (left, right) bodies whose sole carries the four virtual corners.
+        foot_geom_prefix: (left, right) name prefixes of the sole collision capsules.
+        leg_joints: joints driven by the policy, in action order.
+        standing_pose: q_stand (rad) by joint name; unlisted joints stand at 0.
+        standing_height: pelvis height (m) at which episodes start.
+        action_scale: a_scale of Eq. 5, q_des = q_stand + a * a_scale (rad per unit action).
+        action_clip: actions are clipped to +-action_clip before Eq. 5.
+        gains: PD gains and effort limits per joint group (see ``G1_GAINS`` for their source).
+    """
+
+    robot: str = "unitree_g1"
+    entry: str = "g1_mjlab"
+    base_body: str = "pelvis"
+    foot_bodies: tuple[str, str] = ("left_ankle_roll_link", "right_ankle_roll_link")
+    foot_geom_prefix: tuple[str, str] = ("left_foot", "right_foot")
+    leg_joints: tuple[str, ...] = LEG_JOINTS
+    standing_pose: tuple[tuple[str, float], ...] = G1_STANDING_POSE
+    standing_height: float = 0.76
+    action_scale: float = 0.25
+    action_clip: float = 10.0
+    gains: tuple[JointGroupGains, ...] = G1_GAINS
+
+
+@dataclass(frozen=True)
+class RewardScales:
+    """Table 1 of the paper: one scale per reward term.
+
+    As in legged_gym (and HOMIE, the paper's baseline code), every scale is multiplied by the control
+    period dt = 0.02 s when the reward is computed, so a step's reward is ``sum_i scale_i * term_i *
+    dt`` and an episode's return is insensitive to the control rate. The tracking terms use
+    ``exp(-(cmd - x)^2 / sigma)`` with ``tracking_sigma = 0.25``, i.e. the paper's ``e^{-4(...)^2}``.
+    ``termination`` is not in Table 1: it is paid once when an episode ends by a fall (not by timeout).
+    """
+
+    track_lin_vel_x: float = 1.5
+    track_lin_vel_y: float = 1.0
+    track_ang_vel_z: float = 2.5
+    base_height: float = 2.5
+    torques: float = -2.5e-6
+    lin_vel_z: float = -0.5
+    orientation: float = -1.5
+    ang_vel_xy: float = -0.025
+    self_collisions: float = -1.0
+    foot_slip: float = -0.25
+    feet_air_time: float = 0.05
+    noise_penalty: float = -4.0
+    termination: float = -100.0
+    tracking_sigma: float = 0.25
+    air_time_target: float = 0.5
+
+
+@dataclass(frozen=True)
+class NoisePenaltyConfig:
+    """The paper's noise penalty (Eq. 12) and its virtual compliance command K (Section 2.4).
+
+    Attributes:
+        velocity_source: ``corners`` uses the fastest-descending of the four sole corners (Eq. 2, the
+            proposed method); ``com`` uses the foot body's centre-of-mass velocity (the ablation).
+        h_max: foot clearance (m) above which the penalty weight is zero; w = (1 - h/h_max)^2 below.
+        k_mode: ``uniform`` resamples K ~ U[k_min, k_max] at every reset; ``fixed`` uses k_fixed.
+        k_min: lower end of the K range.
+        k_max: upper end of the K range.
+        k_fixed: K when ``k_mode == "fixed"``.
+        contact_force_threshold: normal force (N) above which a foot counts as in contact.
+    """
+
+    velocity_source: Literal["corners", "com"] = "corners"
+    h_max: float = 0.1
+    k_mode: Literal["uniform", "fixed"] = "uniform"
+    k_min: float = 0.0
+    k_max: float = 1.0
+    k_fixed: float = 1.0
+    contact_force_threshold: float = 1.0
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Ranges of c_cmd = [vx, vy, yaw rate, base height, K] (Eq. 3, Section 2.4).
+
+    Velocities are in the base frame (m/s, rad/s), the height is the pelvis height above the ground
+    (m). Velocity and height commands are resampled every ``resample_interval_s`` within an episode;
+    K only at reset (Section 2.4). With probability ``standing_probability`` the velocity command is 0.
+    """
+
+    vx: tuple[float, float] = (-0.5, 1.0)
+    vy: tuple[float, float] = (-0.3, 0.3)
+    yaw_rate: tuple[float, float] = (-0.5, 0.5)
+    base_height: tuple[float, float] = (0.70, 0.76)
+    resample_interval_s: float = 10.0
+    standing_probability: float = 0.1
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomisation, each part switchable.
+
+    Attributes:
+        friction: randomise the sole friction per episode.
+        friction_range: sliding friction coefficient range of the foot capsules.
+        added_mass: add a random mass (kg) to the pelvis per episode.
+        added_mass_range: added mass range (kg).
+        push: push the robot by setting a random base velocity change at random intervals.
+        push_interval_s: mean interval between pushes (s).
+        push_velocity: maximum horizontal velocity change of a push (m/s).
+        init_joint_noise: uniform noise (rad) on the leg joints at reset.
+    """
+
+    friction: bool = True
+    friction_range: tuple[float, float] = (0.4, 1.2)
+    added_mass: bool = True
+    added_mass_range: tuple[float, float] = (-1.0, 3.0)
+    push: bool = True
+    push_interval_s: float = 8.0
+    push_velocity: float = 0.5
+    init_joint_noise: float = 0.05
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Observation scales, noise and history (Eq. 3).
+
+    ``o_t = [w * s_w, g, (q - q_stand) * s_q, qdot * s_qd, a_(t-1), c_cmd * s_cmd]`` with the base
+    angular velocity ``w`` and gravity direction ``g`` in the base frame, ``q``/``qdot`` of the 12 leg
+    joints. Noise is uniform in ``[-n, n]`` per element (in unscaled units) when enabled.
+    """
+
+    history_length: int = 6
+    ang_vel_scale: float = 0.25
+    joint_pos_scale: float = 1.0
+    joint_vel_scale: float = 0.05
+    command_scale: tuple[float, float, float, float, float] = (2.0, 2.0, 0.25, 2.0, 1.0)
+    noise: bool = True
+    ang_vel_noise: float = 0.2
+    gravity_noise: float = 0.05
+    joint_pos_noise: float = 0.01
+    joint_vel_noise: float = 1.5
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """Episode end: timeout, or a fall (pelvis too low, or tilted more than ``max_tilt`` rad)."""
+
+    episode_length_s: float = 20.0
+    min_base_height: float = 0.45
+    max_tilt: float = 1.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The whole environment."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    rewards: RewardScales = field(default_factory=RewardScales)
+    noise_penalty: NoisePenaltyConfig = field(default_factory=NoisePenaltyConfig)
+    commands: CommandConfig = field(default_factory=CommandConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    observations: ObservationConfig = field(default_factory=ObservationConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)

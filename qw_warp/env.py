@@ -1,0 +1,642 @@
+"""Thousands of G1 quiet-walking environments on MuJoCo Warp, stepped from jitted JAX code.
+
+The simulator state (MuJoCo Warp's ``Model``/``Data`` plus our per-world episode buffers) lives on
+the Warp device. ``QuietWalkEnv.step`` is a ``wp.jax_callable`` with side effects: it takes the
+actions ``[B, 12]`` as a JAX array and returns an ``EnvStep`` of JAX arrays, so a whole rollout runs
+inside ``jax.lax.scan`` under one ``jit``. On CUDA Warp captures the control step as a CUDA graph
+(graph mode ``WARP``, which allows the solver's conditional nodes); on the CPU it runs eagerly.
+
+One control step (0.02 s) is:
+  1. PD targets from the actions (Eq. 5);
+  2. four physics substeps (``mujoco_warp.step``), each followed by the foot-corner kernel (Eq. 2),
+     foot contact forces and joint extremes;
+  3. rewards (Table 1, Eq. 12), termination and episode bookkeeping;
+  4. statistics into ``info``, then a masked reset of the worlds whose episode ended, command
+     resampling and pushes for the others;
+  5. observations (Eq. 3), history and privileged observation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import warp as wp
+
+from configs.env import EnvConfig
+from qw_warp.kernels.episode import (
+    INFO_SCALARS,
+    advance_episode,
+    apply_actions,
+    increment_counter,
+    pack_info,
+    reset_worlds,
+)
+from qw_warp.kernels.foot_contact import NUM_CORNERS, NUM_FEET, foot_contact_forces, foot_substep
+from qw_warp.kernels.joint_extremes import joint_extremes
+from qw_warp.kernels.observations import (
+    NUM_OBS,
+    NUM_PRIVILEGED,
+    OBS_TERMS,
+    PRIVILEGED_TERMS,
+    compute_observations,
+)
+from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
+from qw_warp.model import RobotLayout, build_model
+from qw_warp.transition import EnvStep
+
+NUM_ACTIONS = 12
+# Overflows that mean lost contacts or constraints (results are wrong); solver iteration limits are not.
+SERIOUS_OVERFLOW = int(
+    mjw.OverflowType.NEFC
+    | mjw.OverflowType.NJMAX_NNZ
+    | mjw.OverflowType.BROADPHASE
+    | mjw.OverflowType.NARROWPHASE
+    | mjw.OverflowType.CCD
+)
+
+
+class SimulationError(RuntimeError):
+    """The simulator ran out of its preallocated buffers (results would be silently wrong)."""
+
+
+class DeviceError(RuntimeError):
+    """The requested compute device is not available."""
+
+
+def info_fields(num_joints: int = NUM_ACTIONS) -> tuple[str, ...]:
+    """Column names of ``EnvStep.info``."""
+    joints = range(num_joints)
+    return (
+        *INFO_SCALARS,
+        *(f"torque_max_{j}" for j in joints),
+        *(f"torque_min_{j}" for j in joints),
+        *(f"joint_vel_max_{j}" for j in joints),
+        *(f"joint_vel_min_{j}" for j in joints),
+    )
+
+
+INFO_FIELDS = info_fields()
+
+
+def resolve_device(device: Literal["cuda", "cpu"]) -> wp.context.Device:
+    """The Warp device for ``device``, with a clear error when CUDA is asked for and absent."""
+    wp.init()
+    if device == "cpu":
+        return wp.get_device("cpu")
+    if device == "cuda":
+        if not wp.is_cuda_available():
+            raise DeviceError("--device cuda was requested but Warp finds no CUDA device; use --device cpu")
+        if jax.default_backend() != "gpu":
+            raise DeviceError("--device cuda was requested but JAX has no GPU backend (install jax[cuda])")
+        return wp.get_device("cuda:0")
+    raise DeviceError(f"unknown device {device!r}; expected 'cuda' or 'cpu'")
+
+
+def overflow_message(bits: int, config: EnvConfig) -> str:
+    names = [t.name for t in mjw.OverflowType if t.value and t.value & bits and t.name != "ALL"]
+    return (
+        f"MuJoCo Warp buffer overflow ({', '.join(names)}): contacts or constraints were dropped. "
+        f"Raise sim.nconmax (now {config.sim.nconmax}) or sim.njmax (now {config.sim.njmax})."
+    )
+
+
+class QuietWalkEnv:
+    """Batched G1 quiet-walking environment (paper Sections 2.1-2.4) on MuJoCo Warp.
+
+    Args:
+        config: environment configuration.
+        num_envs: number of worlds ``B`` (>= 1).
+        device: ``cuda`` or ``cpu`` (the Warp CPU device, for testing).
+        seed: seed of every random stream (resets, commands, pushes, observation noise).
+    """
+
+    def __init__(
+        self, config: EnvConfig, num_envs: int, device: Literal["cuda", "cpu"] = "cuda", seed: int = 0
+    ):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.config = config
+        self.num_envs = num_envs
+        self.seed = int(seed) % (2**31 - 1)
+        self.device = resolve_device(device)
+        self.mj_model, self.layout = build_model(config)
+        self.control_dt = config.sim.control_dt
+        self.max_episode_steps = int(round(config.termination.episode_length_s / self.control_dt))
+        self.history_length = config.observations.history_length
+        if self.history_length < 1:
+            raise ValueError("observations.history_length must be >= 1")
+        with wp.ScopedDevice(self.device):
+            self._build_buffers()
+        self._step_callable = wp.jax_callable(
+            _callable_control_step(self),
+            num_outputs=9,
+            graph_mode=wp.JaxCallableGraphMode.WARP if self.device.is_cuda else wp.JaxCallableGraphMode.NONE,
+            output_dims=self._output_dims(),
+            vmap_method=None,
+            has_side_effect=True,
+        )
+
+    # ------------------------------------------------------------------ construction
+    def _build_buffers(self) -> None:
+        cfg, layout, mjm, n = self.config, self.layout, self.mj_model, self.num_envs
+        batched = ("geom_friction", "body_mass", "body_subtreemass")
+        self.m = mjw.put_model(mjm, batch_sizes={name: n for name in batched})
+        self.m.opt.warn_overflow = 0
+        self.d = mjw.make_data(mjm, nworld=n, nconmax=cfg.sim.nconmax, njmax=cfg.sim.njmax)
+
+        def i32(x: Any) -> wp.array:
+            return wp.array(np.asarray(x, dtype=np.int32), dtype=int)
+
+        def f32(x: Any) -> wp.array:
+            return wp.array(np.asarray(x, dtype=np.float32), dtype=float)
+
+        self.leg_qpos_adr = i32(layout.leg_qpos_adr)
+        self.leg_dof_adr = i32(layout.leg_dof_adr)
+        self.leg_actuator = i32(layout.leg_actuator)
+        self.leg_stand = f32(layout.leg_stand)
+        self.qpos_stand = f32(layout.qpos_stand)
+        self.ctrl_stand = f32(layout.ctrl_stand)
+        self.geom_foot = i32(layout.geom_foot)
+        self.foot_body = i32(layout.foot_body)
+        self.foot_root = i32(layout.foot_root)
+        self.corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
+
+        rewards = cfg.rewards
+        scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
+        self.reward_scale_dt = f32(scales * self.control_dt)
+        c = cfg.commands
+        self.command_ranges = f32([c.vx, c.vy, c.yaw_rate, c.base_height])
+        obs = cfg.observations
+        self.obs_scales = f32([obs.ang_vel_scale, obs.joint_pos_scale, obs.joint_vel_scale])
+        self.command_scale = f32(obs.command_scale)
+        noise = [obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise]
+        self.noise_levels = f32(noise if obs.noise else [0.0] * 4)
+
+        zeros = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
+        self.rng_counter = zeros(1, dtype=int)
+        self.command = zeros(n, 5)
+        self.action = zeros(n, NUM_ACTIONS)
+        self.episode_step = zeros(n, dtype=int)
+        self.episode_return = zeros(n)
+        self.air_time = zeros(n, NUM_FEET)
+        self.in_contact = zeros(n, NUM_FEET, dtype=int)
+        self.push_timer = zeros(n, dtype=int)
+        self.fresh = zeros(n, dtype=int)
+        self.friction = zeros(n)
+        self.added_mass = zeros(n)
+        self.history = zeros(n, self.history_length, NUM_OBS)
+        # per control step
+        self.v_max = zeros(n, NUM_FEET)
+        self.h_at_v_max = zeros(n, NUM_FEET)
+        self.touchdown = zeros(n, NUM_FEET)
+        self.touchdown_velocity = zeros(n, NUM_FEET)
+        self.peak_force = zeros(n, NUM_FEET)
+        self.fell = zeros(n)
+        self.nan = zeros(n)
+        self.episode_return_done = zeros(n)
+        self.episode_length_done = zeros(n)
+        self.torque_max = zeros(n, NUM_ACTIONS)
+        self.torque_min = zeros(n, NUM_ACTIONS)
+        self.velocity_max = zeros(n, NUM_ACTIONS)
+        self.velocity_min = zeros(n, NUM_ACTIONS)
+        # per substep
+        self.foot_force = zeros(n, NUM_FEET)
+        self.self_contacts = zeros(n, dtype=int)
+        self.corner_pos = zeros(n, NUM_FEET, NUM_CORNERS, dtype=wp.vec3)
+        self.corner_vel = zeros(n, NUM_FEET, NUM_CORNERS, dtype=wp.vec3)
+        self.foot_vel = zeros(n, NUM_FEET, dtype=wp.vec3)
+        self.foot_height = zeros(n, NUM_FEET)
+
+        self.base_mass0 = float(mjm.body_mass[layout.base_body])
+        self.base_subtreemass0 = float(mjm.body_subtreemass[layout.base_body])
+        self.world_subtreemass0 = float(mjm.body_subtreemass[0])
+        self.push_interval_steps = max(1, int(round(cfg.randomization.push_interval_s / self.control_dt)))
+        self.resample_steps = max(1, int(round(c.resample_interval_s / self.control_dt)))
+
+    def _output_dims(self) -> dict[str, tuple[int, ...]]:
+        n = self.num_envs
+        return {
+            "obs": (n, NUM_OBS),
+            "history": (n, self.history_length, NUM_OBS),
+            "privileged": (n, NUM_PRIVILEGED),
+            "base_velocity": (n, 3),
+            "reward": (n,),
+            "reward_terms": (n, NUM_TERMS),
+            "done": (n,),
+            "timeout": (n,),
+            "info": (n, len(INFO_FIELDS)),
+        }
+
+    # ------------------------------------------------------------------ sizes for the learner
+    @property
+    def num_obs(self) -> int:
+        return NUM_OBS
+
+    @property
+    def num_privileged(self) -> int:
+        return NUM_PRIVILEGED
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_ACTIONS
+
+    # ------------------------------------------------------------------ the control step (Warp side)
+    def _physics(self) -> None:
+        """Steps 1-2 of the control step: substeps with per-substep foot and joint kernels."""
+        n, m, d = self.num_envs, self.m, self.d
+        cfg = self.config
+        for buffer in (self.touchdown, self.touchdown_velocity, self.peak_force, d.overflow):
+            buffer.zero_()
+        use_corners = 1 if cfg.noise_penalty.velocity_source == "corners" else 0
+        for substep in range(cfg.sim.substeps):
+            mjw.step(m, d)
+            self.foot_force.zero_()
+            self.self_contacts.zero_()
+            wp.launch(
+                foot_contact_forces,
+                dim=d.naconmax,
+                inputs=[
+                    int(m.opt.cone),
+                    self.geom_foot,
+                    self.layout.floor_geom,
+                    d.nacon,
+                    d.contact.frame,
+                    d.contact.friction,
+                    d.contact.dim,
+                    d.contact.efc_address,
+                    d.contact.worldid,
+                    d.contact.adhesion,
+                    d.contact.geom,
+                    d.efc.force,
+                    d.njmax,
+                ],
+                outputs=[self.foot_force, self.self_contacts],
+            )
+            wp.launch(
+                foot_substep,
+                dim=(n, NUM_FEET),
+                inputs=[
+                    self.foot_body,
+                    self.foot_root,
+                    self.corner_local,
+                    use_corners,
+                    cfg.noise_penalty.contact_force_threshold,
+                    substep,
+                    d.xpos,
+                    d.xmat,
+                    d.xipos,
+                    d.cvel,
+                    d.subtree_com,
+                    self.foot_force,
+                    self.in_contact,
+                    self.v_max,
+                    self.h_at_v_max,
+                    self.touchdown,
+                    self.touchdown_velocity,
+                    self.peak_force,
+                ],
+                outputs=[self.corner_pos, self.corner_vel, self.foot_vel, self.foot_height],
+            )
+            wp.launch(
+                joint_extremes,
+                dim=(n, NUM_ACTIONS),
+                inputs=[self.leg_actuator, self.leg_dof_adr, substep, d.actuator_force, d.qvel],
+                outputs=[self.torque_max, self.torque_min, self.velocity_max, self.velocity_min],
+            )
+
+    def _reset_masked(self, mask: wp.array) -> None:
+        cfg, d, m = self.config, self.d, self.m
+        rnd, pen = cfg.randomization, cfg.noise_penalty
+        k_range = (pen.k_min, pen.k_max) if pen.k_mode == "uniform" else (pen.k_fixed, pen.k_fixed)
+        wp.launch(
+            reset_worlds,
+            dim=self.num_envs,
+            inputs=[
+                self.seed,
+                self.qpos_stand,
+                self.ctrl_stand,
+                self.leg_qpos_adr,
+                rnd.init_joint_noise,
+                self.command_ranges,
+                cfg.commands.standing_probability,
+                wp.vec2(*k_range),
+                int(rnd.friction),
+                wp.vec2(*rnd.friction_range),
+                self.geom_foot,
+                int(rnd.added_mass),
+                wp.vec2(*rnd.added_mass_range),
+                self.layout.base_body,
+                self.base_mass0,
+                self.base_subtreemass0,
+                self.world_subtreemass0,
+                self.push_interval_steps,
+                self.rng_counter,
+                mask,
+            ],
+            outputs=[
+                d.qpos,
+                d.qvel,
+                d.qacc_warmstart,
+                d.ctrl,
+                m.geom_friction,
+                m.body_mass,
+                m.body_subtreemass,
+                self.command,
+                self.action,
+                self.episode_step,
+                self.episode_return,
+                self.air_time,
+                self.in_contact,
+                self.push_timer,
+                self.fresh,
+                self.friction,
+                self.added_mass,
+            ],
+        )
+
+    def _observe(
+        self, obs: wp.array, privileged: wp.array, history: wp.array, base_velocity: wp.array
+    ) -> None:
+        d = self.d
+        wp.launch(
+            compute_observations,
+            dim=self.num_envs,
+            inputs=[
+                self.seed,
+                self.leg_qpos_adr,
+                self.leg_dof_adr,
+                self.leg_stand,
+                self.obs_scales,
+                self.command_scale,
+                self.noise_levels,
+                self.rng_counter,
+                d.qpos,
+                d.qvel,
+                self.action,
+                self.command,
+                self.foot_height,
+                self.corner_vel,
+                self.foot_force,
+                self.in_contact,
+                self.air_time,
+                self.friction,
+                self.added_mass,
+                self.fresh,
+            ],
+            outputs=[obs, privileged, self.history, base_velocity],
+        )
+        wp.copy(history, self.history)
+        wp.launch(increment_counter, dim=1, inputs=[self.rng_counter])
+
+    def _control_step(
+        self,
+        actions: wp.array,
+        obs: wp.array,
+        history: wp.array,
+        privileged: wp.array,
+        base_velocity: wp.array,
+        reward: wp.array,
+        reward_terms: wp.array,
+        done: wp.array,
+        timeout: wp.array,
+        info: wp.array,
+    ) -> None:
+        """One 50 Hz control step of every world (the body of the JAX callable)."""
+        cfg, d, n = self.config, self.d, self.num_envs
+        wp.launch(
+            apply_actions,
+            dim=(n, NUM_ACTIONS),
+            inputs=[
+                self.leg_actuator,
+                self.leg_stand,
+                cfg.robot.action_scale,
+                cfg.robot.action_clip,
+                actions,
+            ],
+            outputs=[self.action, d.ctrl],
+        )
+        self._physics()
+        rewards, term = cfg.rewards, cfg.termination
+        wp.launch(
+            compute_rewards,
+            dim=n,
+            inputs=[
+                self.leg_actuator,
+                self.reward_scale_dt,
+                rewards.tracking_sigma,
+                rewards.air_time_target,
+                cfg.noise_penalty.h_max,
+                self.control_dt,
+                term.min_base_height,
+                math.cos(term.max_tilt),
+                self.max_episode_steps,
+                d.qpos,
+                d.qvel,
+                d.actuator_force,
+                self.command,
+                self.in_contact,
+                self.touchdown,
+                self.v_max,
+                self.h_at_v_max,
+                self.foot_vel,
+                self.self_contacts,
+                self.air_time,
+                self.episode_step,
+                self.episode_return,
+            ],
+            outputs=[
+                reward_terms,
+                reward,
+                done,
+                timeout,
+                self.fell,
+                self.nan,
+                self.episode_return_done,
+                self.episode_length_done,
+            ],
+        )
+        wp.launch(
+            pack_info,
+            dim=n,
+            inputs=[
+                SERIOUS_OVERFLOW,
+                self.touchdown,
+                self.touchdown_velocity,
+                self.peak_force,
+                self.v_max,
+                self.h_at_v_max,
+                self.foot_height,
+                self.command,
+                self.episode_return_done,
+                self.episode_length_done,
+                self.fell,
+                self.nan,
+                d.overflow,
+                self.torque_max,
+                self.torque_min,
+                self.velocity_max,
+                self.velocity_min,
+            ],
+            outputs=[info],
+        )
+        self._reset_masked(done)
+        rnd = cfg.randomization
+        wp.launch(
+            advance_episode,
+            dim=n,
+            inputs=[
+                self.seed,
+                self.command_ranges,
+                cfg.commands.standing_probability,
+                self.resample_steps,
+                int(rnd.push),
+                rnd.push_velocity,
+                self.push_interval_steps,
+                self.rng_counter,
+                done,
+                self.episode_step,
+            ],
+            outputs=[self.command, self.push_timer, d.qvel],
+        )
+        self._observe(obs, privileged, history, base_velocity)
+
+    # ------------------------------------------------------------------ JAX interface
+    def step(self, actions: jax.Array) -> EnvStep:
+        """One control step of all worlds; callable inside ``jit`` and ``lax.scan``.
+
+        Args:
+            actions: ``[B, 12]`` float32 policy actions (clipped to ``robot.action_clip``).
+        """
+        outputs = self._step_callable(jnp.asarray(actions, jnp.float32))
+        return EnvStep(*outputs)
+
+    def reset(self) -> EnvStep:
+        """Reset every world and return the first observations (reward, done and info are zero).
+
+        On the first call this also compiles every Warp kernel (one throw-away control step) so that
+        later CUDA graph captures find them loaded.
+        """
+        n = self.num_envs
+        dims = self._output_dims()
+        with wp.ScopedDevice(self.device):
+            outs = {name: wp.zeros(shape, dtype=float) for name, shape in dims.items()}
+            if not getattr(self, "_warm", False):
+                self._control_step(wp.zeros((n, NUM_ACTIONS), dtype=float), *outs.values())
+                self._warm = True
+            self.rng_counter.zero_()
+            for buffer in outs.values():
+                buffer.zero_()
+            self.d.time.zero_()
+            self._reset_masked(wp.ones(n, dtype=float))
+            self._observe(outs["obs"], outs["privileged"], outs["history"], outs["base_velocity"])
+            wp.synchronize_device(self.device)
+            return EnvStep(**{name: jnp.asarray(buffer.numpy()) for name, buffer in outs.items()})
+
+    def env_reset(self, rng: jax.Array | None = None) -> tuple[tuple[()], EnvStep]:
+        """Learner interface: ``(env_state, first EnvStep)``; the state lives on the simulator."""
+        del rng
+        return (), self.reset()
+
+    def env_step(self, env_state: tuple[()], actions: jax.Array) -> tuple[tuple[()], EnvStep]:
+        """Learner interface: ``(env_state, EnvStep)`` after one control step."""
+        return env_state, self.step(actions)
+
+    # ------------------------------------------------------------------ health and metadata
+    def check_overflow(self, info: jax.Array | np.ndarray) -> None:
+        """Raise ``SimulationError`` if any world overflowed its contact or constraint buffers."""
+        column = np.asarray(info)[..., INFO_FIELDS.index("overflow")]
+        bits = int(np.bitwise_or.reduce(column.astype(np.int64).ravel())) if column.size else 0
+        if bits:
+            raise SimulationError(overflow_message(bits, self.config))
+
+    def deployment_metadata(self) -> dict[str, Any]:
+        """What a runner on the robot needs beside the ONNX file (written to ``policy.json``)."""
+        return deployment_metadata(self.config, self.mj_model, self.layout)
+
+
+def _callable_control_step(env: QuietWalkEnv):
+    """``env._control_step`` as a free function with the array annotations ``wp.jax_callable`` reads."""
+
+    def control_step(
+        actions: wp.array2d(dtype=float),
+        obs: wp.array2d(dtype=float),
+        history: wp.array3d(dtype=float),
+        privileged: wp.array2d(dtype=float),
+        base_velocity: wp.array2d(dtype=float),
+        reward: wp.array(dtype=float),
+        reward_terms: wp.array2d(dtype=float),
+        done: wp.array(dtype=float),
+        timeout: wp.array(dtype=float),
+        info: wp.array2d(dtype=float),
+    ):
+        env._control_step(
+            actions, obs, history, privileged, base_velocity, reward, reward_terms, done, timeout, info
+        )
+
+    return control_step
+
+
+def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
+    """Joint order, standing pose, gains, rates, observation layout and command layout."""
+    robot, obs = config.robot, config.observations
+    gains = []
+    for joint in robot.leg_joints:
+        group = next(g for g in robot.gains if g.pattern in joint)
+        gains.append({"joint": joint, "kp": group.kp, "kd": group.kd, "effort_limit": group.effort_limit})
+    held = []
+    for a in range(mjm.nu):
+        joint = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_JOINT, int(mjm.actuator_trnid[a, 0]))
+        if joint not in robot.leg_joints:
+            group = next(g for g in robot.gains if g.pattern in joint)
+            held.append(
+                {"joint": joint, "target": float(layout.ctrl_stand[a]), "kp": group.kp, "kd": group.kd}
+            )
+    return {
+        "robot": f"{robot.robot}/{robot.entry}",
+        "joint_names": list(robot.leg_joints),
+        "standing_pose": [float(x) for x in layout.leg_stand],
+        "action_scale": robot.action_scale,
+        "action_clip": robot.action_clip,
+        "action_to_target": "q_des = standing_pose + clip(action, -action_clip, action_clip) * action_scale",
+        "pd_gains": gains,
+        "held_joints": held,
+        "control_rate_hz": 1.0 / config.sim.control_dt,
+        "pd_rate_hz": 1.0 / config.sim.timestep,
+        "history_length": obs.history_length,
+        "observation_terms": [{"name": name, "size": size} for name, size in OBS_TERMS],
+        "observation_scales": {
+            "base_ang_vel": obs.ang_vel_scale,
+            "projected_gravity": 1.0,
+            "joint_pos": obs.joint_pos_scale,
+            "joint_vel": obs.joint_vel_scale,
+            "last_action": 1.0,
+            "command": list(obs.command_scale),
+        },
+        "observation_notes": (
+            "base_ang_vel and projected_gravity in the pelvis (IMU body) frame; joint_pos relative to "
+            "standing_pose; last_action is the previous clipped policy output"
+        ),
+        "command_layout": [
+            "vx (m/s)",
+            "vy (m/s)",
+            "yaw_rate (rad/s)",
+            "base_height (m)",
+            "K (quietness, 0..1)",
+        ],
+        "command_ranges": {
+            "vx": list(config.commands.vx),
+            "vy": list(config.commands.vy),
+            "yaw_rate": list(config.commands.yaw_rate),
+            "base_height": list(config.commands.base_height),
+            "K": [config.noise_penalty.k_min, config.noise_penalty.k_max],
+        },
+        "privileged_terms": [{"name": name, "size": size} for name, size in PRIVILEGED_TERMS],
+        "env_config": dataclasses.asdict(config),
+    }

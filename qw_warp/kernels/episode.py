@@ -1,0 +1,272 @@
+"""Episode events on the simulator's buffers: masked per-world reset, commands, pushes, randomisation.
+
+Everything runs inside the control step, one thread per world, with no host round trip: a world
+whose ``done`` flag is set is reset in place while the others carry on.
+
+Random numbers: each kernel seeds Warp's PCG generator with ``(seed, purpose)`` mixed with the
+step counter ``rng_counter[0]`` and the world id, so a run is reproducible from its seed.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+# Purposes that keep the random streams of different kernels apart.
+RNG_RESET = 1
+RNG_COMMAND = 2
+RNG_PUSH = 3
+RNG_OBS_NOISE = 4
+
+
+@wp.func
+def world_rng(seed: int, purpose: int, counter: int, worldid: int) -> wp.uint32:
+    return wp.rand_init(seed * 1000003 + purpose * 7919 + counter, worldid)
+
+
+@wp.func
+def uniform(state: wp.uint32, lo: float, hi: float) -> float:
+    return wp.randf(state, lo, hi)
+
+
+@wp.func
+def sample_motion_command(
+    state: wp.uint32,
+    worldid: int,
+    ranges: wp.array2d[float],
+    standing_probability: float,
+    command_out: wp.array2d[float],
+):
+    """vx, vy, yaw rate, base height ~ U(ranges); the velocity part is 0 with some probability."""
+    for c in range(4):
+        command_out[worldid, c] = wp.randf(state, ranges[c, 0], ranges[c, 1])
+    if wp.randf(state) < standing_probability:
+        for c in range(3):
+            command_out[worldid, c] = 0.0
+
+
+@wp.kernel
+def reset_worlds(
+    # Config:
+    seed: int,
+    qpos_stand: wp.array[float],
+    ctrl_stand: wp.array[float],
+    leg_qpos_adr: wp.array[int],
+    joint_noise: float,
+    command_ranges: wp.array2d[float],
+    standing_probability: float,
+    k_range: wp.vec2,
+    randomize_friction: int,
+    friction_range: wp.vec2,
+    geom_foot: wp.array[int],
+    randomize_mass: int,
+    added_mass_range: wp.vec2,
+    base_body: int,
+    base_mass0: float,
+    base_subtreemass0: float,
+    world_subtreemass0: float,
+    push_interval_steps: int,
+    rng_counter: wp.array[int],
+    reset_mask: wp.array[float],
+    # Data out:
+    qpos_out: wp.array2d[float],
+    qvel_out: wp.array2d[float],
+    qacc_warmstart_out: wp.array2d[float],
+    ctrl_out: wp.array2d[float],
+    geom_friction_out: wp.array2d[wp.vec3],
+    body_mass_out: wp.array2d[float],
+    body_subtreemass_out: wp.array2d[float],
+    # Env state out:
+    command_out: wp.array2d[float],
+    action_out: wp.array2d[float],
+    episode_step_out: wp.array[int],
+    episode_return_out: wp.array[float],
+    air_time_out: wp.array2d[float],
+    in_contact_out: wp.array2d[int],
+    push_timer_out: wp.array[int],
+    fresh_out: wp.array[int],
+    friction_out: wp.array[float],
+    added_mass_out: wp.array[float],
+):
+    """Reset the worlds with ``reset_mask > 0``: standing pose with joint noise, zero velocity,
+    new commands including K ~ U(k_range) (Section 2.4: K only at reset), new sole friction and
+    added pelvis mass (when enabled), cleared episode counters and history (``fresh = 1``)."""
+    worldid = wp.tid()
+    if reset_mask[worldid] <= 0.0:
+        return
+    state = world_rng(seed, RNG_RESET, rng_counter[0], worldid)
+
+    for i in range(qpos_out.shape[1]):
+        qpos_out[worldid, i] = qpos_stand[i]
+    for j in range(leg_qpos_adr.shape[0]):
+        qpos_out[worldid, leg_qpos_adr[j]] = qpos_stand[leg_qpos_adr[j]] + wp.randf(
+            state, -joint_noise, joint_noise
+        )
+    for i in range(qvel_out.shape[1]):
+        qvel_out[worldid, i] = 0.0
+        qacc_warmstart_out[worldid, i] = 0.0
+    for i in range(ctrl_out.shape[1]):
+        ctrl_out[worldid, i] = ctrl_stand[i]
+    for j in range(action_out.shape[1]):
+        action_out[worldid, j] = 0.0
+
+    sample_motion_command(state, worldid, command_ranges, standing_probability, command_out)
+    command_out[worldid, 4] = wp.randf(state, k_range[0], k_range[1])
+
+    friction = float(0.0)
+    if randomize_friction != 0:
+        friction = wp.randf(state, friction_range[0], friction_range[1])
+        for g in range(geom_foot.shape[0]):
+            if geom_foot[g] >= 0:
+                f = geom_friction_out[worldid, g]
+                geom_friction_out[worldid, g] = wp.vec3(friction, f[1], f[2])
+    friction_out[worldid] = friction
+
+    added = float(0.0)
+    if randomize_mass != 0:
+        added = wp.randf(state, added_mass_range[0], added_mass_range[1])
+        body_mass_out[worldid, base_body] = base_mass0 + added
+        body_subtreemass_out[worldid, base_body] = base_subtreemass0 + added
+        body_subtreemass_out[worldid, 0] = world_subtreemass0 + added
+    added_mass_out[worldid] = added
+
+    episode_step_out[worldid] = 0
+    episode_return_out[worldid] = 0.0
+    for foot in range(2):
+        air_time_out[worldid, foot] = 0.0
+        in_contact_out[worldid, foot] = 1
+    push_timer_out[worldid] = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
+    fresh_out[worldid] = 1
+
+
+@wp.kernel
+def advance_episode(
+    seed: int,
+    command_ranges: wp.array2d[float],
+    standing_probability: float,
+    resample_steps: int,
+    push: int,
+    push_velocity: float,
+    push_interval_steps: int,
+    rng_counter: wp.array[int],
+    done_in: wp.array[float],
+    episode_step_in: wp.array[int],
+    # In/out:
+    command_io: wp.array2d[float],
+    push_timer_io: wp.array[int],
+    qvel_io: wp.array2d[float],
+):
+    """For worlds that carry on: resample vx, vy, yaw rate and height every ``resample_steps``
+    (K stays), and push the base by a random horizontal velocity change every ~push interval."""
+    worldid = wp.tid()
+    if done_in[worldid] > 0.0:
+        return
+    step = episode_step_in[worldid]
+    if step % resample_steps == 0:
+        state = world_rng(seed, RNG_COMMAND, rng_counter[0], worldid)
+        sample_motion_command(state, worldid, command_ranges, standing_probability, command_io)
+    if push != 0:
+        timer = push_timer_io[worldid] - 1
+        if timer <= 0:
+            state = world_rng(seed, RNG_PUSH, rng_counter[0], worldid)
+            qvel_io[worldid, 0] = qvel_io[worldid, 0] + wp.randf(state, -push_velocity, push_velocity)
+            qvel_io[worldid, 1] = qvel_io[worldid, 1] + wp.randf(state, -push_velocity, push_velocity)
+            timer = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
+        push_timer_io[worldid] = timer
+
+
+@wp.kernel
+def increment_counter(counter: wp.array[int]):
+    counter[0] = counter[0] + 1
+
+
+@wp.kernel
+def apply_actions(
+    leg_actuator: wp.array[int],
+    leg_stand: wp.array[float],
+    action_scale: float,
+    action_clip: float,
+    actions_in: wp.array2d[float],
+    action_out: wp.array2d[float],
+    ctrl_out: wp.array2d[float],
+):
+    """PD targets of the policy joints, Eq. 5: q_des = q_stand + clip(a) * a_scale (rad).
+
+    One thread per (world, policy joint). MuJoCo's position actuators then apply
+    tau = kp (q_des - q) - kd qdot, limited to the effort limit, at every 200 Hz physics step.
+    """
+    worldid, j = wp.tid()
+    a = wp.clamp(actions_in[worldid, j], -action_clip, action_clip)
+    if not wp.isfinite(a):
+        a = 0.0
+    action_out[worldid, j] = a
+    ctrl_out[worldid, leg_actuator[j]] = leg_stand[j] + a * action_scale
+
+
+INFO_SCALARS: tuple[str, ...] = (
+    "touchdown_left",
+    "touchdown_right",
+    "touchdown_velocity_left",
+    "touchdown_velocity_right",
+    "peak_force_left",
+    "peak_force_right",
+    "v_max_left",
+    "v_max_right",
+    "h_at_v_max_left",
+    "h_at_v_max_right",
+    "foot_height_left",
+    "foot_height_right",
+    "k",
+    "episode_return",
+    "episode_length",
+    "fell",
+    "nan_reset",
+    "overflow",
+)
+"""Leading columns of the step's ``info``; 4 x 12 joint extremes follow (see ``info_fields``)."""
+
+
+@wp.kernel
+def pack_info(
+    serious_overflow: int,
+    touchdown_in: wp.array2d[float],
+    touchdown_velocity_in: wp.array2d[float],
+    peak_force_in: wp.array2d[float],
+    v_max_in: wp.array2d[float],
+    h_at_v_max_in: wp.array2d[float],
+    foot_height_in: wp.array2d[float],
+    command_in: wp.array2d[float],
+    episode_return_in: wp.array[float],
+    episode_length_in: wp.array[float],
+    fell_in: wp.array[float],
+    nan_in: wp.array[float],
+    overflow_in: wp.array[int],
+    torque_max_in: wp.array2d[float],
+    torque_min_in: wp.array2d[float],
+    velocity_max_in: wp.array2d[float],
+    velocity_min_in: wp.array2d[float],
+    info_out: wp.array2d[float],
+):
+    """Write the step's statistics (``INFO_SCALARS`` then joint extremes) into ``info``, per world.
+
+    Runs before the masked reset, so episode statistics and K belong to the episode that just ran.
+    """
+    worldid = wp.tid()
+    for foot in range(2):
+        info_out[worldid, 0 + foot] = touchdown_in[worldid, foot]
+        info_out[worldid, 2 + foot] = touchdown_velocity_in[worldid, foot]
+        info_out[worldid, 4 + foot] = peak_force_in[worldid, foot]
+        info_out[worldid, 6 + foot] = v_max_in[worldid, foot]
+        info_out[worldid, 8 + foot] = h_at_v_max_in[worldid, foot]
+        info_out[worldid, 10 + foot] = foot_height_in[worldid, foot]
+    info_out[worldid, 12] = command_in[worldid, 4]
+    info_out[worldid, 13] = episode_return_in[worldid]
+    info_out[worldid, 14] = episode_length_in[worldid]
+    info_out[worldid, 15] = fell_in[worldid]
+    info_out[worldid, 16] = nan_in[worldid]
+    info_out[worldid, 17] = float(overflow_in[worldid] & serious_overflow)
+    n = torque_max_in.shape[1]
+    for j in range(n):
+        info_out[worldid, 18 + j] = torque_max_in[worldid, j]
+        info_out[worldid, 18 + n + j] = torque_min_in[worldid, j]
+        info_out[worldid, 18 + 2 * n + j] = velocity_max_in[worldid, j]
+        info_out[worldid, 18 + 3 * n + j] = velocity_min_in[worldid, j]

@@ -1,0 +1,194 @@
+"""Table 1 of the paper, one reward term per entry, plus termination; one thread per world.
+
+A step's reward is ``r = sum_i scale_i * dt * term_i`` (legged_gym convention, see
+``configs.env.RewardScales``). ``REWARD_TERMS`` fixes the column order of ``reward_terms``.
+
+Choices where the paper is silent or ambiguous (each also in ``configs.env``):
+  * Velocities are in the base frame; the base height is the pelvis height above the plane z = 0.
+  * Joint torques: ``sum_j tau_j^2`` over the 12 policy joints at the last substep of the step.
+  * Self-collisions: the number of robot-robot contacts at the last substep.
+  * Foot slip: ``sum_feet |v_foot,xy| * contact`` with the foot centre-of-mass velocity.
+  * Foot air time: Table 1 writes ``sum_i (t_air - 0.5)^2`` with a *positive* scale, which would
+    reward long and short swings alike. We follow the code of HOMIE (the paper's baseline, built on
+    legged_gym): at each touchdown the foot's air time ``t_air - 0.5`` is paid once (negative for
+    swings shorter than 0.5 s), and only while a velocity command (|c_xy| > 0.1 m/s) is given.
+  * Noise penalty: Eq. 12, see ``noise_penalty.py``.
+  * Termination: 1 when the episode ends by a fall (not by timeout).
+  * A world whose state is not finite (the simulator blew up) ends its episode with all terms 0 and
+    is flagged in ``info`` as a recovered NaN reset.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from qw_warp.kernels.base_state import (
+    base_angular_velocity,
+    base_linear_velocity,
+    base_rotation,
+    projected_gravity,
+)
+from qw_warp.kernels.noise_penalty import noise_cost
+
+REWARD_TERMS: tuple[str, ...] = (
+    "track_lin_vel_x",
+    "track_lin_vel_y",
+    "track_ang_vel_z",
+    "base_height",
+    "torques",
+    "lin_vel_z",
+    "orientation",
+    "ang_vel_xy",
+    "self_collisions",
+    "foot_slip",
+    "feet_air_time",
+    "noise_penalty",
+    "termination",
+)
+NUM_TERMS = len(REWARD_TERMS)
+
+
+@wp.func
+def tracking(command: float, actual: float, sigma: float) -> float:
+    """exp(-(command - actual)^2 / sigma); sigma = 0.25 gives Table 1's e^{-4 (...)^2}."""
+    e = command - actual
+    return wp.exp(-e * e / sigma)
+
+
+@wp.func
+def world_is_finite(qpos: wp.array2d[float], qvel: wp.array2d[float], worldid: int, max_abs: float) -> bool:
+    for i in range(qpos.shape[1]):
+        x = qpos[worldid, i]
+        if not wp.isfinite(x) or wp.abs(x) > max_abs:
+            return False
+    for i in range(qvel.shape[1]):
+        x = qvel[worldid, i]
+        if not wp.isfinite(x) or wp.abs(x) > max_abs:
+            return False
+    return True
+
+
+@wp.kernel
+def compute_rewards(
+    # Model / config:
+    leg_actuator: wp.array[int],
+    scale_dt: wp.array[float],
+    tracking_sigma: float,
+    air_time_target: float,
+    h_max: float,
+    control_dt: float,
+    min_base_height: float,
+    cos_max_tilt: float,
+    max_episode_steps: int,
+    # Data in:
+    qpos_in: wp.array2d[float],
+    qvel_in: wp.array2d[float],
+    actuator_force_in: wp.array2d[float],
+    # Env state in:
+    command_in: wp.array2d[float],
+    in_contact_in: wp.array2d[int],
+    touchdown_in: wp.array2d[float],
+    v_max_in: wp.array2d[float],
+    h_at_v_max_in: wp.array2d[float],
+    foot_vel_in: wp.array2d[wp.vec3],
+    self_contacts_in: wp.array[int],
+    # Env state in/out:
+    air_time_io: wp.array2d[float],
+    episode_step_io: wp.array[int],
+    episode_return_io: wp.array[float],
+    # Out:
+    terms_out: wp.array2d[float],
+    reward_out: wp.array[float],
+    done_out: wp.array[float],
+    timeout_out: wp.array[float],
+    fell_out: wp.array[float],
+    nan_out: wp.array[float],
+    episode_return_out: wp.array[float],
+    episode_length_out: wp.array[float],
+):
+    """Reward terms, termination and episode bookkeeping of one control step, per world."""
+    worldid = wp.tid()
+    step = episode_step_io[worldid] + 1
+    episode_step_io[worldid] = step
+
+    finite = world_is_finite(qpos_in, qvel_in, worldid, 1.0e4)
+    for t in range(NUM_TERMS):
+        terms_out[worldid, t] = 0.0
+
+    fell = float(0.0)
+    nan = float(0.0)
+    if finite:
+        rot = base_rotation(qpos_in, worldid)
+        gravity = projected_gravity(rot)
+        lin_vel = base_linear_velocity(qvel_in, rot, worldid)
+        ang_vel = base_angular_velocity(qvel_in, worldid)
+        height = qpos_in[worldid, 2]
+        k = command_in[worldid, 4]
+
+        torque_sq = float(0.0)
+        for j in range(leg_actuator.shape[0]):
+            tau = actuator_force_in[worldid, leg_actuator[j]]
+            torque_sq += tau * tau
+
+        moving = (
+            wp.sqrt(
+                command_in[worldid, 0] * command_in[worldid, 0]
+                + command_in[worldid, 1] * command_in[worldid, 1]
+            )
+            > 0.1
+        )
+        slip = float(0.0)
+        air = float(0.0)
+        noise = float(0.0)
+        for foot in range(2):
+            v = foot_vel_in[worldid, foot]
+            if in_contact_in[worldid, foot] == 1:
+                slip += wp.sqrt(v[0] * v[0] + v[1] * v[1])
+            t_air = air_time_io[worldid, foot] + control_dt
+            if touchdown_in[worldid, foot] > 0.0:
+                if moving:
+                    air += t_air - air_time_target
+                t_air = 0.0
+            if in_contact_in[worldid, foot] == 1:
+                t_air = 0.0
+            air_time_io[worldid, foot] = t_air
+            noise += noise_cost(v_max_in[worldid, foot], h_at_v_max_in[worldid, foot], k, h_max)
+
+        if height < min_base_height or -gravity[2] < cos_max_tilt:
+            fell = 1.0
+
+        terms_out[worldid, 0] = tracking(command_in[worldid, 0], lin_vel[0], tracking_sigma)
+        terms_out[worldid, 1] = tracking(command_in[worldid, 1], lin_vel[1], tracking_sigma)
+        terms_out[worldid, 2] = tracking(command_in[worldid, 2], ang_vel[2], tracking_sigma)
+        terms_out[worldid, 3] = tracking(command_in[worldid, 3], height, tracking_sigma)
+        terms_out[worldid, 4] = torque_sq
+        terms_out[worldid, 5] = lin_vel[2] * lin_vel[2]
+        terms_out[worldid, 6] = gravity[0] * gravity[0] + gravity[1] * gravity[1]
+        terms_out[worldid, 7] = ang_vel[0] * ang_vel[0] + ang_vel[1] * ang_vel[1]
+        terms_out[worldid, 8] = float(self_contacts_in[worldid])
+        terms_out[worldid, 9] = slip
+        terms_out[worldid, 10] = air
+        terms_out[worldid, 11] = noise
+        terms_out[worldid, 12] = fell
+    else:
+        nan = 1.0
+
+    total = float(0.0)
+    for t in range(NUM_TERMS):
+        scaled = terms_out[worldid, t] * scale_dt[t]
+        terms_out[worldid, t] = scaled
+        total += scaled
+    reward_out[worldid] = total
+
+    timeout = float(0.0)
+    if step >= max_episode_steps and fell == 0.0 and nan == 0.0:
+        timeout = 1.0
+    done = wp.max(wp.max(fell, nan), timeout)
+    ret = episode_return_io[worldid] + total
+    episode_return_io[worldid] = ret
+    done_out[worldid] = done
+    timeout_out[worldid] = timeout
+    fell_out[worldid] = fell
+    nan_out[worldid] = nan
+    episode_return_out[worldid] = ret * done
+    episode_length_out[worldid] = float(step) * done
