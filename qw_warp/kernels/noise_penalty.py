@@ -10,8 +10,6 @@ The kernel returns the positive cost ``|v_max|^2 * w * K`` summed over both feet
 applies the negative scale (-4 in Table 1).
 """
 
-from __future__ import annotations
-
 import warp as wp
 
 
@@ -33,15 +31,15 @@ def noise_cost(v_max: float, h_foot: float, k: float, h_max: float) -> float:
 
 @wp.kernel
 def noise_penalty_cost(
+    k: wp.array[float],
     v_max: wp.array2d[float],
     h_foot: wp.array2d[float],
-    k: wp.array[float],
     h_max: float,
     cost_out: wp.array[float],
 ):
     """Per world: sum over feet of ``|v_max|^2 (1 - h_foot/h_max)^2 K``. One thread per world.
 
-    Inputs are ``[nworld, 2]`` (left, right) and ``[nworld]``; differentiable (Warp adjoint) in
+    Inputs are ``k [nworld]`` and ``[nworld, 2]`` (left, right) for the feet; differentiable (Warp adjoint) in
     ``v_max``, ``h_foot`` and ``k``.
     """
     worldid = wp.tid()
@@ -49,3 +47,18 @@ def noise_penalty_cost(
     for foot in range(2):
         total += noise_cost(v_max[worldid, foot], h_foot[worldid, foot], k[worldid], h_max)
     cost_out[worldid] = total
+
+
+def noise_penalty_jax(num_envs: int):
+    """Eq. 12's cost as a differentiable JAX function of ``(v_max [B,2], h_foot [B,2], k [B], h_max)``.
+
+    Returns a callable ``f(v_max, h_foot, k, h_max) -> cost [B]`` backed by ``noise_penalty_cost``;
+    ``jax.grad`` through it runs the kernel's Warp adjoint (``enable_backward=True``).
+    """
+    kernel = wp.jax_kernel(noise_penalty_cost, num_outputs=1, launch_dims=(num_envs,), enable_backward=True)
+
+    def cost(v_max, h_foot, k, h_max: float):
+        (out,) = kernel(k, v_max, h_foot, float(h_max))
+        return out
+
+    return cost

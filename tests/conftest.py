@@ -1,0 +1,36 @@
+"""Test setup: CPU JAX and Warp, and the offline G1 model when ../shared/menagerie exists."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+_shared = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and (_shared / "unitree_g1").is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_shared)
+
+import dataclasses  # noqa: E402
+
+import warp as wp  # noqa: E402
+
+wp.config.quiet = True
+
+import pytest  # noqa: E402
+
+from configs.env import EnvConfig, ObservationConfig, RandomizationConfig  # noqa: E402
+
+
+def quiet_test_config(**overrides) -> EnvConfig:
+    """The default env with randomisation, pushes and observation noise off (deterministic tests)."""
+    config = EnvConfig(
+        randomization=RandomizationConfig(friction=False, added_mass=False, push=False, init_joint_noise=0.0),
+        observations=ObservationConfig(noise=False),
+    )
+    return dataclasses.replace(config, **overrides)
+
+
+@pytest.fixture(scope="session")
+def warp_cpu():
+    wp.init()
+    return wp.get_device("cpu")

@@ -1,0 +1,120 @@
+"""Corner positions and velocities (Eq. 2) against C MuJoCo's Jacobians at the corner points."""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import pytest
+import warp as wp
+
+from configs.env import EnvConfig
+from qw_warp.kernels.foot_contact import foot_substep
+from qw_warp.model import build_model
+
+NWORLD = 4
+
+
+def random_states(mjm, layout, rng):
+    qpos = np.tile(layout.qpos_stand, (NWORLD, 1))
+    qpos[:, 7:] += rng.uniform(-0.4, 0.4, size=(NWORLD, mjm.nq - 7))
+    quat = rng.normal(size=(NWORLD, 4))
+    qpos[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qpos[:, 2] += rng.uniform(0.0, 0.3, size=NWORLD)
+    qvel = rng.normal(scale=1.5, size=(NWORLD, mjm.nv))
+    return qpos, qvel
+
+
+def reference_corners(mjm, layout, qpos, qvel):
+    """World positions [2, 4, 3] and velocities of the corners, from mj_jac at each corner point."""
+    d = mujoco.MjData(mjm)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(mjm, d)
+    pos = np.zeros((2, 4, 3))
+    vel = np.zeros((2, 4, 3))
+    jacp = np.zeros((3, mjm.nv))
+    for foot, body in enumerate(layout.foot_body):
+        for i, local in enumerate(layout.corner_local[foot]):
+            p = d.xpos[body] + d.xmat[body].reshape(3, 3) @ local
+            mujoco.mj_jac(mjm, d, jacp, None, p, body)
+            pos[foot, i], vel[foot, i] = p, jacp @ qvel
+    return pos, vel
+
+
+def run_corner_kernel(m, d, layout):
+    corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
+    z2 = lambda dtype=float: wp.zeros((NWORLD, 2), dtype=dtype)  # noqa: E731
+    corner_pos = wp.zeros((NWORLD, 2, 4), dtype=wp.vec3)
+    corner_vel = wp.zeros((NWORLD, 2, 4), dtype=wp.vec3)
+    wp.launch(
+        foot_substep,
+        dim=(NWORLD, 2),
+        inputs=[
+            wp.array(layout.foot_body, dtype=int),
+            wp.array(layout.foot_root, dtype=int),
+            corner_local,
+            1,
+            1.0,
+            0,
+            d.xpos,
+            d.xmat,
+            d.xipos,
+            d.cvel,
+            d.subtree_com,
+            z2(),
+            z2(int),
+            z2(),
+            z2(),
+            z2(),
+            z2(),
+            z2(),
+        ],
+        outputs=[corner_pos, corner_vel, wp.zeros((NWORLD, 2), dtype=wp.vec3), z2()],
+    )
+    return corner_pos.numpy(), corner_vel.numpy()
+
+
+@pytest.fixture(scope="module")
+def sim(warp_cpu):
+    mjm, layout = build_model(EnvConfig())
+    with wp.ScopedDevice(warp_cpu):
+        m = mjw.put_model(mjm)
+        m.opt.warn_overflow = 0
+        d = mjw.make_data(mjm, nworld=NWORLD, nconmax=64, njmax=256)
+    return mjm, layout, m, d
+
+
+def test_corner_velocity_matches_mujoco_jacobian(sim, warp_cpu):
+    mjm, layout, m, d = sim
+    qpos, qvel = random_states(mjm, layout, np.random.default_rng(0))
+    with wp.ScopedDevice(warp_cpu):
+        d.qpos.assign(qpos.astype(np.float32))
+        d.qvel.assign(qvel.astype(np.float32))
+        mjw.kinematics(m, d)
+        mjw.com_pos(m, d)
+        mjw.com_vel(m, d)
+        pos, vel = run_corner_kernel(m, d, layout)
+    for w in range(NWORLD):
+        ref_pos, ref_vel = reference_corners(
+            mjm, layout, qpos[w].astype(np.float32), qvel[w].astype(np.float32)
+        )
+        np.testing.assert_allclose(pos[w], ref_pos, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(vel[w], ref_vel, rtol=1e-5, atol=1e-5 * np.abs(ref_vel).max())
+
+
+def test_after_step_the_corners_describe_the_state_before_integration(sim, warp_cpu):
+    mjm, layout, m, d = sim
+    qpos, qvel = random_states(mjm, layout, np.random.default_rng(1))
+    with wp.ScopedDevice(warp_cpu):
+        d.qpos.assign(qpos.astype(np.float32))
+        d.qvel.assign(qvel.astype(np.float32))
+        mjw.step(m, d)
+        after_qpos = d.qpos.numpy()
+        pos, vel = run_corner_kernel(m, d, layout)
+    assert not np.allclose(after_qpos, qpos.astype(np.float32))  # the state did move on
+    for w in range(NWORLD):
+        ref_pos, ref_vel = reference_corners(
+            mjm, layout, qpos[w].astype(np.float32), qvel[w].astype(np.float32)
+        )
+        np.testing.assert_allclose(pos[w], ref_pos, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(vel[w], ref_vel, rtol=1e-5, atol=1e-5 * np.abs(ref_vel).max())
