@@ -89,6 +89,10 @@ def resolve_device(device: Literal["cuda", "cpu"]) -> wp.context.Device:
     """The Warp device for ``device``, with a clear error when CUDA is asked for and absent."""
     wp.init()
     if device == "cpu":
+        # JAX must run on the CPU too: the Warp CPU device cannot read GPU buffers.
+        jax.config.update("jax_platforms", "cpu")
+        if jax.default_backend() != "cpu":
+            raise DeviceError("--device cpu was requested but JAX was already initialised on another backend")
         return wp.get_device("cpu")
     if device == "cuda":
         if not wp.is_cuda_available():
@@ -409,24 +413,29 @@ class QuietWalkEnv:
         info: wp.array,
     ) -> None:
         """One 50 Hz control step of every world (the body of the JAX callable)."""
-        cfg, d, n = self.config, self.d, self.num_envs
+        self._act(actions)
+        self._physics()
+        self._rewards(reward_terms, reward, done, timeout)
+        self._pack_info(info)
+        self._reset_masked(done)
+        self._advance(done)
+        self._observe(obs, privileged, history, base_velocity)
+
+    def _act(self, actions: wp.array) -> None:
+        robot = self.config.robot
         wp.launch(
             apply_actions,
-            dim=(n, NUM_ACTIONS),
-            inputs=[
-                self.leg_actuator,
-                self.leg_stand,
-                cfg.robot.action_scale,
-                cfg.robot.action_clip,
-                actions,
-            ],
-            outputs=[self.action, d.ctrl],
+            dim=(self.num_envs, NUM_ACTIONS),
+            inputs=[self.leg_actuator, self.leg_stand, robot.action_scale, robot.action_clip, actions],
+            outputs=[self.action, self.d.ctrl],
         )
-        self._physics()
+
+    def _rewards(self, reward_terms: wp.array, reward: wp.array, done: wp.array, timeout: wp.array) -> None:
+        cfg, d = self.config, self.d
         rewards, term = cfg.rewards, cfg.termination
         wp.launch(
             compute_rewards,
-            dim=n,
+            dim=self.num_envs,
             inputs=[
                 self.leg_actuator,
                 self.reward_scale_dt,
@@ -462,9 +471,11 @@ class QuietWalkEnv:
                 self.episode_length_done,
             ],
         )
+
+    def _pack_info(self, info: wp.array) -> None:
         wp.launch(
             pack_info,
-            dim=n,
+            dim=self.num_envs,
             inputs=[
                 SERIOUS_OVERFLOW,
                 self.touchdown,
@@ -478,7 +489,7 @@ class QuietWalkEnv:
                 self.episode_length_done,
                 self.fell,
                 self.nan,
-                d.overflow,
+                self.d.overflow,
                 self.torque_max,
                 self.torque_min,
                 self.velocity_max,
@@ -486,11 +497,13 @@ class QuietWalkEnv:
             ],
             outputs=[info],
         )
-        self._reset_masked(done)
+
+    def _advance(self, done: wp.array) -> None:
+        cfg = self.config
         rnd = cfg.randomization
         wp.launch(
             advance_episode,
-            dim=n,
+            dim=self.num_envs,
             inputs=[
                 self.seed,
                 self.command_ranges,
@@ -503,9 +516,8 @@ class QuietWalkEnv:
                 done,
                 self.episode_step,
             ],
-            outputs=[self.command, self.push_timer, d.qvel],
+            outputs=[self.command, self.push_timer, self.d.qvel],
         )
-        self._observe(obs, privileged, history, base_velocity)
 
     # ------------------------------------------------------------------ JAX interface
     def step(self, actions: jax.Array) -> EnvStep:

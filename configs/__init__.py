@@ -1,0 +1,14 @@
+"""Typed configuration: the environment (``configs.env``), PPO (``configs.ppo``) and the paper's variants."""
+
+from __future__ import annotations
+
+from configs.env import EnvConfig
+from configs.variants import VARIANTS
+
+
+def get_env_config(name: str) -> EnvConfig:
+    """The environment configuration of a named variant (``quiet``, ``baseline`` or ``ablation``)."""
+    try:
+        return VARIANTS[name]()
+    except KeyError:
+        raise ValueError(f"unknown config {name!r}; expected one of {', '.join(VARIANTS)}") from None

@@ -1,0 +1,165 @@
+"""Benchmark: env steps/s of the JAX-driven control step next to raw ``mujoco_warp.step`` throughput.
+
+For each world count it measures, in the same process and on the same model:
+  * raw physics: ``substeps`` x ``mujoco_warp.step`` per iteration (a CUDA graph on GPU), reported as
+    physics steps/s and as the env steps/s it would allow (the physics limit);
+  * the full environment step (``QuietWalkEnv.step``: PD, 4 substeps with the foot-corner, contact and
+    joint kernels, rewards, masked reset, observations) in a jitted ``lax.scan`` rollout;
+  * compile times separately: the first env reset (Warp kernel compilation or cache load) and the
+    JAX/XLA compilation of the rollout.
+
+    python scripts/bench_env.py --device cuda --num-envs 1024 4096 8192 16384
+    python scripts/bench_env.py --device cpu --num-envs 8 --rollout-steps 8 --repeats 2
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco_warp as mjw
+import tyro
+import warp as wp
+
+from configs import get_env_config
+from qw_warp.env import QuietWalkEnv
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchArgs:
+    device: Literal["cuda", "cpu"] = "cuda"
+    """Warp and JAX device."""
+    num_envs: tuple[int, ...] = (1024, 4096, 8192, 16384)
+    """World counts to measure."""
+    rollout_steps: int = 24
+    """Control steps per jitted rollout (the PPO horizon)."""
+    repeats: int = 10
+    """Timed rollouts per world count (after one warm-up)."""
+    config: Literal["quiet", "baseline", "ablation"] = "quiet"
+    """Environment variant."""
+    out: str | None = None
+    """Write the results as JSON to this file."""
+
+
+def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str, float]]:
+    """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step."""
+    env_config = get_env_config(args.config)
+    t0 = time.perf_counter()
+    env = QuietWalkEnv(env_config, num_envs=num_envs, device=args.device, seed=0)
+    build_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    env.reset()
+    first_reset_s = time.perf_counter() - t0
+
+    actions = 0.3 * jax.random.normal(jax.random.PRNGKey(0), (args.rollout_steps, num_envs, env.num_actions))
+
+    def rollout(actions: jax.Array) -> jax.Array:
+        def body(total: jax.Array, action: jax.Array) -> tuple[jax.Array, None]:
+            return total + env.step(action).reward.sum(), None
+
+        return jax.lax.scan(body, jnp.zeros(()), actions)[0]
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(rollout).lower(actions).compile()
+    jax_compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    compiled(actions).block_until_ready()  # first call: CUDA graph capture
+    first_rollout_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(args.repeats):
+        compiled(actions).block_until_ready()
+    env_time = time.perf_counter() - t0
+    return env, {
+        "num_envs": num_envs,
+        "env_steps_per_s": num_envs * args.rollout_steps * args.repeats / env_time,
+        "env_build_s": build_s,
+        "first_reset_s": first_reset_s,
+        "jax_compile_s": jax_compile_s,
+        "first_rollout_s": first_rollout_s,
+    }
+
+
+def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv) -> float:
+    """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
+
+    The fresh ``Data`` starts from the env's state after its rollout (positions, velocities and PD
+    targets), so both measurements see the same contacts.
+    """
+    config = env.config.sim
+    with wp.ScopedDevice(env.device):
+        d = mjw.make_data(env.mj_model, nworld=env.num_envs, nconmax=config.nconmax, njmax=config.njmax)
+        for name in ("qpos", "qvel", "ctrl"):
+            getattr(d, name).assign(getattr(env.d, name).numpy())
+
+        def physics() -> None:
+            for _ in range(config.substeps):
+                mjw.step(env.m, d)
+
+        physics()
+        graph = None
+        if env.device.is_cuda:
+            with wp.ScopedCapture() as capture:
+                physics()
+            graph = capture.graph
+        iterations = args.rollout_steps * args.repeats
+        wp.synchronize_device()
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            if graph is not None:
+                wp.capture_launch(graph)
+            else:
+                physics()
+        wp.synchronize_device()
+        return env.num_envs * iterations * config.substeps / (time.perf_counter() - t0)
+
+
+def print_table(args: BenchArgs, rows: list[dict[str, float]]) -> None:
+    columns = [  # (header, key, scale, format)
+        ("envs", "num_envs", 1, "d"),
+        ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
+        ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
+        ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+        ("env/raw", "fraction_of_physics", 100, ".1f"),
+        ("build s", "env_build_s", 1, ".1f"),
+        ("1st reset s", "first_reset_s", 1, ".1f"),
+        ("jit s", "jax_compile_s", 1, ".1f"),
+        ("1st roll s", "first_rollout_s", 1, ".2f"),
+    ]
+    print(f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}")
+    print(" | ".join(f"{h:>{len(h)}}" for h, *_ in columns))
+    for r in rows:
+        cells = []
+        for h, key, scale, fmt in columns:
+            value = r[key] * scale if fmt != "d" else int(r[key])
+            cells.append(f"{value:>{len(h)}{fmt}}")
+        print(" | ".join(cells))
+    print("env/raw in %: the full env step against bare mujoco_warp.step of the same worlds, same run")
+
+
+def main(args: BenchArgs) -> list[dict[str, float]]:
+    wp.config.quiet = True
+    rows = []
+    for n in args.num_envs:
+        env, row = measure_env(args, n)
+        physics_steps_per_s = measure_raw_physics(args, env)
+        row["raw_physics_steps_per_s"] = physics_steps_per_s
+        row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
+        row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]
+        rows.append(row)
+        del env
+    print_table(args, rows)
+    if args.out:
+        tmp = f"{args.out}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({"args": dataclasses.asdict(args), "rows": rows}, f, indent=2)
+        os.replace(tmp, args.out)
+    return rows
+
+
+if __name__ == "__main__":
+    main(tyro.cli(BenchArgs))
