@@ -1,0 +1,372 @@
+"""One PPO training iteration (paper Section 2.2) as a single jit-able function.
+
+Read :func:`make_train_iteration` top to bottom: rollout of ``T`` steps (``lax.scan`` over the env),
+observation statistics, GAE (Eq. 8), then ``num_epochs x num_minibatches`` gradient steps on Eq. 11
+(nested ``lax.scan`` over shuffled minibatches) with rsl_rl's KL-adaptive learning rate.
+
+Gradient flow: Eq. 11 is minimised end to end. The estimator output ``[v_hat, z]`` feeds the actor, so
+the surrogate gradient reaches the Estimator Encoder through both ``v_hat`` and ``z``, and the estimator
+loss (Eq. 4) additionally supervises ``v_hat``. The critic shares no parameters with the actor side;
+the entropy term acts on the state-independent log-std only.
+
+Normalisation: one rollout acts with the statistics the iteration started with, and the update uses
+those same statistics, so the first minibatch sees a ratio of exactly 1; the statistics merged from this
+rollout take effect from the next iteration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple, TypeVar
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from configs.ppo import PPOConfig
+from qw_warp.agents.losses import adaptive_learning_rate, compute_gae, normalize_advantages, ppo_loss
+from qw_warp.agents.networks import ActorCritic, ActorCriticParams, make_actor_critic
+from qw_warp.agents.normalizer import NormalizerState, init_normalizer, update_normalizer
+from qw_warp.transition import EnvStep
+
+EnvState = TypeVar("EnvState")
+Metrics = dict[str, jax.Array]
+
+
+class TrainState(struct.PyTreeNode):
+    """Everything the learner carries from one iteration to the next."""
+
+    networks: ActorCritic = struct.field(pytree_node=False)
+    """Static network structure (hashable, part of the jit cache key)."""
+    params: ActorCriticParams
+    """Encoder, actor and critic variables."""
+    opt_state: optax.OptState
+    """Adam state under ``optax.inject_hyperparams`` (its ``learning_rate`` mirrors the field below)."""
+    obs_normalizer: NormalizerState
+    """Statistics of the policy observation, ``[n_obs]`` features, applied to every history frame."""
+    privileged_normalizer: NormalizerState
+    """Statistics of the critic observation, ``[n_priv]`` features."""
+    rng: jax.Array
+    """Key for action sampling and minibatch shuffling."""
+    learning_rate: jax.Array
+    """``[]`` current learning rate (changed by the KL rule when ``lr_schedule == "adaptive"``)."""
+    iteration: jax.Array
+    """``[]`` int32 number of completed iterations."""
+    env_steps: jax.Array
+    """``[]`` float32 number of world steps collected (float: int32 would wrap at 2^31, and JAX has no
+    int64 by default; exact as long as the per-iteration ``T * B`` is, accurate to ~1e-7 beyond)."""
+    last_step: EnvStep
+    """The latest env output: its ``history``, ``privileged`` and ``base_velocity`` are the state the
+    next action is taken from."""
+
+
+class Transition(NamedTuple):
+    """One rollout step for ``B`` worlds; stacked to ``[T, B, ...]`` by the rollout scan."""
+
+    history: jax.Array
+    """``[B, H, n_obs]`` raw history the action was taken from."""
+    privileged: jax.Array
+    """``[B, n_priv]`` raw critic observation of that state."""
+    base_velocity: jax.Array
+    """``[B, 3]`` true base velocity of that state (estimator target)."""
+    actions: jax.Array
+    """``[B, A]`` sampled actions (sent to the env unclipped)."""
+    action_mean: jax.Array
+    """``[B, A]`` policy mean at sampling time."""
+    values: jax.Array
+    """``[B]`` ``V(s_t)`` at sampling time."""
+    reward: jax.Array
+    """``[B]`` reward of the step."""
+    done: jax.Array
+    """``[B]`` episode ended (fall or timeout)."""
+    timeout: jax.Array
+    """``[B]`` episode ended by the time limit."""
+    reward_terms: jax.Array
+    """``[B, n_terms]`` per-term rewards."""
+    info: jax.Array
+    """``[B, n_info]`` per-world statistics."""
+
+
+class Minibatch(NamedTuple):
+    """Flattened samples of a rollout, ``[N, ...]`` (or ``[M, N / M, ...]`` once split)."""
+
+    history: jax.Array
+    privileged: jax.Array
+    base_velocity: jax.Array
+    actions: jax.Array
+    action_mean: jax.Array
+    values: jax.Array
+    advantages: jax.Array
+    returns: jax.Array
+
+
+def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    """Adam after global-norm clipping, with the learning rate injectable at run time."""
+
+    def adam_with_clipping(learning_rate: float) -> optax.GradientTransformation:
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(learning_rate))
+
+    return optax.inject_hyperparams(adam_with_clipping)(learning_rate=config.learning_rate)
+
+
+def init_train_state(
+    rng: jax.Array,
+    config: PPOConfig,
+    n_obs: int,
+    history_len: int,
+    n_priv: int,
+    n_actions: int,
+    first_step: EnvStep,
+) -> TrainState:
+    """Fresh networks, optimiser and normalisers, ready to act from ``first_step``.
+
+    ``first_step`` is the env's reset output; every field must have the shape and dtype that
+    ``env_step`` returns, since it becomes the initial carry of the rollout scan.
+
+    Raises:
+        ValueError: if ``first_step``'s shapes disagree with the sizes given.
+    """
+    n_envs = first_step.obs.shape[0]
+    expected = {
+        "history": (n_envs, history_len, n_obs),
+        "privileged": (n_envs, n_priv),
+        "base_velocity": (n_envs, 3),
+    }
+    for name, shape in expected.items():
+        if getattr(first_step, name).shape != shape:
+            raise ValueError(
+                f"first_step.{name} has shape {getattr(first_step, name).shape}, expected {shape}"
+            )
+    if (n_envs * config.num_steps) % config.num_minibatches:
+        raise ValueError(
+            f"num_minibatches={config.num_minibatches} must divide num_steps * num_envs = "
+            f"{config.num_steps} * {n_envs}"
+        )
+    networks = make_actor_critic(config, n_actions)
+    params_rng, rng = jax.random.split(rng)
+    params = networks.init(params_rng, history_len, n_obs, n_priv)
+    return TrainState(
+        networks=networks,
+        params=params,
+        opt_state=make_optimizer(config).init(params),
+        obs_normalizer=init_normalizer(n_obs),
+        privileged_normalizer=init_normalizer(n_priv),
+        rng=rng,
+        learning_rate=jnp.asarray(config.learning_rate, jnp.float32),
+        iteration=jnp.zeros((), jnp.int32),
+        env_steps=jnp.zeros((), jnp.float32),
+        last_step=first_step,
+    )
+
+
+def _set_learning_rate(
+    opt_state: optax.InjectStatefulHyperparamsState, learning_rate: jax.Array
+) -> optax.InjectStatefulHyperparamsState:
+    """Write ``learning_rate`` into an ``inject_hyperparams`` state."""
+    return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": learning_rate})
+
+
+def _mean_metrics(stacked: Metrics) -> Metrics:
+    return {name: jnp.mean(value) for name, value in stacked.items()}
+
+
+def make_train_iteration(
+    env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
+    config: PPOConfig,
+) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
+    """Build ``train_iteration(train_state, env_state) -> (train_state, env_state, metrics)``.
+
+    The returned function is pure and meant to be ``jax.jit``-ed whole (no host synchronisation inside).
+    It traces under ``jax.default_matmul_precision(config.matmul_precision)`` itself, so the caller need
+    not set it; functions used outside it (e.g. evaluation with ``policy_mean``) run at the caller's
+    precision.
+
+    Metrics (scalars unless noted): ``reward`` (mean per step), ``reward_terms`` ``[n_terms]`` and
+    ``info`` ``[n_info]`` (rollout means per column), ``episodes`` / ``falls`` / ``timeouts`` (counts of
+    episode ends), ``value`` and ``return`` (means), the loss metrics of :func:`ppo_loss` averaged over
+    all minibatch updates, ``learning_rate`` (after the update), ``action_std`` (mean over dims).
+
+    Args:
+        env_step_fn: ``(env_state, actions [B, A]) -> (env_state, EnvStep)``, pure (for the Warp env the
+            state is a placeholder and the step has side effects on the simulator, in scan order).
+        config: PPO hyperparameters.
+    """
+
+    def rollout(
+        train_state: TrainState, env_state: EnvState, rng: jax.Array
+    ) -> tuple[EnvState, EnvStep, Transition]:
+        """Act ``T`` times with the current policy; transitions come back ``[T, B, ...]``."""
+        networks, params = train_state.networks, train_state.params
+
+        def env_step(
+            carry: tuple[EnvState, EnvStep], key: jax.Array
+        ) -> tuple[tuple[EnvState, EnvStep], Transition]:
+            env_state, last = carry
+            policy = networks.policy(params, train_state.obs_normalizer, last.history)
+            noise = jax.random.normal(key, policy.action_mean.shape)
+            actions = policy.action_mean + jnp.exp(policy.action_log_std) * noise
+            values = networks.value(params, train_state.privileged_normalizer, last.privileged)
+            env_state, step = env_step_fn(env_state, actions)
+            transition = Transition(
+                history=last.history,
+                privileged=last.privileged,
+                base_velocity=last.base_velocity,
+                actions=actions,
+                action_mean=policy.action_mean,
+                values=values,
+                reward=step.reward,
+                done=step.done,
+                timeout=step.timeout,
+                reward_terms=step.reward_terms,
+                info=step.info,
+            )
+            return (env_state, step), transition
+
+        keys = jax.random.split(rng, config.num_steps)
+        (env_state, last_step), transitions = jax.lax.scan(env_step, (env_state, train_state.last_step), keys)
+        return env_state, last_step, transitions
+
+    def update_normalizers(
+        train_state: TrainState, transitions: Transition
+    ) -> tuple[NormalizerState, NormalizerState]:
+        """Merge the rollout's observations into the statistics (for the next iteration)."""
+        if not config.normalize_observations:
+            return train_state.obs_normalizer, train_state.privileged_normalizer
+        obs = transitions.history[:, :, -1]
+        return (
+            update_normalizer(train_state.obs_normalizer, obs.reshape(-1, obs.shape[-1])),
+            update_normalizer(
+                train_state.privileged_normalizer,
+                transitions.privileged.reshape(-1, transitions.privileged.shape[-1]),
+            ),
+        )
+
+    def minibatch_loss(
+        params: ActorCriticParams, train_state: TrainState, old_log_std: jax.Array, batch: Minibatch
+    ) -> tuple[jax.Array, Metrics]:
+        """Eq. 11 on one minibatch, with the rollout's normalisation statistics."""
+        networks = train_state.networks
+        policy = networks.policy(params, train_state.obs_normalizer, batch.history)
+        values = networks.value(params, train_state.privileged_normalizer, batch.privileged)
+        return ppo_loss(
+            policy.action_mean,
+            policy.action_log_std,
+            values,
+            policy.velocity_estimate,
+            batch.actions,
+            batch.action_mean,
+            old_log_std,
+            batch.values,
+            batch.advantages,
+            batch.returns,
+            batch.base_velocity,
+            clip_epsilon=config.clip_epsilon,
+            value_coef=config.value_coef,
+            entropy_coef=config.entropy_coef,
+            estimator_coef=config.estimator_coef,
+            clip_value_loss=config.clip_value_loss,
+        )
+
+    def update(
+        train_state: TrainState, samples: Minibatch, rng: jax.Array
+    ) -> tuple[ActorCriticParams, optax.OptState, jax.Array, Metrics]:
+        """``num_epochs`` passes of ``num_minibatches`` shuffled gradient steps each."""
+        optimizer = make_optimizer(config)
+        old_log_std = train_state.params.actor["params"]["log_std"]
+        n_samples = samples.advantages.shape[0]
+
+        def gradient_step(
+            carry: tuple[ActorCriticParams, optax.OptState, jax.Array], batch: Minibatch
+        ) -> tuple[tuple[ActorCriticParams, optax.OptState, jax.Array], Metrics]:
+            params, opt_state, learning_rate = carry
+            grads, metrics = jax.grad(minibatch_loss, has_aux=True)(params, train_state, old_log_std, batch)
+            if config.lr_schedule == "adaptive":
+                learning_rate = adaptive_learning_rate(learning_rate, metrics["kl"], config.desired_kl)
+            opt_state = _set_learning_rate(opt_state, learning_rate)
+            updates, opt_state = optimizer.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state, learning_rate), metrics
+
+        def epoch(
+            carry: tuple[ActorCriticParams, optax.OptState, jax.Array], key: jax.Array
+        ) -> tuple[tuple[ActorCriticParams, optax.OptState, jax.Array], Metrics]:
+            permutation = jax.random.permutation(key, n_samples)
+            minibatches = jax.tree.map(
+                lambda x: x[permutation].reshape(config.num_minibatches, -1, *x.shape[1:]), samples
+            )
+            return jax.lax.scan(gradient_step, carry, minibatches)
+
+        carry = (train_state.params, train_state.opt_state, train_state.learning_rate)
+        (params, opt_state, learning_rate), metrics = jax.lax.scan(
+            epoch, carry, jax.random.split(rng, config.num_epochs)
+        )
+        return params, opt_state, learning_rate, _mean_metrics(metrics)
+
+    def train_iteration(train_state: TrainState, env_state: EnvState) -> tuple[TrainState, EnvState, Metrics]:
+        with jax.default_matmul_precision(config.matmul_precision):
+            rng, rollout_rng, update_rng = jax.random.split(train_state.rng, 3)
+
+            # Rollout (T steps, all worlds) with the current stochastic policy.
+            env_state, last_step, transitions = rollout(train_state, env_state, rollout_rng)
+
+            # Running statistics of the observations, applied from the next iteration.
+            obs_normalizer, privileged_normalizer = update_normalizers(train_state, transitions)
+
+            # Advantages and value targets (Eq. 8), bootstrapped at timeouts but not at falls.
+            bootstrap_value = train_state.networks.value(
+                train_state.params, train_state.privileged_normalizer, last_step.privileged
+            )
+            advantages, returns = compute_gae(
+                transitions.reward,
+                transitions.values,
+                bootstrap_value,
+                transitions.done,
+                transitions.timeout,
+                config.gamma,
+                config.gae_lambda,
+            )
+
+            # Epochs x minibatches of gradient steps on Eq. 11.
+            samples = jax.tree.map(
+                lambda x: x.reshape(-1, *x.shape[2:]),
+                Minibatch(
+                    history=transitions.history,
+                    privileged=transitions.privileged,
+                    base_velocity=transitions.base_velocity,
+                    actions=transitions.actions,
+                    action_mean=transitions.action_mean,
+                    values=transitions.values,
+                    advantages=normalize_advantages(advantages),
+                    returns=returns,
+                ),
+            )
+            params, opt_state, learning_rate, loss_metrics = update(train_state, samples, update_rng)
+
+            n_samples = transitions.reward.size
+            new_state = train_state.replace(
+                params=params,
+                opt_state=opt_state,
+                obs_normalizer=obs_normalizer,
+                privileged_normalizer=privileged_normalizer,
+                rng=rng,
+                learning_rate=learning_rate,
+                iteration=train_state.iteration + 1,
+                env_steps=train_state.env_steps + n_samples,
+                last_step=last_step,
+            )
+            metrics = {
+                **loss_metrics,
+                "reward": jnp.mean(transitions.reward),
+                "reward_terms": jnp.mean(transitions.reward_terms, axis=(0, 1)),
+                "info": jnp.mean(transitions.info, axis=(0, 1)),
+                "episodes": jnp.sum(transitions.done),
+                "falls": jnp.sum(transitions.done * (1.0 - transitions.timeout)),
+                "timeouts": jnp.sum(transitions.timeout),
+                "value": jnp.mean(transitions.values),
+                "return": jnp.mean(returns),
+                "learning_rate": learning_rate,
+                "action_std": jnp.mean(jnp.exp(params.actor["params"]["log_std"])),
+            }
+            return new_state, env_state, metrics
+
+    return train_iteration
