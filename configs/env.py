@@ -69,26 +69,34 @@ class JointGroupGains:
     effort_limit: float
 
 
-# Source of the gains: mjlab's `asset_zoo/robots/unitree_g1/g1_constants.py`, which sets
-# kp = armature * w^2 and kd = 2 * zeta * armature * w with w = 2*pi*10 rad/s and zeta = 2, the
-# armature being the motor's reflected inertia; effort limits are the motors' rated peak torques
-# (7520-14: 88 N m, 7520-22: 139 N m, 5020: 25 N m, dual 5020 linkage: 50 N m, 4010: 5 N m).
-# These are the values in the menagerie's g1_mjlab.xml; we set them in code so that the file cannot
-# change them behind our back. Patterns are matched in order, first match wins.
+# Sources of the gains.
+# * Legs (the 12 policy joints): unitree_rl_gym's G1 config (`legged_gym/envs/g1/g1_config.py`), the
+#   legged_gym lineage that HOMIE, the paper's baseline, builds on, with the same action scale (0.25)
+#   and decimation (4 x 200 Hz): hips kp = 100, kd = 2; knees 150, 4; ankles 40, 2 (N m/rad, N m s/rad).
+#   mjlab's softer armature-derived leg gains (hip pitch kp = 40) let a hanging leg sag 0.08 rad under
+#   its own weight, more than a position-tracking PD should.
+# * Waist and arms (held at the standing pose, not driven by the policy): stiff enough to act as a
+#   rigid upper body, from the 29-dof G1 legged_gym configs of the same lineage: waist kp = 300, kd = 5;
+#   shoulders and elbows 40, 1; wrists 20, 0.5. mjlab's armature-derived values (waist pitch kp = 28.5)
+#   let the torso pitch 0.25 rad under its own weight.
+# * Effort limits: the motors' rated peak torques (7520-14: 88 N m, 7520-22: 139 N m, 5020: 25 N m,
+#   dual 5020 ankle/waist linkage: 50 N m, 4010: 5 N m), as in g1_mjlab.xml.
+# We set all of them in code so that the model file cannot change them behind our back. Patterns are
+# matched in order, first match wins.
 G1_GAINS: tuple[JointGroupGains, ...] = (
-    JointGroupGains("hip_pitch", 40.179239, 2.557890, 88.0),
-    JointGroupGains("hip_yaw", 40.179239, 2.557890, 88.0),
-    JointGroupGains("waist_yaw", 40.179239, 2.557890, 88.0),
-    JointGroupGains("hip_roll", 99.098428, 6.308802, 139.0),
-    JointGroupGains("knee", 99.098428, 6.308802, 139.0),
-    JointGroupGains("ankle", 28.501246, 1.814446, 50.0),
-    JointGroupGains("waist_roll", 28.501246, 1.814446, 50.0),
-    JointGroupGains("waist_pitch", 28.501246, 1.814446, 50.0),
-    JointGroupGains("wrist_pitch", 16.778327, 1.068142, 5.0),
-    JointGroupGains("wrist_yaw", 16.778327, 1.068142, 5.0),
-    JointGroupGains("shoulder", 14.250623, 0.907223, 25.0),
-    JointGroupGains("elbow", 14.250623, 0.907223, 25.0),
-    JointGroupGains("wrist_roll", 14.250623, 0.907223, 25.0),
+    JointGroupGains("hip_pitch", 100.0, 2.0, 88.0),
+    JointGroupGains("hip_yaw", 100.0, 2.0, 88.0),
+    JointGroupGains("hip_roll", 100.0, 2.0, 139.0),
+    JointGroupGains("knee", 150.0, 4.0, 139.0),
+    JointGroupGains("ankle", 40.0, 2.0, 50.0),
+    JointGroupGains("waist_yaw", 300.0, 5.0, 88.0),
+    JointGroupGains("waist_roll", 300.0, 5.0, 50.0),
+    JointGroupGains("waist_pitch", 300.0, 5.0, 50.0),
+    JointGroupGains("shoulder", 40.0, 1.0, 25.0),
+    JointGroupGains("elbow", 40.0, 1.0, 25.0),
+    JointGroupGains("wrist_roll", 20.0, 0.5, 25.0),
+    JointGroupGains("wrist_pitch", 20.0, 0.5, 5.0),
+    JointGroupGains("wrist_yaw", 20.0, 0.5, 5.0),
 )
 
 # mjlab's "knees bent" standing keyframe for the G1 (joints not listed stand at 0 rad).
