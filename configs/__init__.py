@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from configs.env import EnvConfig
 from configs.variants import VARIANTS
+from qw_warp.errors import ConfigError
 
 
 def get_env_config(name: str) -> EnvConfig:
@@ -11,4 +12,4 @@ def get_env_config(name: str) -> EnvConfig:
     try:
         return VARIANTS[name]()
     except KeyError:
-        raise ValueError(f"unknown config {name!r}; expected one of {', '.join(VARIANTS)}") from None
+        raise ConfigError(f"unknown config {name!r}; expected one of {', '.join(VARIANTS)}") from None

@@ -30,6 +30,7 @@ import numpy as np
 import warp as wp
 
 from configs.env import EnvConfig
+from qw_warp.errors import ConfigError, DeviceError, SimulationError
 from qw_warp.kernels.episode import (
     INFO_SCALARS,
     advance_episode,
@@ -60,14 +61,6 @@ SERIOUS_OVERFLOW = int(
     | mjw.OverflowType.NARROWPHASE
     | mjw.OverflowType.CCD
 )
-
-
-class SimulationError(RuntimeError):
-    """The simulator ran out of its preallocated buffers (results would be silently wrong)."""
-
-
-class DeviceError(RuntimeError):
-    """The requested compute device is not available."""
 
 
 def info_fields(num_joints: int = NUM_ACTIONS) -> tuple[str, ...]:
@@ -125,7 +118,7 @@ class QuietWalkEnv:
         self, config: EnvConfig, num_envs: int, device: Literal["cuda", "cpu"] = "cuda", seed: int = 0
     ):
         if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+            raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
         self.config = config
         self.num_envs = num_envs
         self.seed = int(seed) % (2**31 - 1)
@@ -135,7 +128,7 @@ class QuietWalkEnv:
         self.max_episode_steps = int(round(config.termination.episode_length_s / self.control_dt))
         self.history_length = config.observations.history_length
         if self.history_length < 1:
-            raise ValueError("observations.history_length must be >= 1")
+            raise ConfigError("observations.history_length must be >= 1")
         with wp.ScopedDevice(self.device):
             self._build_buffers()
         self._step_callable = wp.jax_callable(

@@ -16,12 +16,9 @@ import mujoco
 import numpy as np
 
 from configs.env import EnvConfig, RobotConfig, SimConfig
+from qw_warp.errors import ModelError
 
 FLOOR_GEOM = "floor"
-
-
-class ModelError(RuntimeError):
-    """The robot model could not be loaded or lacks a part we expect."""
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from test_noise_penalty import reference_cost
 
 from configs import get_env_config
 from configs.env import CommandConfig, RandomizationConfig, SimConfig, TerminationConfig
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv, SimulationError
+from qw_warp.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.errors import SimulationError
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_spec
 
