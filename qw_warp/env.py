@@ -553,6 +553,61 @@ class QuietWalkEnv:
         """Learner interface: ``(env_state, EnvStep)`` after one control step."""
         return env_state, self.step(actions)
 
+    # ------------------------------------------------------------------ checkpointing
+    SIMULATOR_STATE_DATA = ("qpos", "qvel", "qacc_warmstart", "ctrl", "time")
+    """``mjw.Data`` fields that carry over from one control step to the next (the rest is recomputed)."""
+    SIMULATOR_STATE_MODEL = ("geom_friction", "body_mass", "body_subtreemass")
+    """Per-world model fields written by domain randomisation."""
+    SIMULATOR_STATE_ENV = (
+        "rng_counter",
+        "command",
+        "action",
+        "episode_step",
+        "episode_return",
+        "air_time",
+        "in_contact",
+        "push_timer",
+        "fresh",
+        "friction",
+        "added_mass",
+        "history",
+        "foot_height",
+        "foot_force",
+        "corner_vel",
+    )
+    """Episode buffers read by the next control step before it writes them."""
+
+    def _state_buffers(self) -> dict[str, wp.array]:
+        return {
+            **{f"data.{name}": getattr(self.d, name) for name in self.SIMULATOR_STATE_DATA},
+            **{f"model.{name}": getattr(self.m, name) for name in self.SIMULATOR_STATE_MODEL},
+            **{f"env.{name}": getattr(self, name) for name in self.SIMULATOR_STATE_ENV},
+        }
+
+    def simulator_state(self) -> dict[str, np.ndarray]:
+        """Every buffer the next step depends on, as host arrays (for checkpoints; see ``load_...``)."""
+        wp.synchronize_device(self.device)
+        return {name: buffer.numpy().copy() for name, buffer in self._state_buffers().items()}
+
+    def load_simulator_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what :meth:`simulator_state` returned, so stepping continues bit for bit.
+
+        Call it after :meth:`reset` (which loads the kernels before any CUDA graph is captured).
+
+        Raises:
+            ConfigError: if a buffer is missing or its shape differs (another world count or model).
+        """
+        buffers = self._state_buffers()
+        missing = sorted(set(buffers) - set(state))
+        if missing:
+            raise ConfigError(f"simulator state lacks {', '.join(missing)}")
+        for name, buffer in buffers.items():
+            value, current = np.asarray(state[name]), buffer.numpy()
+            if value.shape != current.shape:
+                raise ConfigError(f"simulator state {name} has shape {value.shape}, expected {current.shape}")
+            buffer.assign(value.astype(current.dtype))
+        wp.synchronize_device(self.device)
+
     # ------------------------------------------------------------------ health and metadata
     def check_overflow(self, info: jax.Array | np.ndarray) -> None:
         """Raise ``SimulationError`` if any world overflowed its contact or constraint buffers."""

@@ -1,0 +1,131 @@
+"""Training checkpoints with orbax-checkpoint: atomic, rotated, validated on restore.
+
+A checkpoint holds the learner (``TrainState``: parameters, optimiser, normalisers, RNG, counters and
+the last env output), the simulator state of every world (``QuietWalkEnv.simulator_state``) and a
+JSON record of the run's config. Orbax writes each one into a temporary folder and renames it when
+complete, so a run killed mid-save leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, NamedTuple, TypeVar
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+from flax import serialization
+
+from qw_warp.agents.networks import ActorCritic, ActorCriticParams
+from qw_warp.agents.normalizer import NormalizerState, init_normalizer
+from qw_warp.agents.ppo import TrainState
+from qw_warp.errors import CheckpointError
+
+
+class Checkpointer:
+    """Save and restore the run's checkpoints under ``directory`` (``RUN_DIR/checkpoints``)."""
+
+    def __init__(self, directory: pathlib.Path, keep: int = 2):
+        self.directory = pathlib.Path(directory).absolute()
+        options = ocp.CheckpointManagerOptions(max_to_keep=max(1, keep), create=True)
+        self.manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest_iteration(self) -> int | None:
+        """Iteration of the newest complete checkpoint, or ``None``."""
+        return self.manager.latest_step()
+
+    def save(
+        self, train_state: TrainState, simulator: dict[str, np.ndarray], metadata: dict[str, Any]
+    ) -> None:
+        """Start writing the checkpoint of ``train_state.iteration`` (finished by :meth:`wait`)."""
+        step = int(train_state.iteration)
+        tree = {"train": serialization.to_state_dict(train_state), "simulator": simulator}
+        self.manager.save(
+            step,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(tree), metadata=ocp.args.JsonSave(metadata)),
+        )
+
+    def wait(self) -> None:
+        self.manager.wait_until_finished()
+
+    def _restore_raw(self, step: int | None) -> tuple[int, dict[str, Any], dict[str, Any]]:
+        step = self.latest_iteration() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        try:
+            restored = self.manager.restore(
+                step,
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(), metadata=ocp.args.JsonRestore()),
+            )
+            return step, restored["state"], restored["metadata"]
+        except Exception as err:  # orbax and tensorstore raise many types for a damaged file
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise CheckpointError(
+                f"checkpoint {self.directory / str(step)} is unreadable (truncated or corrupt): "
+                f"{reason[:300]}"
+            ) from err
+
+    def restore(
+        self, template: TrainState, simulator_template: dict[str, np.ndarray], step: int | None = None
+    ) -> tuple[TrainState, dict[str, np.ndarray], dict[str, Any]]:
+        """The checkpoint ``step`` (default: the newest) in the structure and shapes of the templates.
+
+        Raises:
+            CheckpointError: no checkpoint, or one that is truncated, corrupt or shaped differently.
+        """
+        step, state, metadata = self._restore_raw(step)
+        train = _validated(template, state["train"], f"checkpoint {step}")
+        simulator = _validated(simulator_template, state["simulator"], f"checkpoint {step} simulator")
+        return train, {k: np.asarray(v) for k, v in simulator.items()}, metadata
+
+    def restore_policy(self, networks: ActorCritic, step: int | None = None) -> PolicyCheckpoint:
+        """Only what the deployed policy needs (no env or simulator required)."""
+        step, state, metadata = self._restore_raw(step)
+        train = state["train"]
+        try:
+            obs_normalizer = serialization.from_state_dict(init_normalizer(1), train["obs_normalizer"])
+            num_obs = int(np.shape(obs_normalizer.mean)[0])
+            history_length = int(np.shape(train["last_step"]["history"])[1])
+            template = networks.init(
+                jax.random.PRNGKey(0),
+                history_length,
+                num_obs,
+                int(np.shape(train["last_step"]["privileged"])[1]),
+            )
+        except (KeyError, IndexError, TypeError) as err:
+            raise CheckpointError(f"checkpoint {step} lacks the policy ({err})") from err
+        params = _validated(template, train["params"], f"checkpoint {step} parameters")
+        return PolicyCheckpoint(
+            params=params,
+            obs_normalizer=obs_normalizer,
+            num_obs=num_obs,
+            iteration=int(metadata.get("iteration", step)),
+            env_steps=int(metadata.get("env_steps", 0)),
+        )
+
+
+class PolicyCheckpoint(NamedTuple):
+    params: ActorCriticParams
+    obs_normalizer: NormalizerState
+    num_obs: int
+    iteration: int
+    env_steps: int
+
+
+T = TypeVar("T")
+
+
+def _validated(template: T, restored: Any, what: str) -> T:
+    """``restored`` (nested dicts) in the structure of ``template``, with every leaf's shape checked."""
+    try:
+        value = serialization.from_state_dict(template, restored)
+    except (KeyError, ValueError, TypeError) as err:
+        raise CheckpointError(f"{what} does not match this configuration: {err}") from err
+    expected = jax.tree_util.tree_flatten_with_path(template)[0]
+    for (path, want), got in zip(expected, jax.tree.leaves(value), strict=True):
+        if np.shape(want) != np.shape(got):
+            raise CheckpointError(
+                f"{what}: {jax.tree_util.keystr(path)} has shape {np.shape(got)}, "
+                f"this configuration needs {np.shape(want)}"
+            )
+    return value

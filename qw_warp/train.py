@@ -1,0 +1,284 @@
+"""A training run: the Warp env, the one-jit PPO iteration, logging, checkpoints and the final export.
+
+Run folder layout (``RUN_DIR``)::
+
+    config.json      the fully resolved TrainConfig (read back by --resume and export)
+    checkpoints/     orbax checkpoints (learner, simulator state of every world, metadata)
+    tb/              TensorBoard event files (every scalar below, per iteration)
+    policy.onnx      the deployed policy (at the end, or by scripts/export_onnx.py)
+    policy.json      what the robot-side runner needs beside it
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from typing import Any
+
+import jax
+import numpy as np
+import tensorboardX
+from tqdm import tqdm
+
+from configs.serialize import from_dict, to_dict
+from configs.train import TrainConfig
+from qw_warp.agents.networks import make_actor_critic
+from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteration
+from qw_warp.checkpoint import Checkpointer
+from qw_warp.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.errors import CheckpointError, ConfigError, SimulationError
+from qw_warp.export import policy_to_onnx, verify_onnx, write_atomically, write_policy
+from qw_warp.kernels.rewards import REWARD_TERMS
+
+CONFIG_FILE = "config.json"
+CHECKPOINT_DIR = "checkpoints"
+TENSORBOARD_DIR = "tb"
+RUN_LENGTH_FIELDS = ("iterations", "timesteps", "checkpoint_every", "log_every", "export")
+"""Fields a resumed run may change; every other field must equal the checkpoint's."""
+EXPORT_TOLERANCE = 1e-5
+
+
+def save_config(run_dir: pathlib.Path, config: TrainConfig) -> None:
+    write_atomically(run_dir / CONFIG_FILE, (json.dumps(to_dict(config), indent=2) + "\n").encode())
+
+
+def load_config(run_dir: pathlib.Path) -> TrainConfig:
+    """The run's ``config.json``.
+
+    Raises:
+        ConfigError: if it is missing or not a config of this version.
+    """
+    path = run_dir / CONFIG_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path} not found: {run_dir} is not a training run folder") from None
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path} is not valid JSON: {err}") from None
+    return from_dict(TrainConfig, data, where=str(path))
+
+
+def _comparable(config: TrainConfig) -> dict[str, Any]:
+    return {k: v for k, v in to_dict(config).items() if k not in RUN_LENGTH_FIELDS}
+
+
+def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
+    """Scalars for the logs from one iteration's metrics (``samples = T * B`` world steps)."""
+    info = np.asarray(metrics["info"])
+    column = dict(zip(INFO_FIELDS, info, strict=True))
+    episodes = float(metrics["episodes"])
+    per_episode = samples / episodes if episodes else math.nan
+    out = {
+        "episode/return": column["episode_return"] * per_episode,
+        "episode/length_s": column["episode_length"] * per_episode,
+        "episode/count": episodes,
+        "episode/falls": float(metrics["falls"]),
+        "episode/timeouts": float(metrics["timeouts"]),
+        "command/k_mean": column["k"],
+        "reward/step": float(metrics["reward"]),
+    }
+    for name, value in zip(REWARD_TERMS, np.asarray(metrics["reward_terms"]), strict=True):
+        out[f"reward/{name}"] = float(value)
+    for side in ("left", "right"):
+        touchdowns = column[f"touchdown_{side}"]
+        out[f"feet/touchdown_velocity_{side}"] = (
+            column[f"touchdown_velocity_{side}"] / touchdowns if touchdowns else math.nan
+        )
+        out[f"feet/touchdowns_per_s_{side}"] = touchdowns
+        out[f"feet/v_max_{side}"] = column[f"v_max_{side}"]
+    for name in (
+        "loss",
+        "policy_loss",
+        "value_loss",
+        "estimator_loss",
+        "entropy",
+        "kl",
+        "clip_fraction",
+        "learning_rate",
+        "action_std",
+    ):
+        if name in metrics:
+            out[f"learner/{name}"] = float(metrics[name])
+    return out
+
+
+@dataclasses.dataclass
+class TrainResult:
+    run_dir: pathlib.Path
+    iteration: int
+    env_steps: int
+    compile_s: float
+    train_s: float
+    steps_per_s: float
+    iteration_s: list[float]
+    """Wall time of each iteration of this invocation (the first includes CUDA graph capture)."""
+    last: dict[str, float]
+
+
+def export_run(
+    run_dir: pathlib.Path, env: QuietWalkEnv | None = None
+) -> tuple[pathlib.Path, pathlib.Path, float]:
+    """Write ``policy.onnx`` and ``policy.json`` from the run's newest checkpoint; verify the ONNX.
+
+    Returns the two paths and the largest ONNX-vs-JAX difference found on random histories.
+
+    Raises:
+        CheckpointError: if the run has no readable checkpoint, or the ONNX disagrees with JAX.
+    """
+    from qw_warp.env import deployment_metadata
+    from qw_warp.model import build_model
+
+    config = load_config(run_dir)
+    networks = make_actor_critic(config.ppo, n_actions=12)
+    checkpoint = Checkpointer(run_dir / CHECKPOINT_DIR).restore_policy(networks)
+    history_length, num_obs = config.env.observations.history_length, checkpoint.num_obs
+    model = policy_to_onnx(networks, checkpoint.params, checkpoint.obs_normalizer, history_length, num_obs)
+    error = verify_onnx(
+        model, networks, checkpoint.params, checkpoint.obs_normalizer, history_length, num_obs
+    )
+    if not error <= EXPORT_TOLERANCE:
+        raise CheckpointError(
+            f"exported ONNX differs from the JAX policy by {error:.2e} (> {EXPORT_TOLERANCE})"
+        )
+    if env is None:
+        mj_model, layout = build_model(config.env)
+        metadata = deployment_metadata(config.env, mj_model, layout)
+    else:
+        metadata = env.deployment_metadata()
+    metadata = {
+        "format": "qw-warp policy 1",
+        "onnx": {
+            "file": "policy.onnx",
+            "inputs": {"history": ["batch", history_length, num_obs]},
+            "outputs": {"actions": ["batch", 12], "velocity_estimate": ["batch", 3]},
+            "history_order": "oldest frame first, newest last",
+            "normalization": "inside the graph (running mean/std of training)",
+            "max_abs_error_vs_jax": error,
+        },
+        "training": {
+            "config": config.config,
+            "iteration": checkpoint.iteration,
+            "env_steps": checkpoint.env_steps,
+        },
+        **metadata,
+    }
+    onnx_path, json_path = write_policy(run_dir, model, metadata)
+    return onnx_path, json_path, error
+
+
+class Trainer:
+    """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint."""
+
+    def __init__(self, config: TrainConfig, run_dir: pathlib.Path, resume: bool = False):
+        self.config, self.run_dir, self.resume = config, run_dir, resume
+        self.env = QuietWalkEnv(config.env, num_envs=config.num_envs, device=config.device, seed=config.seed)
+        self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
+
+    def _initial_state(self) -> tuple[TrainState, tuple[()]]:
+        env, config = self.env, self.config
+        env_state, first = env.env_reset()
+        train_state = init_train_state(
+            jax.random.PRNGKey(config.seed),
+            config.ppo,
+            env.num_obs,
+            env.history_length,
+            env.num_privileged,
+            env.num_actions,
+            first,
+        )
+        if not self.resume:
+            return train_state, env_state
+        train_state, simulator, metadata = self.checkpointer.restore(train_state, env.simulator_state())
+        saved = from_dict(TrainConfig, metadata["config"], where="checkpoint config")
+        if _comparable(saved) != _comparable(config):
+            diff = [k for k in _comparable(config) if _comparable(saved).get(k) != _comparable(config)[k]]
+            raise CheckpointError(
+                f"checkpoint was written with a different config (fields: {', '.join(diff)})"
+            )
+        env.load_simulator_state(simulator)
+        return train_state, env_state
+
+    def _metadata(self, train_state: TrainState) -> dict[str, Any]:
+        return {
+            "iteration": int(train_state.iteration),
+            "env_steps": int(train_state.env_steps),
+            "config": to_dict(self.config),
+        }
+
+    def run(self, progress: bool = True) -> TrainResult:
+        config, env = self.config, self.env
+        total = config.total_iterations()
+        train_state, env_state = self._initial_state()
+        start = int(train_state.iteration)
+        if start >= total:
+            raise ConfigError(f"the run is at iteration {start} already; ask for more with --iterations")
+
+        t0 = time.perf_counter()
+        iteration = (
+            jax.jit(make_train_iteration(env.env_step, config.ppo)).lower(train_state, env_state).compile()
+        )
+        compile_s = time.perf_counter() - t0
+        samples = config.num_envs * config.ppo.num_steps
+        writer = tensorboardX.SummaryWriter(str(self.run_dir / TENSORBOARD_DIR))
+        bar = tqdm(
+            range(start, total),
+            initial=start,
+            total=total,
+            unit="it",
+            disable=not progress,
+            dynamic_ncols=True,
+        )
+        last: dict[str, float] = {}
+        iteration_s: list[float] = []
+        try:
+            for it in bar:
+                t0 = time.perf_counter()
+                new_state, env_state, metrics = iteration(train_state, env_state)
+                metrics = jax.device_get(metrics)
+                elapsed = time.perf_counter() - t0
+                env.check_overflow(np.asarray(metrics["info"])[None])
+                if not np.isfinite(float(metrics["loss"])):
+                    raise SimulationError(
+                        f"the PPO loss became non-finite at iteration {it + 1}; the last checkpoint "
+                        f"({self.checkpointer.latest_iteration()}) is intact: lower ppo.learning-rate, resume"
+                    )
+                train_state = new_state
+                iteration_s.append(elapsed)
+                last = summarize(metrics, samples)
+                last["perf/env_steps_per_s"] = samples / elapsed
+                step = int(train_state.env_steps)
+                for name, value in last.items():
+                    if np.isfinite(value):
+                        writer.add_scalar(name, value, step)
+                touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
+                bar.set_postfix_str(
+                    f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
+                    f"td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | K {last['command/k_mean']:.2f}",
+                    refresh=False,
+                )
+                done = it + 1
+                if progress and (done % config.log_every == 0 or done == total):
+                    terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
+                    tqdm.write(f"[{done}] {terms}")
+                if done % config.checkpoint_every == 0 or done == total:
+                    self.checkpointer.save(train_state, env.simulator_state(), self._metadata(train_state))
+        finally:
+            bar.close()
+            self.checkpointer.wait()
+            writer.close()
+        if config.export:
+            export_run(self.run_dir, env)
+        train_s = sum(iteration_s)
+        return TrainResult(
+            run_dir=self.run_dir,
+            iteration=int(train_state.iteration),
+            env_steps=int(train_state.env_steps),
+            compile_s=compile_s,
+            train_s=train_s,
+            steps_per_s=samples * len(iteration_s) / train_s if train_s else math.nan,
+            iteration_s=iteration_s,
+            last=last,
+        )

@@ -1,0 +1,103 @@
+"""Benchmark: PPO training throughput (rollout + update) next to the env-only throughput, same run.
+
+For each world count: the env-only jitted rollout of ``bench_env.py`` (same horizon as PPO), then a
+short training run (``Trainer``, no export) whose first iteration (CUDA graph capture) is left out
+of the steady-state figure. Compile times are reported separately.
+
+    python scripts/bench_train.py --device cuda --num-envs 4096 8192
+    python scripts/bench_train.py --device cpu --num-envs 8 --iterations 2
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import tempfile
+from typing import Literal
+
+import jax
+import tyro
+import warp as wp
+from bench_env import BenchArgs, measure_env
+
+from configs import get_env_config
+from configs.ppo import PPOConfig
+from configs.train import TrainConfig
+from qw_warp.train import Trainer
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainBenchArgs:
+    device: Literal["cuda", "cpu"] = "cuda"
+    """Warp and JAX device."""
+    num_envs: tuple[int, ...] = (4096, 8192)
+    """World counts to measure."""
+    iterations: int = 6
+    """Training iterations per world count (the first is not timed)."""
+    config: Literal["quiet", "baseline", "ablation"] = "quiet"
+    """Environment variant."""
+    matmul_precision: Literal["default", "high", "highest"] = "default"
+    """``ppo.matmul_precision`` of the update."""
+    out: str | None = None
+    """Write the results as JSON to this file."""
+
+
+def main(args: TrainBenchArgs) -> list[dict[str, float]]:
+    wp.config.quiet = True
+    ppo = PPOConfig(matmul_precision=args.matmul_precision)
+    rows = []
+    for n in args.num_envs:
+        bench = BenchArgs(device=args.device, num_envs=(n,), rollout_steps=ppo.num_steps, config=args.config)
+        env, env_row = measure_env(bench, n)
+        del env
+        config = TrainConfig(
+            config=args.config,
+            num_envs=n,
+            device=args.device,
+            iterations=args.iterations,
+            checkpoint_every=10**9,
+            export=False,
+            env=get_env_config(args.config),
+            ppo=ppo,
+        )
+        with tempfile.TemporaryDirectory() as run_dir:
+            result = Trainer(config, pathlib.Path(run_dir)).run(progress=False)
+        timed = result.iteration_s[1:] or result.iteration_s
+        samples = n * ppo.num_steps
+        train_steps_per_s = samples * len(timed) / sum(timed)
+        rows.append(
+            {
+                "num_envs": n,
+                "env_steps_per_s": env_row["env_steps_per_s"],
+                "train_steps_per_s": train_steps_per_s,
+                "fraction_of_env": train_steps_per_s / env_row["env_steps_per_s"],
+                "iteration_s": sum(timed) / len(timed),
+                "train_compile_s": result.compile_s,
+                "first_iteration_s": result.iteration_s[0],
+            }
+        )
+        jax.clear_caches()
+    print(
+        f"device: {args.device}, {args.config}, PPO {ppo.num_steps} steps x {ppo.num_epochs} epochs x "
+        f"{ppo.num_minibatches} minibatches, matmul precision {args.matmul_precision}"
+    )
+    print("  envs | env k/s | train k/s | train/env | iter s | compile s | 1st iter s")
+    for r in rows:
+        print(
+            f"{r['num_envs']:>6} | {r['env_steps_per_s'] / 1e3:>7.1f} | "
+            f"{r['train_steps_per_s'] / 1e3:>9.1f} | "
+            f"{r['fraction_of_env']:>9.1%} | {r['iteration_s']:>6.3f} | {r['train_compile_s']:>9.1f} | "
+            f"{r['first_iteration_s']:>10.2f}"
+        )
+    if args.out:
+        tmp = f"{args.out}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({"args": dataclasses.asdict(args), "rows": rows}, f, indent=2)
+        os.replace(tmp, args.out)
+    return rows
+
+
+if __name__ == "__main__":
+    main(tyro.cli(TrainBenchArgs))
