@@ -3,11 +3,16 @@
 A checkpoint holds the learner (``TrainState``: parameters, optimiser, normalisers, RNG, counters and
 the last env output), the simulator state of every world (``QuietWalkEnv.simulator_state``) and a
 JSON record of the run's config. Orbax writes each one into a temporary folder and renames it when
-complete, so a run killed mid-save leaves the previous checkpoint intact.
+complete; we then add a SHA-256 manifest of its files. A checkpoint counts only once its manifest
+exists, so a run killed mid-save resumes from the one before, and a file damaged later is caught by
+its checksum before orbax reads it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import pathlib
 from typing import Any, NamedTuple, TypeVar
 
@@ -21,6 +26,8 @@ from qw_warp.agents.normalizer import NormalizerState, init_normalizer
 from qw_warp.agents.ppo import TrainState
 from qw_warp.errors import CheckpointError
 
+MANIFEST = "checksums.json"
+
 
 class Checkpointer:
     """Save and restore the run's checkpoints under ``directory`` (``RUN_DIR/checkpoints``)."""
@@ -31,27 +38,34 @@ class Checkpointer:
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def latest_iteration(self) -> int | None:
-        """Iteration of the newest complete checkpoint, or ``None``."""
-        return self.manager.latest_step()
+        """Iteration of the newest complete checkpoint (committed by orbax, manifest written), or ``None``."""
+        for step in sorted(self.manager.all_steps(), reverse=True):
+            if (self.directory / str(step) / MANIFEST).is_file():
+                return step
+        return None
 
     def save(
         self, train_state: TrainState, simulator: dict[str, np.ndarray], metadata: dict[str, Any]
     ) -> None:
-        """Start writing the checkpoint of ``train_state.iteration`` (finished by :meth:`wait`)."""
+        """Write the checkpoint of ``train_state.iteration`` and its checksum manifest."""
         step = int(train_state.iteration)
         tree = {"train": serialization.to_state_dict(train_state), "simulator": simulator}
         self.manager.save(
             step,
             args=ocp.args.Composite(state=ocp.args.StandardSave(tree), metadata=ocp.args.JsonSave(metadata)),
         )
-
-    def wait(self) -> None:
         self.manager.wait_until_finished()
+        step_dir = self.directory / str(step)
+        manifest = json.dumps(_checksums(step_dir), indent=1).encode()
+        tmp = step_dir / f".{MANIFEST}.tmp"
+        tmp.write_bytes(manifest)
+        os.replace(tmp, step_dir / MANIFEST)
 
     def _restore_raw(self, step: int | None) -> tuple[int, dict[str, Any], dict[str, Any]]:
         step = self.latest_iteration() if step is None else step
         if step is None:
             raise CheckpointError(f"no checkpoint in {self.directory}")
+        self.verify(step)
         try:
             restored = self.manager.restore(
                 step,
@@ -59,11 +73,38 @@ class Checkpointer:
             )
             return step, restored["state"], restored["metadata"]
         except Exception as err:  # orbax and tensorstore raise many types for a damaged file
-            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            reason = (
+                str(err).splitlines()[0].split(". See full TensorStore")[0]
+                if str(err)
+                else type(err).__name__
+            )
             raise CheckpointError(
                 f"checkpoint {self.directory / str(step)} is unreadable (truncated or corrupt): "
                 f"{reason[:300]}"
             ) from err
+
+    def verify(self, step: int) -> None:
+        """Check every file of checkpoint ``step`` against the SHA-256 manifest written with it.
+
+        Catches truncated and corrupted files before orbax reads them (its failures on damaged data
+        are obscure and leave background threads behind).
+        """
+        step_dir = self.directory / str(step)
+        try:
+            expected = json.loads((step_dir / MANIFEST).read_text())
+        except FileNotFoundError:
+            raise CheckpointError(
+                f"checkpoint {step_dir} has no {MANIFEST} (interrupted while saving?)"
+            ) from None
+        except json.JSONDecodeError:
+            raise CheckpointError(f"checkpoint {step_dir}: {MANIFEST} is corrupt") from None
+        found = _checksums(step_dir)
+        damaged = sorted(name for name, digest in expected.items() if found.get(name) != digest)
+        if damaged:
+            raise CheckpointError(
+                f"checkpoint {step_dir} is truncated or corrupt: {len(damaged)} file(s) differ from "
+                f"{MANIFEST}, e.g. {damaged[0]}; delete that folder to resume from the one before"
+            )
 
     def restore(
         self, template: TrainState, simulator_template: dict[str, np.ndarray], step: int | None = None
@@ -102,6 +143,15 @@ class Checkpointer:
             iteration=int(metadata.get("iteration", step)),
             env_steps=int(metadata.get("env_steps", 0)),
         )
+
+
+def _checksums(step_dir: pathlib.Path) -> dict[str, str]:
+    """SHA-256 of every file under ``step_dir`` except the manifest, by relative path."""
+    digests = {}
+    for path in sorted(step_dir.rglob("*")):
+        if path.is_file() and path.name not in (MANIFEST, f".{MANIFEST}.tmp"):
+            digests[str(path.relative_to(step_dir))] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return digests
 
 
 class PolicyCheckpoint(NamedTuple):

@@ -124,7 +124,12 @@ def verify_onnx(
     samples: int = 64,
     seed: int = 0,
 ) -> float:
-    """Largest |onnxruntime - JAX| over random histories (raw observations around the running mean)."""
+    """Largest |onnxruntime - JAX| over random histories (raw observations around the running mean).
+
+    The difference is taken relative to the output's scale, ``max|diff| / max(1, max|output|)``:
+    absolute for actions of order one, relative where float32 sums of large activations differ in
+    the last bits between the two runtimes.
+    """
     import onnxruntime
 
     rng = np.random.default_rng(seed)
@@ -135,12 +140,11 @@ def verify_onnx(
     actions, velocity = session.run(["actions", "velocity_estimate"], {"history": history})
     with jax.default_matmul_precision("highest"):
         reference = networks.policy(params, obs_normalizer, history)
-    return float(
-        max(
-            np.abs(actions - np.asarray(reference.action_mean)).max(),
-            np.abs(velocity - np.asarray(reference.velocity_estimate)).max(),
-        )
-    )
+    errors = []
+    for got, want in ((actions, reference.action_mean), (velocity, reference.velocity_estimate)):
+        want = np.asarray(want)
+        errors.append(np.abs(got - want).max() / max(1.0, np.abs(want).max()))
+    return float(max(errors))
 
 
 def write_atomically(path: pathlib.Path, data: bytes) -> None:

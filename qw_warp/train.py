@@ -176,6 +176,7 @@ class Trainer:
         self.config, self.run_dir, self.resume = config, run_dir, resume
         self.env = QuietWalkEnv(config.env, num_envs=config.num_envs, device=config.device, seed=config.seed)
         self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
+        self.train_state, self.env_state = self._initial_state()
 
     def _initial_state(self) -> tuple[TrainState, tuple[()]]:
         env, config = self.env, self.config
@@ -211,7 +212,7 @@ class Trainer:
     def run(self, progress: bool = True) -> TrainResult:
         config, env = self.config, self.env
         total = config.total_iterations()
-        train_state, env_state = self._initial_state()
+        train_state, env_state = self.train_state, self.env_state
         start = int(train_state.iteration)
         if start >= total:
             raise ConfigError(f"the run is at iteration {start} already; ask for more with --iterations")
@@ -267,7 +268,6 @@ class Trainer:
                     self.checkpointer.save(train_state, env.simulator_state(), self._metadata(train_state))
         finally:
             bar.close()
-            self.checkpointer.wait()
             writer.close()
         if config.export:
             export_run(self.run_dir, env)

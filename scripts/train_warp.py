@@ -108,7 +108,8 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
 
 def main(args: TrainArgs, argv: list[str]) -> None:
     config, run_dir = resolve(args, argv)
-    trainer = Trainer(config, run_dir, resume=args.resume)  # checks the device and builds the model
+    # Checks the device, builds the model and, with --resume, restores the checkpoint.
+    trainer = Trainer(config, run_dir, resume=args.resume)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_config(run_dir, config)
     print(f"run folder: {run_dir}  ({config.config}, {config.num_envs} envs on {config.device})")

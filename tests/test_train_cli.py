@@ -1,0 +1,127 @@
+"""End to end: scripts/train_warp.py on the CPU: run, checkpoint, logs, export, resume, bad input."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import onnxruntime
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TRAIN = ROOT / "scripts" / "train_warp.py"
+EXPORT = ROOT / "scripts" / "export_onnx.py"
+SMALL = ["--device", "cpu", "--num-envs", "8", "--no-progress"]
+
+
+def run(*args: str | pathlib.Path, cwd: pathlib.Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
+
+
+def error_line(result: subprocess.CompletedProcess[str]) -> str:
+    """The one-line error of a failed run (warnings from libraries may precede it)."""
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert len(lines) == 1, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--num-envs", "0"], "--num-envs must be >= 1"),
+        (["--config", "loud"], "unknown --config 'loud'"),
+        (["--device", "tpu"], "unknown --device 'tpu'"),
+        (["--env.rewards.loudness", "1"], "unknown option(s) --env.rewards.loudness"),
+        (["--device", "cuda"], "--device cuda was requested"),
+        (["--ppo.num-minibatches", "7"], "must divide"),
+        (["--iterations", "0"], "at least one iteration"),
+    ],
+)
+def test_invalid_input_is_one_line_and_writes_nothing(
+    tmp_path: pathlib.Path, args: list[str], message: str
+) -> None:
+    out = tmp_path / "run"
+    defaults = ["--device", "cpu", "--num-envs", "8"]
+    result = run(TRAIN, *defaults, "--out", out, *args, cwd=tmp_path)
+    assert message in error_line(result)
+    assert not out.exists()
+    assert not (tmp_path / "runs").exists()
+
+
+def test_unwritable_output_folder(tmp_path: pathlib.Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    result = run(TRAIN, *SMALL, "--out", blocker / "run", cwd=tmp_path)
+    assert "not writable" in error_line(result)
+    assert blocker.read_text() == "not a folder"
+
+
+def _params(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
+    from configs.ppo import PPOConfig  # noqa: F401  (import check: the package is installed)
+    from qw_warp.agents.networks import make_actor_critic
+    from qw_warp.checkpoint import Checkpointer
+    from qw_warp.train import load_config
+
+    config = load_config(run_dir)
+    policy = Checkpointer(run_dir / "checkpoints").restore_policy(make_actor_critic(config.ppo, 12))
+    import jax
+
+    leaves = jax.tree_util.tree_flatten_with_path(policy.params)[0]
+    return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in leaves}
+
+
+def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -> None:
+    run_dir = tmp_path / "run"
+    first = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert "done: iteration 2, 384 env steps" in first.stdout
+
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["num_envs"] == 8 and config["env"]["noise_penalty"]["k_mode"] == "uniform"
+    assert (run_dir / "checkpoints" / "2").is_dir()
+    assert list((run_dir / "tb").glob("events.out.tfevents.*"))
+
+    # The exported policy runs in onnxruntime with the documented layout.
+    metadata = json.loads((run_dir / "policy.json").read_text())
+    assert metadata["joint_names"][0] == "left_hip_pitch_joint" and len(metadata["joint_names"]) == 12
+    assert metadata["control_rate_hz"] == 50 and metadata["pd_rate_hz"] == 200
+    assert metadata["onnx"]["max_abs_error_vs_jax"] <= 1e-5
+    assert metadata["command_layout"][-1].startswith("K")
+    session = onnxruntime.InferenceSession(str(run_dir / "policy.onnx"), providers=["CPUExecutionProvider"])
+    history = np.zeros((3, metadata["history_length"], sum(t["size"] for t in metadata["observation_terms"])))
+    actions, velocity = session.run(None, {"history": history.astype(np.float32)})
+    assert actions.shape == (3, 12) and velocity.shape == (3, 3)
+
+    # A fresh run must not overwrite it.
+    again = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
+    assert "already holds a run" in error_line(again)
+
+    # Resume: continues at iteration 2 with the same counters, and equals an uninterrupted run.
+    resumed = run(TRAIN, "--resume", "--out", run_dir, "--iterations", "3", "--no-progress", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "done: iteration 3, 576 env steps" in resumed.stdout
+    straight_dir = tmp_path / "straight"
+    straight = run(TRAIN, *SMALL, "--iterations", "3", "--no-export", "--out", straight_dir, cwd=tmp_path)
+    assert straight.returncode == 0, straight.stderr[-3000:]
+    resumed_params, straight_params = _params(run_dir), _params(straight_dir)
+    assert resumed_params.keys() == straight_params.keys()
+    for name in resumed_params:
+        np.testing.assert_allclose(
+            resumed_params[name], straight_params[name], rtol=1e-5, atol=1e-6, err_msg=name
+        )
+
+    # A truncated checkpoint is a clear error, for resume and for export alike.
+    latest = run_dir / "checkpoints" / "3" / "state"
+    victim = max((p for p in latest.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 3])
+    broken = run(TRAIN, "--resume", "--out", run_dir, "--iterations", "4", "--no-progress", cwd=tmp_path)
+    assert "checkpoint" in error_line(broken)
+    broken_export = run(EXPORT, run_dir, cwd=tmp_path)
+    assert "checkpoint" in error_line(broken_export)
