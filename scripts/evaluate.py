@@ -1,0 +1,307 @@
+"""Evaluate shipped policies the way the paper does and write a report (Markdown, JSON, PNG figures).
+
+    python scripts/evaluate.py policies/baseline policies/ablation policies/quiet --out docs/results
+    python scripts/evaluate.py policies/quiet --device cuda --num-envs 1024 --out /tmp/report
+
+Each POLICY is a folder with policy.onnx and policy.json. A ``quiet`` policy is evaluated at K = 0
+and K = 1 and over the K sweep; every policy at vx = 0.4 m/s (Tables 2-5) and over 0.2-0.6 m/s
+(Table 6). Relative sound levels are against the ``baseline`` policy when one is given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+from typing import Any, Literal
+
+import numpy as np
+import tyro
+
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+from qw_warp.evaluate import (
+    FEET,
+    Recording,
+    Setting,
+    record,
+    relative_sound_level_db,
+    summarize,
+    touchdown_velocities,
+)
+from qw_warp.export import write_atomically
+from qw_warp.policy import ShippedPolicy, load_policy
+
+K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)
+SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateArgs:
+    policies: tyro.conf.Positional[tuple[pathlib.Path, ...]]
+    """Policy folders (policy.onnx + policy.json)."""
+    out: pathlib.Path = pathlib.Path("eval_report")
+    """Report folder: report.md, report.json and the figures."""
+    device: Literal["cuda", "cpu"] = "cpu"
+    """Warp and JAX device."""
+    num_envs: int = 16
+    """Worlds per setting."""
+    warmup_s: float = 2.0
+    """Seconds left out before the statistics (gait start-up)."""
+    duration_s: float = 10.0
+    """Seconds of steady walking measured."""
+    speeds: bool = True
+    """Also run Table 6 (0.2-0.6 m/s)."""
+    seed: int = 0
+
+
+def results_mean(values: np.ndarray) -> float:
+    return float(np.mean(values)) if values.size else math.nan
+
+
+def label(policy: ShippedPolicy, k: float | None) -> str:
+    return policy.variant if k is None else f"{policy.variant} K={k:g}"
+
+
+def settings_for(policy: ShippedPolicy) -> list[float | None]:
+    """K values to evaluate: the sweep for ``quiet``, the trained fixed K otherwise (``None``)."""
+    return list(K_SWEEP) if policy.metadata["env_config"]["noise_penalty"]["k_mode"] == "uniform" else [None]
+
+
+def fixed_k(policy: ShippedPolicy) -> float:
+    return float(policy.metadata["env_config"]["noise_penalty"]["k_fixed"])
+
+
+def fmt(x: float, digits: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
+    main = results["vx_0.4"]
+    lines = [
+        "# Evaluation report",
+        "",
+        f"Flat ground, commanded vx = 0.4 m/s, {args.num_envs} worlds x {args.duration_s:g} s of steady "
+        f"walking after {args.warmup_s:g} s, {args.device}. Foot statistics at the 200 Hz physics rate, "
+        "from the four "
+        "sole corners.",
+        "",
+        "## Table 2: largest downward corner velocity and touchdown velocity (m/s)",
+        "",
+        "| Method | mean v_max L | mean v_max R | touchdown L | touchdown R | falls | dB vs baseline |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in main.items():
+        td = [s[f]["touchdown_velocity"] for f in FEET]
+        lines.append(
+            f"| {name} | {fmt(s['left']['v_max_mean'])} | {fmt(s['right']['v_max_mean'])} | "
+            f"{fmt(td[0]['mean'])} +- {fmt(td[0]['std'])} | {fmt(td[1]['mean'])} +- {fmt(td[1]['std'])} | "
+            f"{s['falls']}/{s['worlds']} | {fmt(s.get('sound_db_vs_baseline', math.nan), 2)} |"
+        )
+    lines += [
+        "",
+        "## Table 3: impact contact forces above 330 N (N)",
+        "",
+        "| Method | average L | average R | peak L | peak R |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, s in main.items():
+        f = [s[side]["impact_force"] for side in FEET]
+        lines.append(
+            f"| {name} | {fmt(f[0]['mean'], 1)} | {fmt(f[1]['mean'], 1)} | "
+            f"{fmt(f[0]['max'], 1)} | {fmt(f[1]['max'], 1)} |"
+        )
+    lines += [
+        "",
+        "## Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
+        "",
+        "| Method | foot | velocity + | velocity - | torque + | torque - |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in main.items():
+        for side in FEET:
+            j = s["joints"][f"{side}_ankle_pitch_joint"]
+            lines.append(
+                f"| {name} | {side} | {fmt(j['velocity_pos'], 2)} | {fmt(j['velocity_neg'], 2)} | "
+                f"{fmt(j['torque_pos'], 2)} | {fmt(j['torque_neg'], 2)} |"
+            )
+    joints = list(next(iter(main.values()))["joints"])
+    lines += ["", "## Table 5: peak |torque| per leg joint (N m)", "", "| Joint | " + " | ".join(main) + " |"]
+    lines.append("| --- |" + " --- |" * len(main))
+    for joint in joints:
+        lines.append(
+            f"| {joint} | "
+            + " | ".join(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())
+            + " |"
+        )
+    lines += [
+        "",
+        "## Velocity tracking at 0.4 m/s",
+        "",
+        "| Method | actual vx (m/s) | ratio |",
+        "| --- | --- | --- |",
+    ]
+    for name, s in main.items():
+        lines.append(f"| {name} | {fmt(s['tracking']['actual_vx'])} | {fmt(s['tracking']['ratio'], 2)} |")
+    if "speeds" in results:
+        lines += ["", "## Table 6: touchdown velocity (m/s, mean of both feet) against commanded speed", ""]
+        lines.append("| Method | " + " | ".join(f"{v:g} m/s" for v in SPEEDS) + " |")
+        lines.append("| --- |" + " --- |" * len(SPEEDS))
+        for name, by_speed in results["speeds"].items():
+            lines.append(
+                f"| {name} | " + " | ".join(fmt(by_speed.get(f"{v:g}", math.nan)) for v in SPEEDS) + " |"
+            )
+    if "k_sweep" in results:
+        lines += [
+            "",
+            "## K sweep (quiet policy, 0.4 m/s)",
+            "",
+            "| K | touchdown velocity (m/s) | actual vx (m/s) |",
+        ]
+        lines.append("| --- | --- | --- |")
+        for k, s in results["k_sweep"].items():
+            lines.append(f"| {k} | {fmt(s['touchdown'])} | {fmt(s['actual_vx'])} |")
+    lines += [
+        "",
+        "Sound estimate: 10 log10(mean(v_td^2) / mean(v_td,baseline^2)), assuming radiated pressure "
+        "proportional to touchdown velocity (paper Section 2.1, MUTE) and equal touchdown rates. "
+        "The paper measured 4.88 dB "
+        "(average) between its baseline and the quiet policy at K = 1.",
+        "",
+        "Figures: fig4_left_foot_velocity.png, fig5_tracking.png, fig6_right_foot_force.png, k_sweep.png.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def figures(
+    recordings: dict[str, Recording], results: dict[str, Any], out: pathlib.Path, warmup_s: float
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    window = 3.0  # seconds shown, from the start of the steady part, world 0
+    for filename, title, ylabel, series in (
+        (
+            "fig4_left_foot_velocity.png",
+            "Left foot vertical velocity (mean of the 4 corners), swing shaded",
+            "v_z (m/s)",
+            lambda r: r.corner_vel[:, 0, 0, :, 2].mean(-1),
+        ),
+        (
+            "fig5_tracking.png",
+            "Forward velocity tracking (world 0)",
+            "v_x (m/s)",
+            lambda r: r.base_lin_vel[:, 0, 0],
+        ),
+        (
+            "fig6_right_foot_force.png",
+            "Right foot normal contact force (world 0)",
+            "force (N)",
+            lambda r: r.foot_force[:, 0, 1],
+        ),
+    ):
+        fig, axes = plt.subplots(
+            len(recordings), 1, figsize=(8, 2.2 * len(recordings)), sharex=True, squeeze=False
+        )
+        for ax, (name, r) in zip(axes[:, 0], recordings.items(), strict=True):
+            start = int(round(warmup_s / r.control_dt))
+            stop = min(len(r.done), start + int(round(window / r.control_dt)))
+            t = np.arange(stop - start) * r.control_dt
+            ax.plot(t, series(r)[start:stop], lw=1.0)
+            if filename.startswith("fig4"):
+                swing = r.foot_contact[start:stop, 0, 0] < 0.5
+                ax.fill_between(
+                    t, 0, 1, where=swing, color="0.85", transform=ax.get_xaxis_transform(), step="mid"
+                )
+            if filename.startswith("fig5"):
+                ax.axhline(0.4, color="k", ls="--", lw=0.8, label="command")
+            if filename.startswith("fig6"):
+                ax.axhline(330.0, color="r", ls=":", lw=0.8, label="330 N")
+            ax.set_ylabel(ylabel)
+            ax.set_title(name, fontsize=9)
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        fig.savefig(out / filename, dpi=120)
+        plt.close(fig)
+    if "k_sweep" in results:
+        ks = [float(k) for k in results["k_sweep"]]
+        td = [s["touchdown"] for s in results["k_sweep"].values()]
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        ax.plot(ks, td, "o-")
+        baseline = results["vx_0.4"].get("baseline")
+        if baseline is not None:
+            ax.axhline(
+                np.nanmean([baseline[f]["touchdown_velocity"]["mean"] for f in FEET]),
+                color="r",
+                ls="--",
+                label="baseline",
+            )
+            ax.legend()
+        ax.set_xlabel("K")
+        ax.set_ylabel("touchdown velocity (m/s)")
+        ax.set_title("Quietness command sweep, vx = 0.4 m/s")
+        fig.tight_layout()
+        fig.savefig(out / "k_sweep.png", dpi=120)
+        plt.close(fig)
+
+
+def main(args: EvaluateArgs) -> None:
+    if not args.policies:
+        raise ConfigError("give at least one policy folder")
+    if args.num_envs < 1 or args.duration_s <= 0 or args.warmup_s < 0:
+        raise ConfigError("--num-envs must be >= 1, --duration-s > 0 and --warmup-s >= 0")
+    policies = [load_policy(p) for p in args.policies]
+    seconds = args.warmup_s + args.duration_s
+    results: dict[str, Any] = {"vx_0.4": {}}
+    recordings: dict[str, Recording] = {}
+    touchdowns: dict[str, np.ndarray] = {}
+
+    def evaluate(policy: ShippedPolicy, setting: Setting) -> tuple[dict[str, Any], Recording]:
+        recording = record(policy, setting, args.num_envs, seconds, args.device, args.seed)
+        leg_joints = tuple(policy.metadata["joint_names"])
+        return summarize(recording, setting, args.warmup_s, leg_joints), recording
+
+    for policy in policies:
+        for k in settings_for(policy):
+            setting = Setting(vx=0.4, k=fixed_k(policy) if k is None else k)
+            summary, recording = evaluate(policy, setting)
+            name = label(policy, k)
+            if k is None or k in (0.0, 1.0):
+                results["vx_0.4"][name] = summary
+                recordings[name] = recording
+            touchdowns[name] = touchdown_velocities(recording, args.warmup_s)
+            if k is not None:
+                results.setdefault("k_sweep", {})[f"{k:g}"] = {
+                    "touchdown": results_mean(touchdowns[name]),
+                    "actual_vx": summary["tracking"]["actual_vx"],
+                }
+            print(
+                f"{name}: touchdown {results_mean(touchdowns[name]):.3f} m/s, "
+                f"vx {summary['tracking']['actual_vx']:.3f} m/s, falls {summary['falls']}/{summary['worlds']}"
+            )
+    reference = next((touchdowns[n] for n in touchdowns if n == "baseline"), None)
+    if reference is not None:
+        for name, summary in results["vx_0.4"].items():
+            summary["sound_db_vs_baseline"] = relative_sound_level_db(touchdowns[name], reference)
+    if args.speeds:
+        for policy in policies:
+            k = 1.0 if settings_for(policy)[0] is not None else None
+            name = label(policy, k)
+            for vx in SPEEDS:
+                setting = Setting(vx=vx, k=fixed_k(policy) if k is None else k)
+                recording = record(policy, setting, args.num_envs, seconds, args.device, args.seed)
+                values = touchdown_velocities(recording, args.warmup_s)
+                results.setdefault("speeds", {}).setdefault(name, {})[f"{vx:g}"] = results_mean(values)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_atomically(args.out / "report.json", (json.dumps(results, indent=2) + "\n").encode())
+    write_atomically(args.out / "report.md", markdown_report(results, args).encode())
+    figures(recordings, results, args.out, args.warmup_s)
+    print(f"report: {args.out / 'report.md'}")
+
+
+if __name__ == "__main__":
+    run(main, EvaluateArgs, description=__doc__)

@@ -1,0 +1,158 @@
+"""Evaluation: the shipped-policy reader against onnxruntime, the paper's statistics against numpy."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import onnxruntime
+import pytest
+
+from configs.env import EnvConfig
+from configs.ppo import PPOConfig
+from qw_warp.agents.networks import make_actor_critic
+from qw_warp.agents.normalizer import NormalizerState
+from qw_warp.env import INFO_FIELDS
+from qw_warp.evaluate import Recording, Setting, relative_sound_level_db, summarize, touchdown_velocities
+from qw_warp.export import policy_to_onnx, write_policy
+from qw_warp.policy import load_policy
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+HISTORY, N_OBS = 6, 47
+
+
+@pytest.fixture(scope="module")
+def policy_dir(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """A random (untrained) policy written the way training writes one."""
+    config = PPOConfig(encoder_hidden=(32,), actor_hidden=(32, 32), critic_hidden=(32,), latent_dim=4)
+    networks = make_actor_critic(config, n_actions=12)
+    params = networks.init(jax.random.PRNGKey(0), HISTORY, N_OBS, 85)
+    rng = np.random.default_rng(0)
+    normalizer = NormalizerState(
+        jnp.asarray(rng.normal(size=N_OBS), jnp.float32),
+        jnp.asarray(rng.uniform(0.1, 2.0, size=N_OBS), jnp.float32),
+        jnp.float32(10.0),
+    )
+    folder = tmp_path_factory.mktemp("policy")
+    model = policy_to_onnx(networks, params, normalizer, HISTORY, N_OBS)
+    metadata = {
+        "joint_names": list(EnvConfig().robot.leg_joints),
+        "training": {"config": "quiet"},
+        "env_config": dataclasses.asdict(EnvConfig()),
+    }
+    write_policy(folder, model, metadata)
+    return folder
+
+
+def test_shipped_policy_matches_onnxruntime(policy_dir: pathlib.Path) -> None:
+    policy = load_policy(policy_dir)
+    assert (policy.history_length, policy.num_obs) == (HISTORY, N_OBS)
+    history = np.random.default_rng(1).normal(scale=2.0, size=(16, HISTORY, N_OBS)).astype(np.float32)
+    session = onnxruntime.InferenceSession(
+        str(policy_dir / "policy.onnx"), providers=["CPUExecutionProvider"]
+    )
+    (expected,) = session.run(["actions"], {"history": history})
+    with jax.default_matmul_precision("highest"):
+        actions = np.asarray(policy.actions(jnp.asarray(history)))
+    np.testing.assert_allclose(actions, expected, atol=1e-5)
+
+
+def test_missing_or_foreign_policy_is_a_clear_error(tmp_path: pathlib.Path) -> None:
+    from qw_warp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="policy.onnx"):
+        load_policy(tmp_path)
+    (tmp_path / "policy.onnx").write_bytes(b"not onnx")
+    (tmp_path / "policy.json").write_text("{}")
+    with pytest.raises(ConfigError, match="not a valid ONNX"):
+        load_policy(tmp_path)
+
+
+def test_sound_level_follows_velocity_squared() -> None:
+    v = np.array([0.2, 0.3, 0.4])
+    assert relative_sound_level_db(2 * v, v) == pytest.approx(20 * math.log10(2))
+    assert relative_sound_level_db(v, v) == pytest.approx(0.0)
+    assert math.isnan(relative_sound_level_db(np.array([]), v))
+
+
+def test_summary_statistics_match_numpy() -> None:
+    steps, worlds, dt = 100, 3, 0.02
+    rng = np.random.default_rng(2)
+    info = np.zeros((steps, worlds, len(INFO_FIELDS)), np.float32)
+    col = INFO_FIELDS.index
+    touch = rng.random((steps, worlds)) < 0.1
+    speed = rng.uniform(0.1, 0.6, (steps, worlds))
+    force = rng.uniform(0.0, 600.0, (steps, worlds))
+    info[..., col("touchdown_left")] = touch
+    info[..., col("touchdown_velocity_left")] = speed * touch
+    info[..., col("peak_force_left")] = force
+    info[..., col("v_max_left")] = speed
+    info[..., col("torque_max_4")] = 10.0
+    info[..., col("torque_min_4")] = -25.0
+    base_lin_vel = np.zeros((steps, worlds, 3), np.float32)
+    base_lin_vel[..., 0] = 0.38
+    recording = Recording(
+        info=info,
+        base_lin_vel=base_lin_vel,
+        foot_force=np.zeros((steps, worlds, 2)),
+        foot_contact=np.zeros((steps, worlds, 2)),
+        corner_vel=np.zeros((steps, worlds, 2, 4, 3)),
+        done=np.zeros((steps, worlds)),
+        control_dt=dt,
+    )
+    warmup = 0.4  # 20 steps
+    summary = summarize(recording, Setting(vx=0.4, k=1.0), warmup, tuple(EnvConfig().robot.leg_joints))
+    steady = slice(20, None)
+    td = speed[steady][touch[steady]]
+    assert summary["left"]["touchdown_velocity"]["mean"] == pytest.approx(td.mean(), rel=1e-5)
+    assert summary["left"]["touchdown_velocity"]["std"] == pytest.approx(td.std(), rel=1e-4)
+    impacts = force[steady][force[steady] > 330.0]
+    assert summary["left"]["impact_force"]["mean"] == pytest.approx(impacts.mean(), rel=1e-5)
+    assert summary["left"]["impact_force"]["max"] == pytest.approx(impacts.max(), rel=1e-5)
+    assert summary["left"]["v_max_mean"] == pytest.approx(speed[steady].mean(), rel=1e-5)
+    assert summary["tracking"]["ratio"] == pytest.approx(0.95)
+    assert summary["joints"]["left_ankle_pitch_joint"]["torque_abs"] == 25.0
+    assert summary["falls"] == 0
+    np.testing.assert_allclose(np.sort(touchdown_velocities(recording, warmup)), np.sort(td), rtol=1e-6)
+
+
+def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "report"
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "evaluate.py"),
+            str(policy_dir),
+            "--num-envs",
+            "2",
+            "--duration-s",
+            "0.6",
+            "--warmup-s",
+            "0.2",
+            "--no-speeds",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["vx_0.4"]) == {"quiet K=0", "quiet K=1"}
+    assert list(report["k_sweep"]) == ["0", "0.25", "0.5", "0.75", "1"]
+    assert "Table 3" in (out / "report.md").read_text()
+    for figure in (
+        "fig4_left_foot_velocity.png",
+        "fig5_tracking.png",
+        "fig6_right_foot_force.png",
+        "k_sweep.png",
+    ):
+        assert (out / figure).stat().st_size > 1000
