@@ -1,0 +1,197 @@
+"""Sim-to-sim: a shipped policy in plain C MuJoCo on the CPU (no Warp, no JAX), as a robot runner would.
+
+The runner side reads only ``policy.json`` (joint order, standing pose, scales, gains, rates, command
+layout) and ``policy.onnx`` (through onnxruntime). The simulator side is the same G1 model, built by
+``qw_warp.model`` from the env config stored in ``policy.json``. Per policy step (50 Hz): build
+``o_t`` (Eq. 3), shift the history, run the ONNX policy, set the PD targets (Eq. 5), then four
+200 Hz ``mj_step``. After each ``mj_step`` the sole corners' velocities (Eq. 2, via
+``mj_objectVelocity``) and the feet's floor forces (``mj_contactForce``) give the same touchdown
+metrics as the Warp evaluation, at physics-substep resolution.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from configs.env import EnvConfig
+from configs.serialize import from_dict
+from qw_warp.errors import ConfigError
+from qw_warp.model import build_model
+
+FEET = ("left", "right")
+
+
+@dataclasses.dataclass
+class Sim2SimResult:
+    seconds: float
+    fell: bool
+    actual_vx: float
+    touchdown_velocity: dict[str, list[float]]
+    v_max_mean: dict[str, float]
+    impact_forces: dict[str, list[float]]
+    peak_force: dict[str, float]
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"seconds": self.seconds, "fell": self.fell, "actual_vx": self.actual_vx}
+        for side in FEET:
+            td = np.asarray(self.touchdown_velocity[side])
+            impacts = np.asarray(self.impact_forces[side])
+            out[side] = {
+                "touchdowns": int(td.size),
+                "touchdown_velocity_mean": float(td.mean()) if td.size else float("nan"),
+                "touchdown_velocity_std": float(td.std()) if td.size else float("nan"),
+                "v_max_mean": self.v_max_mean[side],
+                "impact_force_mean": float(impacts.mean()) if impacts.size else float("nan"),
+                "peak_force": self.peak_force[side],
+            }
+        return out
+
+
+class PolicyRunner:
+    """Observation history, ONNX inference and PD targets from ``policy.json`` alone."""
+
+    def __init__(self, folder: pathlib.Path, model: mujoco.MjModel):
+        import onnxruntime
+
+        self.meta = json.loads((folder / "policy.json").read_text())
+        providers = ["CPUExecutionProvider"]
+        self.session = onnxruntime.InferenceSession(str(folder / "policy.onnx"), providers=providers)
+        meta = self.meta
+        joints = meta["joint_names"]
+        self.qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
+        self.dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
+        by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
+        self.actuator = np.array([by_joint[model.joint(j).id] for j in joints])
+        self.held = [(by_joint[model.joint(h["joint"]).id], h["target"]) for h in meta["held_joints"]]
+        self.stand = np.asarray(meta["standing_pose"])
+        scales = meta["observation_scales"]
+        self.scales = scales
+        self.command_scale = np.asarray(scales["command"])
+        self.history_length = meta["history_length"]
+        self.num_obs = sum(t["size"] for t in meta["observation_terms"])
+        self.action_scale, self.action_clip = meta["action_scale"], meta["action_clip"]
+        self.last_action = np.zeros(len(joints))
+        self.history: np.ndarray | None = None
+
+    def observe(self, data: mujoco.MjData, command: np.ndarray) -> np.ndarray:
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, data.qpos[3:7] / np.linalg.norm(data.qpos[3:7]))
+        gravity = rotation.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
+        s = self.scales
+        obs = np.concatenate(
+            [
+                data.qvel[3:6] * s["base_ang_vel"],
+                gravity * s["projected_gravity"],
+                (data.qpos[self.qpos_adr] - self.stand) * s["joint_pos"],
+                data.qvel[self.dof_adr] * s["joint_vel"],
+                self.last_action * s["last_action"],
+                command * self.command_scale,
+            ]
+        ).astype(np.float32)
+        if self.history is None:
+            self.history = np.repeat(obs[None], self.history_length, axis=0)
+        else:
+            self.history = np.concatenate([self.history[1:], obs[None]])
+        return obs
+
+    def act(self, data: mujoco.MjData) -> None:
+        (actions,) = self.session.run(["actions"], {"history": self.history[None]})
+        action = np.clip(actions[0], -self.action_clip, self.action_clip)
+        self.last_action = action
+        data.ctrl[self.actuator] = self.stand + action * self.action_scale
+        for actuator, target in self.held:
+            data.ctrl[actuator] = target
+
+
+def run_sim2sim(
+    folder: pathlib.Path, vx: float, k: float, seconds: float, warmup_s: float = 2.0, seed: int = 0
+) -> Sim2SimResult:
+    """Walk the policy in ``folder`` at a constant command ``[vx, 0, 0, mid height, k]``."""
+    for name in ("policy.onnx", "policy.json"):
+        if not (folder / name).is_file():
+            raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
+    meta = json.loads((folder / "policy.json").read_text())
+    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+    model, layout = build_model(env_config)
+    substeps = int(round(meta["pd_rate_hz"] / meta["control_rate_hz"]))
+    if abs(model.opt.timestep * substeps * meta["control_rate_hz"] - 1.0) > 1e-6:
+        raise ConfigError("policy.json rates disagree with the model's timestep")
+    data = mujoco.MjData(model)
+    data.qpos[:] = layout.qpos_stand
+    data.ctrl[:] = layout.ctrl_stand
+    mujoco.mj_forward(model, data)
+    runner = PolicyRunner(folder, model)
+    low, high = meta["command_ranges"]["base_height"]
+    command = np.array([vx, 0.0, 0.0, 0.5 * (low + high), k])
+
+    floor = layout.floor_geom
+    threshold = env_config.noise_penalty.contact_force_threshold
+    in_contact = [False, False]
+    touchdowns: dict[str, list[float]] = {s: [] for s in FEET}
+    impacts: dict[str, list[float]] = {s: [] for s in FEET}
+    v_max_sum = dict.fromkeys(FEET, 0.0)
+    peak = dict.fromkeys(FEET, 0.0)
+    velocities: list[float] = []
+    steps = int(round(seconds * meta["control_rate_hz"]))
+    warmup = int(round(warmup_s * meta["control_rate_hz"]))
+    fell = False
+    velocity = np.zeros(6)
+    force6 = np.zeros(6)
+    for step in range(steps):
+        runner.observe(data, command)
+        runner.act(data)
+        step_v_max, step_force = [0.0, 0.0], [0.0, 0.0]
+        for _ in range(substeps):
+            mujoco.mj_step(model, data)
+            forces = [0.0, 0.0]
+            for c in range(data.ncon):
+                contact = data.contact[c]
+                geoms = (contact.geom1, contact.geom2)
+                if floor not in geoms:
+                    continue
+                other = geoms[1] if geoms[0] == floor else geoms[0]
+                foot = layout.geom_foot[other]
+                if foot >= 0:
+                    mujoco.mj_contactForce(model, data, c, force6)
+                    forces[foot] += max(force6[0], 0.0)
+            for foot, side in enumerate(FEET):
+                body = layout.foot_body[foot]
+                mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body, velocity, 0)
+                rotation = data.xmat[body].reshape(3, 3)
+                corners = data.xpos[body] + layout.corner_local[foot] @ rotation.T
+                corner_vel = velocity[3:] + np.cross(velocity[:3], corners - data.xpos[body])
+                speed = max(0.0, float(-corner_vel[:, 2].min()))
+                step_v_max[foot] = max(step_v_max[foot], speed)
+                step_force[foot] = max(step_force[foot], forces[foot])
+                contact_now = forces[foot] > threshold
+                if contact_now and not in_contact[foot] and step >= warmup:
+                    touchdowns[side].append(speed)
+                in_contact[foot] = contact_now
+        if step >= warmup:
+            for foot, side in enumerate(FEET):
+                v_max_sum[side] += step_v_max[foot]
+                peak[side] = max(peak[side], step_force[foot])
+                if step_force[foot] > 330.0:
+                    impacts[side].append(step_force[foot])
+            rotation = np.zeros(9)
+            mujoco.mju_quat2Mat(rotation, data.qpos[3:7])
+            velocities.append(float((rotation.reshape(3, 3).T @ data.qvel[:3])[0]))
+        if data.qpos[2] < env_config.termination.min_base_height or not np.all(np.isfinite(data.qpos)):
+            fell = True
+            break
+    measured = max(1, len(velocities))
+    return Sim2SimResult(
+        seconds=(step + 1) / meta["control_rate_hz"],
+        fell=fell,
+        actual_vx=float(np.mean(velocities)) if velocities else float("nan"),
+        touchdown_velocity=touchdowns,
+        v_max_mean={side: v_max_sum[side] / measured for side in FEET},
+        impact_forces=impacts,
+        peak_force=peak,
+    )

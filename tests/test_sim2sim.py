@@ -1,0 +1,43 @@
+"""Sim-to-sim: the C MuJoCo runner builds the same observation as the Warp env and runs a policy."""
+
+from __future__ import annotations
+
+import jax
+import mujoco
+import numpy as np
+from conftest import quiet_test_config
+
+from configs.ppo import PPOConfig
+from qw_warp.agents.networks import make_actor_critic
+from qw_warp.agents.normalizer import init_normalizer
+from qw_warp.env import QuietWalkEnv
+from qw_warp.export import policy_to_onnx, write_policy
+from qw_warp.sim2sim import PolicyRunner, run_sim2sim
+
+
+def test_runner_observation_equals_the_env_observation(tmp_path) -> None:
+    env = QuietWalkEnv(quiet_test_config(), num_envs=3, device="cpu", seed=4)
+    env.reset()
+    actions = 0.5 * jax.random.normal(jax.random.PRNGKey(0), (3, 12))
+    for _ in range(3):
+        out = env.step(actions)
+    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
+    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
+    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
+    metadata = {**env.deployment_metadata(), "training": {"config": "quiet"}}
+    write_policy(tmp_path, model, metadata)
+
+    runner = PolicyRunner(tmp_path, env.mj_model)
+    data = mujoco.MjData(env.mj_model)
+    qpos, qvel = env.d.qpos.numpy(), env.d.qvel.numpy()
+    for w in range(3):
+        data.qpos[:], data.qvel[:] = qpos[w], qvel[w]
+        runner.last_action = env.action.numpy()[w]
+        runner.history = None
+        obs = runner.observe(data, env.command.numpy()[w])
+        np.testing.assert_allclose(obs, np.asarray(out.obs)[w], rtol=1e-5, atol=1e-5)
+
+    # The whole loop runs and reports the metrics (an untrained policy falls; that is not the point).
+    result = run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=1.0, warmup_s=0.2).summary()
+    assert set(result) >= {"left", "right", "fell", "actual_vx"}
+    assert result["seconds"] > 0.0
