@@ -11,10 +11,10 @@ mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 { date -u +%FT%TZ; nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null || echo cpu; } > "$out/machine.txt"
 if [ "$device" = cuda ]; then sizes="1024 4096 8192 16384"; train_sizes="4096 8192"; else sizes="8 64"; train_sizes="8"; fi
-python "$here/bench_env.py" --device "$device" --num-envs $sizes --out "$out/bench_env.json" 2>&1 | grep -v '^Module ' | tee "$out/bench_env.log"
-python "$here/bench_train.py" --device "$device" --num-envs $train_sizes --out "$out/bench_train.json" 2>&1 | grep -v '^Module ' | tee "$out/bench_train.log"
+python "$here/bench_env.py" --device "$device" --num-envs $sizes --out "$out/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/bench_env.log"
+python "$here/bench_train.py" --device "$device" --num-envs $train_sizes --out "$out/bench_train.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/bench_train.log"
 if [ "$device" = cuda ]; then
   # First step with an empty kernel cache: every Warp kernel (MuJoCo Warp's and ours) compiles.
   WARP_CACHE_PATH=$(mktemp -d) python "$here/bench_env.py" --device cuda --num-envs 1024 --repeats 2 \
-    --out "$out/bench_env_nocache.json" 2>&1 | grep -v '^Module ' | tail -4 | tee "$out/bench_env_nocache.log"
+    --out "$out/bench_env_nocache.json" 2>&1 | grep --line-buffered -v '^Module ' | tail -4 | tee "$out/bench_env_nocache.log"
 fi
