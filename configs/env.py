@@ -41,6 +41,13 @@ class SimConfig:
         ls_iterations: line-search iterations.
         nconmax: contacts allocated per world (overflow is reported as an error, never silent).
         njmax: constraint rows allocated per world.
+        graph_mode: how ``wp.jax_callable`` captures the control step as a CUDA graph (ignored on the
+            CPU). ``warp`` replays a graph only for the exact JAX buffer addresses it was captured
+            with; ``warp_staged`` / ``warp_staged_ex`` capture once against staging buffers and copy
+            inputs and outputs on each call (in or outside the graph). On an H100, training iterations
+            took about one graph capture (0.6 s) longer than the env-only rollout under ``warp``,
+            which points at re-captures when XLA hands the callable new addresses; compare the modes
+            with ``scripts/bench_train.py --graph-modes warp warp_staged`` before changing the default.
     """
 
     timestep: float = 0.005
@@ -52,6 +59,7 @@ class SimConfig:
     ls_iterations: int = 20
     nconmax: int = 48
     njmax: int = 192
+    graph_mode: Literal["warp", "warp_staged", "warp_staged_ex"] = "warp"
 
     @property
     def control_dt(self) -> float:

@@ -77,6 +77,13 @@ def info_fields(num_joints: int = NUM_ACTIONS) -> tuple[str, ...]:
 
 INFO_FIELDS = info_fields()
 
+GRAPH_MODES = {
+    "warp": wp.JaxCallableGraphMode.WARP,
+    "warp_staged": wp.JaxCallableGraphMode.WARP_STAGED,
+    "warp_staged_ex": wp.JaxCallableGraphMode.WARP_STAGED_EX,
+}
+"""``SimConfig.graph_mode`` to Warp's capture mode of the JAX callable (CUDA only)."""
+
 
 def resolve_device(device: Literal["cuda", "cpu"]) -> wp.context.Device:
     """The Warp device for ``device``, with a clear error when CUDA is asked for and absent."""
@@ -134,7 +141,9 @@ class QuietWalkEnv:
         self._step_callable = wp.jax_callable(
             _callable_control_step(self),
             num_outputs=9,
-            graph_mode=wp.JaxCallableGraphMode.WARP if self.device.is_cuda else wp.JaxCallableGraphMode.NONE,
+            graph_mode=GRAPH_MODES[config.sim.graph_mode]
+            if self.device.is_cuda
+            else wp.JaxCallableGraphMode.NONE,
             output_dims=self._output_dims(),
             vmap_method=None,
             has_side_effect=True,

@@ -23,6 +23,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 import mujoco_warp as mjw
+import numpy as np
 import tyro
 import warp as wp
 
@@ -46,7 +47,7 @@ class BenchArgs:
     """Write the results as JSON to this file."""
 
 
-def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str, float]]:
+def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str, float], np.ndarray]:
     """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step."""
     env_config = get_env_config(args.config)
     t0 = time.perf_counter()
@@ -74,48 +75,66 @@ def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str,
     for _ in range(args.repeats):
         compiled(actions).block_until_ready()
     env_time = time.perf_counter() - t0
-    return env, {
-        "num_envs": num_envs,
-        "env_steps_per_s": num_envs * args.rollout_steps * args.repeats / env_time,
-        "env_build_s": build_s,
-        "first_reset_s": first_reset_s,
-        "jax_compile_s": jax_compile_s,
-        "first_rollout_s": first_rollout_s,
-    }
+    return (
+        env,
+        {
+            "num_envs": num_envs,
+            "env_steps_per_s": num_envs * args.rollout_steps * args.repeats / env_time,
+            "env_build_s": build_s,
+            "first_reset_s": first_reset_s,
+            "jax_compile_s": jax_compile_s,
+            "first_rollout_s": first_rollout_s,
+        },
+        np.asarray(actions),
+    )
 
 
-def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv) -> float:
+def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
     """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
 
-    The fresh ``Data`` starts from the env's state after its rollout (positions, velocities and PD
-    targets), so both measurements see the same contacts.
+    The physics limit of the same work: the env's own ``Data`` is stepped with the same actions
+    (``actions [T, B, 12]``, turned into PD targets by the one-line ``apply_actions`` kernel), but
+    without the foot, reward, reset and observation kernels. Every timed window of ``T`` control
+    steps starts from the env's state after its rollout, so the physics sees the states the env step
+    saw (run on without resets, fallen robots lying still would be cheaper to simulate).
     """
     config = env.config.sim
+    d = env.d
     with wp.ScopedDevice(env.device):
-        d = mjw.make_data(env.mj_model, nworld=env.num_envs, nconmax=config.nconmax, njmax=config.njmax)
-        for name in ("qpos", "qvel", "ctrl"):
-            getattr(d, name).assign(getattr(env.d, name).numpy())
+        start = {
+            name: getattr(d, name).numpy() for name in ("qpos", "qvel", "qacc_warmstart", "ctrl", "time")
+        }
+        targets = [wp.array(a, dtype=float) for a in actions.astype(np.float32)]
+
+        def restore() -> None:
+            for name, value in start.items():
+                getattr(d, name).assign(value)
+            wp.synchronize_device()
 
         def physics() -> None:
             for _ in range(config.substeps):
                 mjw.step(env.m, d)
 
+        restore()
         physics()
         graph = None
         if env.device.is_cuda:
             with wp.ScopedCapture() as capture:
                 physics()
             graph = capture.graph
-        iterations = args.rollout_steps * args.repeats
-        wp.synchronize_device()
-        t0 = time.perf_counter()
-        for _ in range(iterations):
-            if graph is not None:
-                wp.capture_launch(graph)
-            else:
-                physics()
-        wp.synchronize_device()
-        return env.num_envs * iterations * config.substeps / (time.perf_counter() - t0)
+        elapsed = 0.0
+        for _ in range(args.repeats):
+            restore()
+            t0 = time.perf_counter()
+            for target in targets:
+                env._act(target)
+                if graph is not None:
+                    wp.capture_launch(graph)
+                else:
+                    physics()
+            wp.synchronize_device()
+            elapsed += time.perf_counter() - t0
+        return env.num_envs * len(targets) * args.repeats * config.substeps / elapsed
 
 
 def print_table(args: BenchArgs, rows: list[dict[str, float]]) -> None:
@@ -145,8 +164,8 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     wp.config.quiet = True
     rows = []
     for n in args.num_envs:
-        env, row = measure_env(args, n)
-        physics_steps_per_s = measure_raw_physics(args, env)
+        env, row, actions = measure_env(args, n)
+        physics_steps_per_s = measure_raw_physics(args, env, actions)
         row["raw_physics_steps_per_s"] = physics_steps_per_s
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]

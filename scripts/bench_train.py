@@ -40,6 +40,8 @@ class TrainBenchArgs:
     """Environment variant."""
     matmul_precision: Literal["default", "high", "highest"] = "default"
     """``ppo.matmul_precision`` of the update."""
+    graph_modes: tuple[Literal["warp", "warp_staged", "warp_staged_ex"], ...] = ("warp",)
+    """``env.sim.graph_mode`` values to compare (one training run each, same process)."""
     out: str | None = None
     """Write the results as JSON to this file."""
 
@@ -50,43 +52,49 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
     rows = []
     for n in args.num_envs:
         bench = BenchArgs(device=args.device, num_envs=(n,), rollout_steps=ppo.num_steps, config=args.config)
-        env, env_row = measure_env(bench, n)
+        env, env_row, _ = measure_env(bench, n)
         del env
-        config = TrainConfig(
-            config=args.config,
-            num_envs=n,
-            device=args.device,
-            iterations=args.iterations,
-            checkpoint_every=10**9,
-            export=False,
-            env=get_env_config(args.config),
-            ppo=ppo,
-        )
-        with tempfile.TemporaryDirectory() as run_dir:
-            result = Trainer(config, pathlib.Path(run_dir)).run(progress=False)
-        timed = result.iteration_s[1:] or result.iteration_s
-        samples = n * ppo.num_steps
-        train_steps_per_s = samples * len(timed) / sum(timed)
-        rows.append(
-            {
-                "num_envs": n,
-                "env_steps_per_s": env_row["env_steps_per_s"],
-                "train_steps_per_s": train_steps_per_s,
-                "fraction_of_env": train_steps_per_s / env_row["env_steps_per_s"],
-                "iteration_s": sum(timed) / len(timed),
-                "train_compile_s": result.compile_s,
-                "first_iteration_s": result.iteration_s[0],
-            }
-        )
+        for graph_mode in args.graph_modes:
+            env_config = get_env_config(args.config)
+            env_config = dataclasses.replace(
+                env_config, sim=dataclasses.replace(env_config.sim, graph_mode=graph_mode)
+            )
+            config = TrainConfig(
+                config=args.config,
+                num_envs=n,
+                device=args.device,
+                iterations=args.iterations,
+                checkpoint_every=10**9,
+                export=False,
+                env=env_config,
+                ppo=ppo,
+            )
+            with tempfile.TemporaryDirectory() as run_dir:
+                result = Trainer(config, pathlib.Path(run_dir)).run(progress=False)
+            timed = result.iteration_s[1:] or result.iteration_s
+            samples = n * ppo.num_steps
+            train_steps_per_s = samples * len(timed) / sum(timed)
+            rows.append(
+                {
+                    "num_envs": n,
+                    "graph_mode": graph_mode,
+                    "env_steps_per_s": env_row["env_steps_per_s"],
+                    "train_steps_per_s": train_steps_per_s,
+                    "fraction_of_env": train_steps_per_s / env_row["env_steps_per_s"],
+                    "iteration_s": sum(timed) / len(timed),
+                    "train_compile_s": result.compile_s,
+                    "first_iteration_s": result.iteration_s[0],
+                }
+            )
         jax.clear_caches()
     print(
         f"device: {args.device}, {args.config}, PPO {ppo.num_steps} steps x {ppo.num_epochs} epochs x "
         f"{ppo.num_minibatches} minibatches, matmul precision {args.matmul_precision}"
     )
-    print("  envs | env k/s | train k/s | train/env | iter s | compile s | 1st iter s")
+    print("  envs | graph mode     | env k/s | train k/s | train/env | iter s | compile s | 1st iter s")
     for r in rows:
         print(
-            f"{r['num_envs']:>6} | {r['env_steps_per_s'] / 1e3:>7.1f} | "
+            f"{r['num_envs']:>6} | {r['graph_mode']:<14} | {r['env_steps_per_s'] / 1e3:>7.1f} | "
             f"{r['train_steps_per_s'] / 1e3:>9.1f} | "
             f"{r['fraction_of_env']:>9.1%} | {r['iteration_s']:>6.3f} | {r['train_compile_s']:>9.1f} | "
             f"{r['first_iteration_s']:>10.2f}"
