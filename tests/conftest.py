@@ -9,6 +9,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 _shared = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
 if "MENAGERIE_ROOT" not in os.environ and (_shared / "unitree_g1").is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)
+elif "MENAGERIE_ROOT" in os.environ:  # subprocess tests run in other folders
+    os.environ["MENAGERIE_ROOT"] = os.path.abspath(os.environ["MENAGERIE_ROOT"])
 
 import dataclasses  # noqa: E402
 
