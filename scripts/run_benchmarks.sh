@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Every benchmark of docs/BENCHMARKS.md in one go, results as JSON and logs in OUT_DIR.
 #   bash scripts/run_benchmarks.sh OUT_DIR [cuda|cpu]
-# On the GPU: env step vs raw physics at 1024-16384 worlds, training vs env-only at 4096 and 8192, and
-# the first-step (kernel compilation) time without any Warp kernel cache.
+# On the GPU: env step vs raw physics at 1024-16384 worlds, training vs env-only at 4096 and 8192 under
+# each CUDA graph mode, and the first-step (kernel compilation) time without any Warp kernel cache.
 set -uo pipefail
 out=${1:?usage: run_benchmarks.sh OUT_DIR [cuda|cpu]}
 device=${2:-cuda}
@@ -12,7 +12,8 @@ export PYTHONUNBUFFERED=1
 { date -u +%FT%TZ; nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null || echo cpu; } > "$out/machine.txt"
 if [ "$device" = cuda ]; then sizes="1024 4096 8192 16384"; train_sizes="4096 8192"; else sizes="8 64"; train_sizes="8"; fi
 python "$here/bench_env.py" --device "$device" --num-envs $sizes --out "$out/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/bench_env.log"
-python "$here/bench_train.py" --device "$device" --num-envs $train_sizes --out "$out/bench_train.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/bench_train.log"
+if [ "$device" = cuda ]; then modes="warp warp_staged warp_staged_ex"; else modes="warp"; fi
+python "$here/bench_train.py" --device "$device" --num-envs $train_sizes --graph-modes $modes --out "$out/bench_train.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/bench_train.log"
 if [ "$device" = cuda ]; then
   # First step with an empty kernel cache: every Warp kernel (MuJoCo Warp's and ours) compiles.
   WARP_CACHE_PATH=$(mktemp -d) python "$here/bench_env.py" --device cuda --num-envs 1024 --repeats 2 \
