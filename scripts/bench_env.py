@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
+import pathlib
 import time
 from typing import Literal
 
@@ -29,6 +29,7 @@ import warp as wp
 
 from configs import get_env_config
 from qw_warp.env import QuietWalkEnv
+from qw_warp.export import write_atomically
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,6 +138,14 @@ def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray)
         return env.num_envs * len(targets) * args.repeats * config.substeps / elapsed
 
 
+def write_results(path: str, args: object, rows: list[dict[str, float]]) -> None:
+    """The arguments and rows of a benchmark as JSON, written atomically."""
+    write_atomically(
+        pathlib.Path(path),
+        (json.dumps({"args": dataclasses.asdict(args), "rows": rows}, indent=2) + "\n").encode(),
+    )
+
+
 def print_table(args: BenchArgs, rows: list[dict[str, float]]) -> None:
     columns = [  # (header, key, scale, format)
         ("envs", "num_envs", 1, "d"),
@@ -173,10 +182,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         del env
     print_table(args, rows)
     if args.out:
-        tmp = f"{args.out}.tmp"
-        with open(tmp, "w") as f:
-            json.dump({"args": dataclasses.asdict(args), "rows": rows}, f, indent=2)
-        os.replace(tmp, args.out)
+        write_results(args.out, args, rows)
     return rows
 
 

@@ -11,8 +11,6 @@ of the steady-state figure. Compile times are reported separately.
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import pathlib
 import tempfile
 from typing import Literal
@@ -20,7 +18,7 @@ from typing import Literal
 import jax
 import tyro
 import warp as wp
-from bench_env import BenchArgs, measure_env
+from bench_env import BenchArgs, measure_env, write_results
 
 from configs import get_env_config
 from configs.ppo import PPOConfig
@@ -100,10 +98,7 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
             f"{r['first_iteration_s']:>10.2f}"
         )
     if args.out:
-        tmp = f"{args.out}.tmp"
-        with open(tmp, "w") as f:
-            json.dump({"args": dataclasses.asdict(args), "rows": rows}, f, indent=2)
-        os.replace(tmp, args.out)
+        write_results(args.out, args, rows)
     return rows
 
 
