@@ -162,7 +162,7 @@ def build_spec(config: EnvConfig, *, visual: bool = False) -> mujoco.MjSpec:
             rgba=[0.55, 0.6, 0.65, 1.0],
         )
     if visual:
-        spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1], directional=True)
+        spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     return spec
 
 

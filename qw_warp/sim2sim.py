@@ -109,10 +109,62 @@ class PolicyRunner:
             data.ctrl[actuator] = target
 
 
+class VideoWriter:
+    """Offscreen frames of the walk with the visual meshes, saved as an animated GIF (Pillow).
+
+    The visual model has the same joints as the simulated one, so each frame copies ``qpos`` into it;
+    the camera tracks the pelvis. Needs an OpenGL backend (``MUJOCO_GL=egl`` or ``osmesa``).
+    """
+
+    def __init__(
+        self, env_config: EnvConfig, base_body: str, fps: float, width: int = 480, height: int = 360
+    ):
+        self.model, _ = build_model(env_config, visual=True)
+        self.data = mujoco.MjData(self.model)
+        try:
+            self.renderer = mujoco.Renderer(self.model, height, width)
+        except Exception as err:  # no OpenGL context on this machine
+            raise ConfigError(
+                f"offscreen rendering is unavailable ({err}); try MUJOCO_GL=egl or osmesa"
+            ) from err
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        self.camera.trackbodyid = self.model.body(base_body).id
+        self.camera.distance, self.camera.elevation, self.camera.azimuth = 2.5, -15.0, 120.0
+        self.fps = fps
+        self.frames: list[np.ndarray] = []
+
+    def add(self, qpos: np.ndarray) -> None:
+        self.data.qpos[:] = qpos
+        mujoco.mj_forward(self.model, self.data)
+        self.renderer.update_scene(self.data, camera=self.camera)
+        self.frames.append(self.renderer.render().copy())
+
+    def save(self, path: pathlib.Path) -> None:
+        from PIL import Image
+
+        images = [Image.fromarray(frame) for frame in self.frames]
+        tmp = path.with_name(f".{path.name}.tmp")
+        images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / self.fps), loop=0
+        )
+        tmp.replace(path)
+
+
 def run_sim2sim(
-    folder: pathlib.Path, vx: float, k: float, seconds: float, warmup_s: float = 2.0, seed: int = 0
+    folder: pathlib.Path,
+    vx: float,
+    k: float,
+    seconds: float,
+    warmup_s: float = 2.0,
+    video: pathlib.Path | None = None,
+    video_fps: float = 25.0,
 ) -> Sim2SimResult:
-    """Walk the policy in ``folder`` at a constant command ``[vx, 0, 0, mid height, k]``."""
+    """Walk the policy in ``folder`` at a constant command ``[vx, 0, 0, mid height, k]``.
+
+    With ``video``, every ``control_rate / video_fps``-th control step is rendered and the walk is
+    written there as an animated GIF.
+    """
     for name in ("policy.onnx", "policy.json"):
         if not (folder / name).is_file():
             raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
@@ -141,6 +193,8 @@ def run_sim2sim(
     steps = int(round(seconds * meta["control_rate_hz"]))
     warmup = int(round(warmup_s * meta["control_rate_hz"]))
     fell = False
+    writer = VideoWriter(env_config, env_config.robot.base_body, video_fps) if video is not None else None
+    frame_every = max(1, int(round(meta["control_rate_hz"] / video_fps)))
     velocity = np.zeros(6)
     force6 = np.zeros(6)
     for step in range(steps):
@@ -182,9 +236,13 @@ def run_sim2sim(
             rotation = np.zeros(9)
             mujoco.mju_quat2Mat(rotation, data.qpos[3:7])
             velocities.append(float((rotation.reshape(3, 3).T @ data.qvel[:3])[0]))
+        if writer is not None and step % frame_every == 0:
+            writer.add(data.qpos)
         if data.qpos[2] < env_config.termination.min_base_height or not np.all(np.isfinite(data.qpos)):
             fell = True
             break
+    if writer is not None and writer.frames:
+        writer.save(video)
     measured = max(1, len(velocities))
     return Sim2SimResult(
         seconds=(step + 1) / meta["control_rate_hz"],

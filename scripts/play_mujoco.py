@@ -1,6 +1,7 @@
 """Sim-to-sim check: run a shipped policy in plain C MuJoCo (no Warp, no JAX) and report touchdowns.
 
     python scripts/play_mujoco.py policies/quiet --vx 0.4 --k 1.0 --seconds 12
+    python scripts/play_mujoco.py policies/quiet --video walk.gif
 
 200 Hz PD and 50 Hz policy, as on the robot; the observation is built from policy.json alone. The
 touchdown metrics (corner velocity at touchdown, mean largest downward corner velocity, impact forces)
@@ -8,6 +9,10 @@ are those of scripts/evaluate.py, at physics-substep resolution, for comparison 
 """
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --video, read when mujoco is imported
 
 import dataclasses
 import json
@@ -34,11 +39,13 @@ class PlayArgs:
     """Seconds left out of the statistics."""
     out: pathlib.Path | None = None
     """Write the summary as JSON here."""
+    video: pathlib.Path | None = None
+    """Write the walk as an animated GIF here (offscreen rendering with the visual meshes)."""
 
 
 def main(args: PlayArgs) -> None:
     folder = args.policy.parent if args.policy.suffix == ".onnx" else args.policy
-    result = run_sim2sim(folder, args.vx, args.k, args.seconds, args.warmup_s).summary()
+    result = run_sim2sim(folder, args.vx, args.k, args.seconds, args.warmup_s, video=args.video).summary()
     print(
         f"C MuJoCo, vx {args.vx} m/s, K {args.k}: {result['seconds']:.1f} s, fell: {result['fell']}, "
         f"actual vx {result['actual_vx']:.3f} m/s"

@@ -41,3 +41,27 @@ def test_runner_observation_equals_the_env_observation(tmp_path) -> None:
     result = run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=1.0, warmup_s=0.2).summary()
     assert set(result) >= {"left", "right", "fell", "actual_vx"}
     assert result["seconds"] > 0.0
+
+
+def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
+    import os
+
+    import pytest
+    from PIL import Image
+
+    from qw_warp.errors import ConfigError
+
+    if os.environ.get("MUJOCO_GL") is None:
+        pytest.skip("set MUJOCO_GL=egl (or osmesa) to test offscreen rendering")
+    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
+    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
+    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
+    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
+    write_policy(tmp_path, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+    video = tmp_path / "walk.gif"
+    try:
+        run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=0.4, warmup_s=0.0, video=video)
+    except ConfigError as err:
+        pytest.skip(str(err))
+    frames = Image.open(video)
+    assert frames.n_frames == 10 and frames.size == (480, 360)
