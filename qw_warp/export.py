@@ -15,7 +15,6 @@ is checked against the JAX policy with onnxruntime on random histories (``verify
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 from typing import Any
 
@@ -26,6 +25,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from qw_warp.agents.networks import VELOCITY_DIM, ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState
+from qw_warp.files import write_atomically
 
 OPSET = 17
 ONNX_FILE = "policy.onnx"
@@ -145,13 +145,6 @@ def verify_onnx(
         want = np.asarray(want)
         errors.append(np.abs(got - want).max() / max(1.0, np.abs(want).max()))
     return float(max(errors))
-
-
-def write_atomically(path: pathlib.Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename (never a half-written file)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def write_policy(

@@ -30,7 +30,8 @@ from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteratio
 from qw_warp.checkpoint import Checkpointer
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
-from qw_warp.export import policy_to_onnx, verify_onnx, write_atomically, write_policy
+from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
+from qw_warp.files import write_atomically
 from qw_warp.kernels.rewards import REWARD_TERMS
 
 CONFIG_FILE = "config.json"

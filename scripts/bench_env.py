@@ -29,7 +29,7 @@ import warp as wp
 
 from configs import get_env_config
 from qw_warp.env import QuietWalkEnv
-from qw_warp.export import write_atomically
+from qw_warp.files import write_atomically
 
 
 @dataclasses.dataclass(frozen=True)

@@ -30,7 +30,7 @@ from qw_warp.evaluate import (
     summarize,
     touchdown_velocities,
 )
-from qw_warp.export import write_atomically
+from qw_warp.files import write_atomically
 from qw_warp.policy import ShippedPolicy, load_policy
 
 K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)

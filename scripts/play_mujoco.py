@@ -21,7 +21,7 @@ import pathlib
 import tyro
 
 from qw_warp.cli import run
-from qw_warp.export import write_atomically
+from qw_warp.files import write_atomically
 from qw_warp.sim2sim import FEET, run_sim2sim
 
 
