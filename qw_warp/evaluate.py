@@ -35,11 +35,8 @@ from configs.env import (
 )
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.kernels.observations import PRIVILEGED_TERMS
+from qw_warp.metrics import FEET, IMPACT_FORCE_N
 from qw_warp.policy import ShippedPolicy
-
-IMPACT_FORCE_N = 330.0
-"""Contact forces above this are impacts (paper Section 3.1: the G1 weighs about 35 kg)."""
-FEET = ("left", "right")
 
 
 def _privileged_slices() -> dict[str, slice]:
@@ -189,7 +186,7 @@ def summarize(
         },
     }
     out["tracking"]["ratio"] = out["tracking"]["actual_vx"] / setting.vx if setting.vx else math.nan
-    for side, foot in zip(FEET, range(2), strict=True):
+    for side in FEET:
         touchdown = (r.column(f"touchdown_{side}") > 0) & alive
         force = r.column(f"peak_force_{side}")[alive]
         out[side] = {
@@ -199,7 +196,6 @@ def summarize(
             "peak_force": float(force.max()) if force.size else math.nan,
             "touchdowns_per_s": float(touchdown.sum() / max(1, alive.sum()) / r.control_dt),
         }
-        del foot
     peaks = {}
     for j, joint in enumerate(leg_joints):
         tau_max = r.column(f"torque_max_{j}")[alive]

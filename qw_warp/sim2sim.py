@@ -22,9 +22,8 @@ import numpy as np
 from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
+from qw_warp.metrics import FEET, IMPACT_FORCE_N
 from qw_warp.model import build_model
-
-FEET = ("left", "right")
 
 
 @dataclasses.dataclass
@@ -51,6 +50,13 @@ class Sim2SimResult:
                 "peak_force": self.peak_force[side],
             }
         return out
+
+
+def base_rotation(qpos: np.ndarray) -> np.ndarray:
+    """``[3, 3]`` pelvis-to-world rotation from the free joint's (w, x, y, z) quaternion."""
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, qpos[3:7] / np.linalg.norm(qpos[3:7]))
+    return rotation.reshape(3, 3)
 
 
 class PolicyRunner:
@@ -80,9 +86,7 @@ class PolicyRunner:
         self.history: np.ndarray | None = None
 
     def observe(self, data: mujoco.MjData, command: np.ndarray) -> np.ndarray:
-        rotation = np.zeros(9)
-        mujoco.mju_quat2Mat(rotation, data.qpos[3:7] / np.linalg.norm(data.qpos[3:7]))
-        gravity = rotation.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
+        gravity = base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0])
         s = self.scales
         obs = np.concatenate(
             [
@@ -231,11 +235,9 @@ def run_sim2sim(
             for foot, side in enumerate(FEET):
                 v_max_sum[side] += step_v_max[foot]
                 peak[side] = max(peak[side], step_force[foot])
-                if step_force[foot] > 330.0:
+                if step_force[foot] > IMPACT_FORCE_N:
                     impacts[side].append(step_force[foot])
-            rotation = np.zeros(9)
-            mujoco.mju_quat2Mat(rotation, data.qpos[3:7])
-            velocities.append(float((rotation.reshape(3, 3).T @ data.qvel[:3])[0]))
+            velocities.append(float((base_rotation(data.qpos).T @ data.qvel[:3])[0]))
         if writer is not None and step % frame_every == 0:
             writer.add(data.qpos)
         if data.qpos[2] < env_config.termination.min_base_height or not np.all(np.isfinite(data.qpos)):

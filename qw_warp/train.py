@@ -28,11 +28,12 @@ from configs.train import TrainConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteration
 from qw_warp.checkpoint import Checkpointer
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
 from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
 from qw_warp.files import write_atomically
 from qw_warp.kernels.rewards import REWARD_TERMS
+from qw_warp.model import build_model
 
 CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
@@ -129,9 +130,6 @@ def export_run(
     Raises:
         CheckpointError: if the run has no readable checkpoint, or the ONNX disagrees with JAX.
     """
-    from qw_warp.env import deployment_metadata
-    from qw_warp.model import build_model
-
     config = load_config(run_dir)
     networks = make_actor_critic(config.ppo, n_actions=12)
     checkpoint = Checkpointer(run_dir / CHECKPOINT_DIR).restore_policy(networks)
@@ -195,8 +193,9 @@ class Trainer:
             return train_state, env_state
         train_state, simulator, metadata = self.checkpointer.restore(train_state, env.simulator_state())
         saved = from_dict(TrainConfig, metadata["config"], where="checkpoint config")
-        if _comparable(saved) != _comparable(config):
-            diff = [k for k in _comparable(config) if _comparable(saved).get(k) != _comparable(config)[k]]
+        saved_fields, fields = _comparable(saved), _comparable(config)
+        if saved_fields != fields:
+            diff = [k for k in fields if saved_fields.get(k) != fields[k]]
             raise CheckpointError(
                 f"checkpoint was written with a different config (fields: {', '.join(diff)})"
             )

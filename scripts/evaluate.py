@@ -22,7 +22,6 @@ import tyro
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.evaluate import (
-    FEET,
     Recording,
     Setting,
     record,
@@ -31,6 +30,7 @@ from qw_warp.evaluate import (
     touchdown_velocities,
 )
 from qw_warp.files import write_atomically
+from qw_warp.metrics import FEET
 from qw_warp.policy import ShippedPolicy, load_policy
 
 K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)

@@ -22,7 +22,8 @@ import tyro
 
 from qw_warp.cli import run
 from qw_warp.files import write_atomically
-from qw_warp.sim2sim import FEET, run_sim2sim
+from qw_warp.metrics import FEET
+from qw_warp.sim2sim import run_sim2sim
 
 
 @dataclasses.dataclass(frozen=True)
