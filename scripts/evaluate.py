@@ -11,6 +11,7 @@ and K = 1 and over the K sweep; every policy at vx = 0.4 m/s (Tables 2-5) and ov
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
 import pathlib
@@ -174,6 +175,13 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
     return "\n".join(lines) + "\n"
 
 
+def save_figure(fig: Any, path: pathlib.Path) -> None:
+    """A matplotlib figure as PNG, written atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    write_atomically(path, buffer.getvalue())
+
+
 def figures(
     recordings: dict[str, Recording], results: dict[str, Any], out: pathlib.Path, warmup_s: float
 ) -> None:
@@ -225,7 +233,7 @@ def figures(
         axes[-1, 0].set_xlabel("time (s)")
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
-        fig.savefig(out / filename, dpi=120)
+        save_figure(fig, out / filename)
         plt.close(fig)
     if "k_sweep" in results:
         ks = [float(k) for k in results["k_sweep"]]
@@ -245,7 +253,7 @@ def figures(
         ax.set_ylabel("touchdown velocity (m/s)")
         ax.set_title("Quietness command sweep, vx = 0.4 m/s")
         fig.tight_layout()
-        fig.savefig(out / "k_sweep.png", dpi=120)
+        save_figure(fig, out / "k_sweep.png")
         plt.close(fig)
 
 
