@@ -164,6 +164,17 @@ class RewardScales:
     dt`` and an episode's return is insensitive to the control rate. The tracking terms use
     ``exp(-(cmd - x)^2 / sigma)`` with ``tracking_sigma = 0.25``, i.e. the paper's ``e^{-4(...)^2}``.
     ``termination`` is not in Table 1: it is paid once when an episode ends by a fall (not by timeout).
+
+    Changes from Table 1 (the paper calls it "the main reward settings", so HOMIE's code, which it
+    builds on, has more terms), each for learning speed on a 10-minute budget:
+
+    * ``feet_air_time`` 1.0 instead of 0.05: paid once per touchdown and multiplied by dt, 0.05 is
+      about 1e-4 per step, three orders of magnitude below the tracking terms; 1.0 is legged_gym's
+      default for the same term, enough to favour stepping over shuffling.
+    * ``action_rate`` (``|a_t - a_(t-1)|^2``, -0.01) and ``hip_deviation`` (``sum (q - q_stand)^2``
+      over ``deviation_joints``, -1.0) from unitree_rl_gym's G1 config (its ``action_rate`` and
+      ``hip_pos``), the legged_gym lineage of HOMIE: smooth targets and legs that neither splay nor
+      twist while the gait forms.
     """
 
     track_lin_vel_x: float = 1.5
@@ -176,11 +187,15 @@ class RewardScales:
     ang_vel_xy: float = -0.025
     self_collisions: float = -1.0
     foot_slip: float = -0.25
-    feet_air_time: float = 0.05
+    feet_air_time: float = 1.0
+    action_rate: float = -0.01
+    hip_deviation: float = -1.0
     noise_penalty: float = -4.0
     termination: float = -100.0
     tracking_sigma: float = 0.25
     air_time_target: float = 0.5
+    deviation_joints: tuple[str, ...] = ("hip_roll", "hip_yaw")
+    """Leg joints (name substrings) whose offset from the standing pose ``hip_deviation`` penalises."""
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,9 @@ class TrainConfig:
     """PPO iterations (each ``ppo.num_steps`` control steps of every world, then the update)."""
     timesteps: int | None = None
     """Alternative to ``iterations``: train until this many env steps (rounded up to whole iterations)."""
+    max_minutes: float | None = None
+    """Stop this invocation after this many minutes of training iterations (compilation excluded),
+    with a checkpoint and the export; ``--resume`` continues. ``None``: no time limit."""
     seed: int = 0
     """Seed of the networks, of action sampling and of the simulator's random streams."""
     checkpoint_every: int = 50

@@ -175,6 +175,15 @@ class QuietWalkEnv:
         self.corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
 
         rewards = cfg.rewards
+        deviation = [
+            i
+            for i, name in enumerate(cfg.robot.leg_joints)
+            if any(pattern in name for pattern in rewards.deviation_joints)
+        ]
+        if rewards.hip_deviation and not deviation:
+            raise ConfigError(f"rewards.deviation_joints {rewards.deviation_joints} match no leg joint")
+        self.deviation_qpos_adr = i32(np.asarray(layout.leg_qpos_adr)[deviation])
+        self.deviation_stand = f32(np.asarray(layout.leg_stand)[deviation])
         scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
         self.reward_scale_dt = f32(scales * self.control_dt)
         c = cfg.commands
@@ -189,6 +198,7 @@ class QuietWalkEnv:
         self.rng_counter = zeros(1, dtype=int)
         self.command = zeros(n, 5)
         self.action = zeros(n, NUM_ACTIONS)
+        self.previous_action = zeros(n, NUM_ACTIONS)
         self.episode_step = zeros(n, dtype=int)
         self.episode_return = zeros(n)
         self.air_time = zeros(n, NUM_FEET)
@@ -425,6 +435,7 @@ class QuietWalkEnv:
 
     def _act(self, actions: wp.array) -> None:
         robot = self.config.robot
+        wp.copy(self.previous_action, self.action)
         wp.launch(
             apply_actions,
             dim=(self.num_envs, NUM_ACTIONS),
@@ -440,6 +451,8 @@ class QuietWalkEnv:
             dim=self.num_envs,
             inputs=[
                 self.leg_actuator,
+                self.deviation_qpos_adr,
+                self.deviation_stand,
                 self.reward_scale_dt,
                 rewards.tracking_sigma,
                 rewards.air_time_target,
@@ -452,6 +465,8 @@ class QuietWalkEnv:
                 d.qvel,
                 d.actuator_force,
                 self.command,
+                self.action,
+                self.previous_action,
                 self.in_contact,
                 self.touchdown,
                 self.v_max,

@@ -5,6 +5,8 @@ Run folder layout (``RUN_DIR``)::
     config.json      the fully resolved TrainConfig (read back by --resume and export)
     checkpoints/     orbax checkpoints (learner, simulator state of every world, metadata)
     tb/              TensorBoard event files (every scalar below, per iteration)
+    metrics.jsonl    the same scalars as one JSON line per iteration, with the cumulative training
+                     time ``time/train_s`` over all invocations (compilation excluded)
     policy.onnx      the deployed policy (at the end, or by scripts/export_onnx.py)
     policy.json      what the robot-side runner needs beside it
 """
@@ -38,7 +40,8 @@ from qw_warp.model import build_model
 CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
 TENSORBOARD_DIR = "tb"
-RUN_LENGTH_FIELDS = ("iterations", "timesteps", "checkpoint_every", "log_every", "export")
+METRICS_FILE = "metrics.jsonl"
+RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
 """Fields a resumed run may change; every other field must equal the checkpoint's."""
 EXPORT_TOLERANCE = 1e-5
 
@@ -65,6 +68,21 @@ def load_config(run_dir: pathlib.Path) -> TrainConfig:
 
 def _comparable(config: TrainConfig) -> dict[str, Any]:
     return {k: v for k, v in to_dict(config).items() if k not in RUN_LENGTH_FIELDS}
+
+
+def truncate_metrics(path: pathlib.Path, iteration: int) -> None:
+    """Drop the lines of ``metrics.jsonl`` past ``iteration`` (logged after the checkpoint resumed)."""
+    if not path.exists():
+        return
+    kept = [line for line in path.read_text().splitlines() if _logged_iteration(line) <= iteration]
+    write_atomically(path, "".join(line + "\n" for line in kept).encode())
+
+
+def _logged_iteration(line: str) -> float:
+    try:
+        return float(json.loads(line)["iteration"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return math.inf  # a line cut short by a kill: drop it
 
 
 def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
@@ -175,6 +193,8 @@ class Trainer:
         self.config, self.run_dir, self.resume = config, run_dir, resume
         self.env = QuietWalkEnv(config.env, num_envs=config.num_envs, device=config.device, seed=config.seed)
         self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
+        self.train_seconds = 0.0
+        """Training time of the earlier invocations of this run (from the checkpoint)."""
         self.train_state, self.env_state = self._initial_state()
 
     def _initial_state(self) -> tuple[TrainState, tuple[()]]:
@@ -200,12 +220,14 @@ class Trainer:
                 f"checkpoint was written with a different config (fields: {', '.join(diff)})"
             )
         env.load_simulator_state(simulator)
+        self.train_seconds = float(metadata.get("train_s", 0.0))
         return train_state, env_state
 
-    def _metadata(self, train_state: TrainState) -> dict[str, Any]:
+    def _metadata(self, train_state: TrainState, train_s: float) -> dict[str, Any]:
         return {
             "iteration": int(train_state.iteration),
             "env_steps": int(train_state.env_steps),
+            "train_s": train_s,
             "config": to_dict(self.config),
         }
 
@@ -224,6 +246,10 @@ class Trainer:
         compile_s = time.perf_counter() - t0
         samples = config.num_envs * config.ppo.num_steps
         writer = tensorboardX.SummaryWriter(str(self.run_dir / TENSORBOARD_DIR))
+        metrics_path = self.run_dir / METRICS_FILE
+        truncate_metrics(metrics_path, start)
+        metrics_log = metrics_path.open("a")
+        time_limit_s = math.inf if config.max_minutes is None else 60.0 * config.max_minutes
         bar = tqdm(
             range(start, total),
             initial=start,
@@ -254,6 +280,12 @@ class Trainer:
                 for name, value in last.items():
                     if np.isfinite(value):
                         writer.add_scalar(name, value, step)
+                train_s = self.train_seconds + sum(iteration_s)
+                scalars = {k: float(v) if np.isfinite(v) else None for k, v in last.items()}
+                line = {"iteration": it + 1, "env_steps": step, "time/train_s": train_s, **scalars}
+                metrics_log.write(json.dumps(line))
+                metrics_log.write("\n")
+                metrics_log.flush()
                 touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
                 bar.set_postfix_str(
                     f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
@@ -264,11 +296,18 @@ class Trainer:
                 if progress and (done % config.log_every == 0 or done == total):
                     terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
                     tqdm.write(f"[{done}] {terms}")
-                if done % config.checkpoint_every == 0 or done == total:
-                    self.checkpointer.save(train_state, env.simulator_state(), self._metadata(train_state))
+                out_of_time = sum(iteration_s) >= time_limit_s
+                if done % config.checkpoint_every == 0 or done == total or out_of_time:
+                    self.checkpointer.save(
+                        train_state, env.simulator_state(), self._metadata(train_state, train_s)
+                    )
+                if out_of_time:
+                    tqdm.write(f"stopping at iteration {done}: --max-minutes {config.max_minutes} reached")
+                    break
         finally:
             bar.close()
             writer.close()
+            metrics_log.close()
         if config.export:
             export_run(self.run_dir, env)
         train_s = sum(iteration_s)

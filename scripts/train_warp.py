@@ -4,11 +4,13 @@
     python scripts/train_warp.py --device cpu --num-envs 8 --iterations 2
     python scripts/train_warp.py --config baseline --ppo.learning-rate 5e-4 --env.rewards.foot-slip -0.5
     python scripts/train_warp.py --resume --out runs/quiet --iterations 2000   # continue a run
+    python scripts/train_warp.py --max-minutes 10 --out runs/quiet       # stop (and export) after 10 min
 
 Every field of ``configs.train.TrainConfig`` (and the nested ``--env.*`` and ``--ppo.*``) is a flag;
 ``--config`` picks the variant the env starts from. The resolved config is saved as
 ``RUN_DIR/config.json``. With ``--resume`` the run continues from its newest checkpoint with the saved
-config; only the run length (``--iterations``/``--timesteps``) and logging flags may change.
+config; only the run length (``--iterations``/``--timesteps``/``--max-minutes``) and logging flags
+may change.
 """
 
 from __future__ import annotations
@@ -95,6 +97,8 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
         raise ConfigError(f"--num-envs must be >= 1, got {config.num_envs}")
     if config.total_iterations() < 1:
         raise ConfigError("--iterations (or --timesteps) must ask for at least one iteration")
+    if config.max_minutes is not None and not config.max_minutes > 0:
+        raise ConfigError(f"--max-minutes must be > 0, got {config.max_minutes}")
     if config.checkpoint_every < 1 or config.log_every < 1:
         raise ConfigError("--checkpoint-every and --log-every must be >= 1")
     samples = config.num_envs * config.ppo.num_steps

@@ -84,22 +84,33 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
             state["self_contacts"][w],
             np.sum(np.linalg.norm(state["foot_vel"][w, :, :2], axis=-1) * contact),
             air,
+            np.sum((state["action"][w] - state["previous_action"][w]) ** 2),
+            sum(
+                (state["qpos"][w, adr] - stand) ** 2
+                for name, adr, stand in zip(
+                    cfg.robot.leg_joints, env.layout.leg_qpos_adr, env.layout.leg_stand, strict=True
+                )
+                if any(pattern in name for pattern in rewards.deviation_joints)
+            ),
             0.0,  # noise penalty: vectorised below
             float(fell),
         ]
-    raw[:, 11] = reference_cost(
+    noise, fell = REWARD_TERMS.index("noise_penalty"), REWARD_TERMS.index("termination")
+    raw[:, noise] = reference_cost(
         state["v_max"], state["h_at_v_max"], state["command"][:, 4], cfg.noise_penalty.h_max
     )
     scales = np.array([getattr(rewards, name) for name in REWARD_TERMS]) * env.control_dt
     terms = raw * scales
     steps = state["episode_step"] + 1
-    timeout = (steps >= env.max_episode_steps) & (raw[:, 12] == 0)
+    timeout = (steps >= env.max_episode_steps) & (raw[:, fell] == 0)
     return {"terms": terms, "reward": terms.sum(1), "timeout": timeout, "air_time": air_time}
 
 
 REWARD_INPUTS = ("qpos", "qvel", "actuator_force")
 ENV_INPUTS = (
     "command",
+    "action",
+    "previous_action",
     "in_contact",
     "touchdown",
     "v_max",

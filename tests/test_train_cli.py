@@ -42,6 +42,7 @@ def error_line(result: subprocess.CompletedProcess[str]) -> str:
         (["--device", "cuda"], "--device cuda was requested"),
         (["--ppo.num-minibatches", "7"], "must divide"),
         (["--iterations", "0"], "at least one iteration"),
+        (["--max-minutes", "0"], "--max-minutes must be > 0"),
     ],
 )
 def test_invalid_input_is_one_line_and_writes_nothing(
@@ -107,6 +108,11 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     resumed = run(TRAIN, "--resume", "--out", run_dir, "--iterations", "3", "--no-progress", cwd=tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "done: iteration 3, 576 env steps" in resumed.stdout
+    logged = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [line["iteration"] for line in logged] == [1, 2, 3]
+    assert [line["env_steps"] for line in logged] == [192, 384, 576]
+    times = [line["time/train_s"] for line in logged]
+    assert 0 < times[0] < times[1] < times[2]  # cumulative over the two invocations
     straight_dir = tmp_path / "straight"
     straight = run(TRAIN, *SMALL, "--iterations", "3", "--no-export", "--out", straight_dir, cwd=tmp_path)
     assert straight.returncode == 0, straight.stderr[-3000:]
@@ -125,3 +131,23 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     assert "checkpoint" in error_line(broken)
     broken_export = run(EXPORT, run_dir, cwd=tmp_path)
     assert "checkpoint" in error_line(broken_export)
+
+
+def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
+    run_dir = tmp_path / "run"
+    result = run(
+        TRAIN,
+        *SMALL,
+        "--iterations",
+        "50",
+        "--max-minutes",
+        "1e-4",
+        "--no-export",
+        "--out",
+        run_dir,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "done: iteration 1, 192 env steps" in result.stdout
+    assert (run_dir / "checkpoints" / "1" / "checksums.json").is_file()
+    assert len((run_dir / "metrics.jsonl").read_text().splitlines()) == 1

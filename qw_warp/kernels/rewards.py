@@ -12,6 +12,10 @@ Choices where the paper is silent or ambiguous (each also in ``configs.env``):
     reward long and short swings alike. We follow the code of HOMIE (the paper's baseline, built on
     legged_gym): at each touchdown the foot's air time ``t_air - 0.5`` is paid once (negative for
     swings shorter than 0.5 s), and only while a velocity command (|c_xy| > 0.1 m/s) is given.
+  * Action rate and hip deviation are not in Table 1 (the paper calls it "the main reward settings");
+    they come from unitree_rl_gym's G1 config, the legged_gym lineage of HOMIE: ``|a_t - a_(t-1)|^2``
+    over the 12 clipped actions, and ``sum (q_j - q_stand,j)^2`` over the hip roll and yaw joints,
+    which keeps the legs from splaying and twisting while a gait is still being found.
   * Noise penalty: Eq. 12, see ``noise_penalty.py``.
   * Termination: 1 when the episode ends by a fall (not by timeout).
   * A world whose state is not finite (the simulator blew up) ends its episode with all terms 0 and
@@ -42,6 +46,8 @@ REWARD_TERMS: tuple[str, ...] = (
     "self_collisions",
     "foot_slip",
     "feet_air_time",
+    "action_rate",
+    "hip_deviation",
     "noise_penalty",
     "termination",
 )
@@ -72,6 +78,8 @@ def world_is_finite(qpos: wp.array2d[float], qvel: wp.array2d[float], worldid: i
 def compute_rewards(
     # Model / config:
     leg_actuator: wp.array[int],
+    deviation_qpos_adr: wp.array[int],
+    deviation_stand: wp.array[float],
     scale_dt: wp.array[float],
     tracking_sigma: float,
     air_time_target: float,
@@ -86,6 +94,8 @@ def compute_rewards(
     actuator_force_in: wp.array2d[float],
     # Env state in:
     command_in: wp.array2d[float],
+    action_in: wp.array2d[float],
+    previous_action_in: wp.array2d[float],
     in_contact_in: wp.array2d[int],
     touchdown_in: wp.array2d[float],
     v_max_in: wp.array2d[float],
@@ -130,6 +140,15 @@ def compute_rewards(
             tau = actuator_force_in[worldid, leg_actuator[j]]
             torque_sq += tau * tau
 
+        action_rate = float(0.0)
+        for j in range(action_in.shape[1]):
+            delta = action_in[worldid, j] - previous_action_in[worldid, j]
+            action_rate += delta * delta
+        deviation = float(0.0)
+        for j in range(deviation_qpos_adr.shape[0]):
+            offset = qpos_in[worldid, deviation_qpos_adr[j]] - deviation_stand[j]
+            deviation += offset * offset
+
         moving = (
             wp.sqrt(
                 command_in[worldid, 0] * command_in[worldid, 0]
@@ -168,8 +187,10 @@ def compute_rewards(
         terms_out[worldid, 8] = float(self_contacts_in[worldid])
         terms_out[worldid, 9] = slip
         terms_out[worldid, 10] = air
-        terms_out[worldid, 11] = noise
-        terms_out[worldid, 12] = fell
+        terms_out[worldid, 11] = action_rate
+        terms_out[worldid, 12] = deviation
+        terms_out[worldid, 13] = noise
+        terms_out[worldid, 14] = fell
     else:
         nan = 1.0
 
