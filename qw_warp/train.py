@@ -287,15 +287,16 @@ class Trainer:
                 metrics_log.write("\n")
                 metrics_log.flush()
                 touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
-                bar.set_postfix_str(
+                status = (
                     f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
-                    f"td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | K {last['command/k_mean']:.2f}",
-                    refresh=False,
+                    f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
+                    f"K {last['command/k_mean']:.2f}"
                 )
+                bar.set_postfix_str(status, refresh=False)
                 done = it + 1
-                if progress and (done % config.log_every == 0 or done == total):
+                if done % config.log_every == 0 or done == total:
                     terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
-                    tqdm.write(f"[{done}] {terms}")
+                    tqdm.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
                 out_of_time = sum(iteration_s) >= time_limit_s
                 if done % config.checkpoint_every == 0 or done == total or out_of_time:
                     self.checkpointer.save(

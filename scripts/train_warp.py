@@ -37,7 +37,7 @@ class TrainArgs(TrainConfig):
     resume: bool = False
     """Continue the run in --out from its newest checkpoint."""
     progress: bool = True
-    """Show the progress bar and the per-term reward lines."""
+    """Show the progress bar (a line with the per-term rewards is printed every --log-every either way)."""
 
 
 def _flag_value(argv: list[str], name: str) -> str | None:

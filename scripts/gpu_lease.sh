@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# One call of the shared GPU machine (see docs/BENCHMARKS.md), which keeps nothing between calls:
+# unpack the runs carried in .dev/runs, optionally measure the env and training benchmarks at 8192
+# worlds (and pick the fastest CUDA graph mode for new runs), train the three variants side by side for
+# what is left of CALL_SECONDS, then pack each run's newest checkpoint, logs and policy into OUT_DIR
+# as <variant>.tgz.NN parts of at most 15 MiB (reassemble with cat, carry them back in .dev/runs).
+#   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
+# DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming).
+set -uo pipefail
+device=${DEVICE:-cuda}
+envs=${NUM_ENVS:-4096}
+out=${1:?usage: gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]}
+budget=${2:-570}
+bench=${3:-}
+start=$(date +%s)
+root=$(cd "$(dirname "$0")/.." && pwd)
+runs=$root/runs
+mkdir -p "$out" "$runs" "$out/logs"
+cd "$root"
+for first in .dev/runs/*.tgz.00; do
+  [ -e "$first" ] && cat "${first%.00}".?? | tar -xzf - -C "$runs" && echo "unpacked ${first%.tgz.00}"
+done
+flags=(--device "$device" --checkpoint-every 25)
+if [ "$bench" = bench ]; then
+  timeout 120 python scripts/bench_env.py --device "$device" --num-envs 8192 --repeats 3 \
+    --out "$out/logs/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_env.log"
+  timeout 200 python scripts/bench_train.py --device "$device" --num-envs 8192 --iterations 4 \
+    --graph-modes warp warp_staged warp_staged_ex --out "$out/logs/bench_train.json" 2>&1 \
+    | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_train.log"
+  mode=$(python -c "import json, sys
+rows = json.load(open(sys.argv[1]))['rows']
+print(max(rows, key=lambda r: r['train_steps_per_s'])['graph_mode'])" "$out/logs/bench_train.json" 2>/dev/null || echo warp)
+  echo "graph mode for new runs: $mode"
+  flags+=(--env.sim.graph-mode "$mode")
+fi
+left=$(( budget - ($(date +%s) - start) ))
+minutes=$(python -c "print(round(max(0.5, ($left - 150) / 60), 2))")
+echo "training for $minutes min per run ($left s left in this call)"
+timeout $(( left - 35 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
+for variant in quiet baseline ablation; do
+  dir=$runs/$variant
+  [ -d "$dir/checkpoints" ] || continue
+  latest=$(for c in "$dir"/checkpoints/*/checksums.json; do basename "$(dirname "$c")"; done | sort -n | tail -1)
+  files=()
+  for f in config.json metrics.jsonl tb policy.onnx policy.json "checkpoints/$latest"; do
+    [ -e "$dir/$f" ] && files+=("$variant/$f")
+  done
+  tar -czf - -C "$runs" "${files[@]}" | split -b 15m -d - "$out/$variant.tgz."
+  cp "$runs/$variant.log" "$out/logs/" 2>/dev/null
+done
+(nvidia-smi --query-gpu=name --format=csv,noheader || echo cpu; date -u +%FT%TZ) > "$out/logs/machine.txt" 2>&1
+tar -czf "$out/logs.tgz" -C "$out" logs && rm -rf "$out/logs"
+ls -la "$out"
