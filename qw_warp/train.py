@@ -7,6 +7,7 @@ Run folder layout (``RUN_DIR``)::
     tb/              TensorBoard event files (every scalar below, per iteration)
     metrics.jsonl    the same scalars as one JSON line per iteration, with the cumulative training
                      time ``time/train_s`` over all invocations (compilation excluded)
+    sessions.jsonl   one line per invocation: date, device, iterations, training, compile and wall time
     policy.onnx      the deployed policy (at the end, or by scripts/export_onnx.py)
     policy.json      what the robot-side runner needs beside it
 """
@@ -14,6 +15,7 @@ Run folder layout (``RUN_DIR``)::
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import json
 import math
 import pathlib
@@ -41,6 +43,7 @@ CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
 TENSORBOARD_DIR = "tb"
 METRICS_FILE = "metrics.jsonl"
+SESSIONS_FILE = "sessions.jsonl"
 RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
 """Fields a resumed run may change; every other field must equal the checkpoint's."""
 EXPORT_TOLERANCE = 1e-5
@@ -190,6 +193,7 @@ class Trainer:
     """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint."""
 
     def __init__(self, config: TrainConfig, run_dir: pathlib.Path, resume: bool = False):
+        self.started = time.perf_counter()
         self.config, self.run_dir, self.resume = config, run_dir, resume
         self.env = QuietWalkEnv(config.env, num_envs=config.num_envs, device=config.device, seed=config.seed)
         self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
@@ -312,6 +316,19 @@ class Trainer:
         if config.export:
             export_run(self.run_dir, env)
         train_s = sum(iteration_s)
+        session = {
+            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "device": jax.devices()[0].device_kind,
+            "num_envs": config.num_envs,
+            "start_iteration": start,
+            "end_iteration": int(train_state.iteration),
+            "env_steps": int(train_state.env_steps),
+            "compile_s": round(compile_s, 2),
+            "train_s": round(train_s, 2),
+            "wall_s": round(time.perf_counter() - self.started, 2),
+        }
+        with (self.run_dir / SESSIONS_FILE).open("a") as sessions:
+            sessions.write(json.dumps(session) + "\n")
         return TrainResult(
             run_dir=self.run_dir,
             iteration=int(train_state.iteration),

@@ -78,6 +78,60 @@ def fmt(x: float, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
+def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """The issue's targets at vx = 0.4 m/s as ``(target, measured, met)``, for the policies present."""
+    main, checks = results["vx_0.4"], []
+    for name, s in main.items():
+        checks.append(
+            (
+                f"{name} walks: tracks >= 90 % of 0.4 m/s, no falls",
+                f"{fmt(s['tracking']['ratio'], 2)}, {s['falls']}/{s['worlds']} falls",
+                s["tracking"]["ratio"] >= 0.9 and s["falls"] == 0,
+            )
+        )
+    quiet = main.get("quiet K=1")
+    if quiet is not None:
+        td = [quiet[f]["touchdown_velocity"]["mean"] for f in FEET]
+        checks.append(
+            (
+                "quiet K=1 touchdown velocity <= 0.25 m/s, both feet",
+                f"{fmt(td[0])} / {fmt(td[1])} m/s",
+                all(v <= 0.25 for v in td),
+            )
+        )
+        peaks = [quiet[f]["impact_force"]["max"] for f in FEET]
+        peak = max((p for p in peaks if not math.isnan(p)), default=0.0)
+        checks.append(("quiet K=1 peak impact force <= 550 N", f"{peak:.0f} N", peak <= 550.0))
+        vx = quiet["tracking"]["actual_vx"]
+        checks.append(("quiet K=1 actual speed >= 0.36 m/s", f"{fmt(vx)} m/s", vx >= 0.36))
+        if "sound_db_vs_baseline" in quiet:
+            db = quiet["sound_db_vs_baseline"]
+            checks.append(("quiet K=1 at least 5 dB under the baseline", f"{db:+.2f} dB", db <= -5.0))
+    sweep = results.get("k_sweep")
+    if sweep:
+        values = [sweep[k]["touchdown"] for k in sorted(sweep, key=float)]
+        checks.append(
+            (
+                "touchdown velocity falls monotonically over the K sweep",
+                " > ".join(fmt(v) for v in values),
+                all(a > b for a, b in zip(values, values[1:], strict=False)),
+            )
+        )
+    if "quiet K=0" in main and "baseline" in main:
+        mean_td = {
+            n: np.mean([main[n][f]["touchdown_velocity"]["mean"] for f in FEET])
+            for n in ("quiet K=0", "baseline")
+        }
+        checks.append(
+            (
+                "quiet K=0 quieter than the baseline (touchdown velocity)",
+                f"{fmt(mean_td['quiet K=0'])} vs {fmt(mean_td['baseline'])} m/s",
+                mean_td["quiet K=0"] < mean_td["baseline"],
+            )
+        )
+    return checks
+
+
 def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
     main = results["vx_0.4"]
     lines = [
@@ -163,6 +217,9 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         lines.append("| --- | --- | --- |")
         for k, s in results["k_sweep"].items():
             lines.append(f"| {k} | {fmt(s['touchdown'])} | {fmt(s['actual_vx'])} |")
+    lines += ["", "## Targets", "", "| Target | Measured | Met |", "| --- | --- | --- |"]
+    for target, measured, met in results["targets"]:
+        lines.append(f"| {target} | {measured} | {'yes' if met else '**no**'} |")
     lines += [
         "",
         "Sound estimate: 10 log10(mean(v_td^2) / mean(v_td,baseline^2)), assuming radiated pressure "
@@ -304,6 +361,7 @@ def main(args: EvaluateArgs) -> None:
                 recording = record(policy, setting, args.num_envs, seconds, args.device, args.seed)
                 values = touchdown_velocities(recording, args.warmup_s)
                 results.setdefault("speeds", {}).setdefault(name, {})[f"{vx:g}"] = results_mean(values)
+    results["targets"] = check_targets(results)
     args.out.mkdir(parents=True, exist_ok=True)
     write_atomically(args.out / "report.json", (json.dumps(results, indent=2) + "\n").encode())
     write_atomically(args.out / "report.md", markdown_report(results, args).encode())

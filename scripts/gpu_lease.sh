@@ -42,7 +42,7 @@ for variant in quiet baseline ablation; do
   [ -d "$dir/checkpoints" ] || continue
   latest=$(for c in "$dir"/checkpoints/*/checksums.json; do basename "$(dirname "$c")"; done | sort -n | tail -1)
   files=()
-  for f in config.json metrics.jsonl tb policy.onnx policy.json "checkpoints/$latest"; do
+  for f in config.json metrics.jsonl sessions.jsonl tb policy.onnx policy.json "checkpoints/$latest"; do
     [ -e "$dir/$f" ] && files+=("$variant/$f")
   done
   tar -czf - -C "$runs" "${files[@]}" | split -b 15m -d - "$out/$variant.tgz."

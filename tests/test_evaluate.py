@@ -148,7 +148,10 @@ def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: p
     report = json.loads((out / "report.json").read_text())
     assert set(report["vx_0.4"]) == {"quiet K=0", "quiet K=1"}
     assert list(report["k_sweep"]) == ["0", "0.25", "0.5", "0.75", "1"]
-    assert "Table 3" in (out / "report.md").read_text()
+    assert "Table 3" in (out / "report.md").read_text() and "## Targets" in (out / "report.md").read_text()
+    assert any(
+        target.startswith("touchdown velocity falls monotonically") for target, _, _ in report["targets"]
+    )
     for figure in (
         "fig4_left_foot_velocity.png",
         "fig5_tracking.png",
@@ -156,3 +159,48 @@ def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: p
         "k_sweep.png",
     ):
         assert (out / figure).stat().st_size > 1000
+
+
+def _summary(touchdown: float, vx: float, falls: int = 0, peak: float = math.nan) -> dict:
+    foot = {
+        "touchdown_velocity": {"mean": touchdown, "std": 0.0},
+        "impact_force": {"mean": peak, "max": peak},
+    }
+    return {
+        "left": foot,
+        "right": foot,
+        "tracking": {"actual_vx": vx, "ratio": vx / 0.4},
+        "falls": falls,
+        "worlds": 4,
+    }
+
+
+def test_targets_are_checked_against_the_issue_thresholds() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("evaluate_script", ROOT / "scripts" / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    spec.loader.exec_module(module)
+    quiet_k1 = _summary(0.20, 0.38, peak=600.0) | {"sound_db_vs_baseline": -6.0}
+    results = {
+        "vx_0.4": {
+            "baseline": _summary(0.5, 0.40),
+            "quiet K=0": _summary(0.4, 0.30, falls=1),
+            "quiet K=1": quiet_k1,
+        },
+        "k_sweep": {"0": {"touchdown": 0.4}, "0.5": {"touchdown": 0.3}, "1": {"touchdown": 0.2}},
+    }
+    met = {target: ok for target, _, ok in module.check_targets(results)}
+    assert met["baseline walks: tracks >= 90 % of 0.4 m/s, no falls"]
+    assert not met["quiet K=0 walks: tracks >= 90 % of 0.4 m/s, no falls"]  # 75 % and a fall
+    assert met["quiet K=1 touchdown velocity <= 0.25 m/s, both feet"]
+    assert not met["quiet K=1 peak impact force <= 550 N"]
+    assert met["quiet K=1 actual speed >= 0.36 m/s"]
+    assert met["quiet K=1 at least 5 dB under the baseline"]
+    assert met["touchdown velocity falls monotonically over the K sweep"]
+    assert met["quiet K=0 quieter than the baseline (touchdown velocity)"]
+    results["k_sweep"]["0.5"]["touchdown"] = 0.45
+    assert not dict((t, ok) for t, _, ok in module.check_targets(results))[
+        "touchdown velocity falls monotonically over the K sweep"
+    ]

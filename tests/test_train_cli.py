@@ -113,6 +113,11 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     assert [line["env_steps"] for line in logged] == [192, 384, 576]
     times = [line["time/train_s"] for line in logged]
     assert 0 < times[0] < times[1] < times[2]  # cumulative over the two invocations
+    shipped = run(ROOT / "scripts" / "ship_policy.py", run_dir, tmp_path / "ship", cwd=tmp_path)
+    assert shipped.returncode == 0, shipped.stderr[-3000:]
+    card = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
+    assert "PPO iterations 3, env steps 576, 8 worlds" in card and "2 invocation(s)" in card
+    assert (tmp_path / "ship" / "policy.onnx").read_bytes() == (run_dir / "policy.onnx").read_bytes()
     straight_dir = tmp_path / "straight"
     straight = run(TRAIN, *SMALL, "--iterations", "3", "--no-export", "--out", straight_dir, cwd=tmp_path)
     assert straight.returncode == 0, straight.stderr[-3000:]
@@ -151,3 +156,6 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
     assert "done: iteration 1, 192 env steps" in result.stdout
     assert (run_dir / "checkpoints" / "1" / "checksums.json").is_file()
     assert len((run_dir / "metrics.jsonl").read_text().splitlines()) == 1
+    (session,) = [json.loads(line) for line in (run_dir / "sessions.jsonl").read_text().splitlines()]
+    assert session["start_iteration"] == 0 and session["end_iteration"] == 1 and session["device"]
+    assert session["wall_s"] > session["compile_s"] + session["train_s"]

@@ -1,0 +1,146 @@
+"""Copy a trained run's policy into a shippable folder with a model card.
+
+    python scripts/ship_policy.py runs/quiet policies/quiet --report docs/results/report.json
+
+DEST gets ``policy.onnx``, ``policy.json`` (as exported) and ``MODEL_CARD.md``: what the policy is,
+how it was trained (variant, reward changes, iterations, env steps, training time and the cards
+from ``sessions.jsonl``) and, with ``--report``, its evaluation at vx = 0.4 m/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import shutil
+from typing import Any
+
+import tyro
+
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+from qw_warp.files import write_atomically
+from qw_warp.metrics import FEET
+from qw_warp.train import METRICS_FILE, SESSIONS_FILE, load_config
+
+DESCRIPTIONS = {
+    "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "
+    "K ~ U[0, 1] per episode, so K is a command at run time",
+    "baseline": "HOMIE-style walking without the noise penalty (K is ignored)",
+    "ablation": "the noise penalty on the foot's centre-of-mass velocity instead of the corners, "
+    "K fixed at 1",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ShipArgs:
+    run_dir: tyro.conf.Positional[pathlib.Path]
+    """Training run folder (with policy.onnx, policy.json, config.json)."""
+    dest: tyro.conf.Positional[pathlib.Path]
+    """Folder to write (created; its policy files and card are replaced)."""
+    report: pathlib.Path | None = None
+    """report.json of scripts/evaluate.py to quote in the card."""
+
+
+def _jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    return (
+        [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    )
+
+
+def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
+    rows = {n: s for n, s in report["vx_0.4"].items() if n == variant or n.startswith(f"{variant} K=")}
+    if not rows:
+        return []
+    lines = [
+        "## Evaluation (flat ground, commanded vx = 0.4 m/s, `scripts/evaluate.py`)",
+        "",
+        "| Setting | touchdown L (m/s) | touchdown R (m/s) | peak impact force (N) | actual vx (m/s) "
+        "| falls | dB vs baseline |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in rows.items():
+        td = [s[f]["touchdown_velocity"]["mean"] for f in FEET]
+        peak = max(
+            (s[f]["impact_force"]["max"] for f in FEET if not math.isnan(s[f]["impact_force"]["max"])),
+            default=math.nan,
+        )
+        db = s.get("sound_db_vs_baseline", math.nan)
+        lines.append(
+            f"| {name} | {td[0]:.3f} | {td[1]:.3f} | {peak:.0f} | {s['tracking']['actual_vx']:.3f} | "
+            f"{s['falls']}/{s['worlds']} | {db:+.2f} |"
+        )
+    return [*lines, ""]
+
+
+def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
+    config = load_config(run_dir)
+    metadata = json.loads((run_dir / "policy.json").read_text())
+    metrics, sessions = _jsonl(run_dir / METRICS_FILE), _jsonl(run_dir / SESSIONS_FILE)
+    training = metadata["training"]
+    train_min = metrics[-1]["time/train_s"] / 60 if metrics else math.nan
+    cards = sorted({s["device"] for s in sessions}) or ["unknown"]
+    wall_min = sum(s["wall_s"] for s in sessions) / 60
+    env = config.env
+    lines = [
+        f"# Model card: `{config.config}` G1 walking policy",
+        "",
+        f"Variant `{config.config}`: {DESCRIPTIONS[config.config]}.",
+        "",
+        "## Use",
+        "",
+        "`policy.onnx` maps the observation history `[batch, "
+        f"{metadata['history_length']}, obs]` (layout in `policy.json`) to 12 leg actions at "
+        f"{metadata['control_rate_hz']} Hz over {metadata['pd_rate_hz']} Hz PD. "
+        "Check it in plain MuJoCo first:",
+        "",
+        "```bash",
+        "python scripts/play_mujoco.py THIS_FOLDER --vx 0.4 --k 1.0 --seconds 20",
+        "```",
+        "",
+        "## Training",
+        "",
+        f"- PPO iterations {training['iteration']}, env steps {training['env_steps']:,}, "
+        f"{config.num_envs} worlds, seed {config.seed}",
+        f"- training time {train_min:.1f} min (iterations only), {wall_min:.1f} min wall over "
+        f"{len(sessions)} invocation(s) including model build and compilation; card(s): {', '.join(cards)}",
+        f"- noise penalty: scale {env.rewards.noise_penalty}, "
+        f"velocity source `{env.noise_penalty.velocity_source}`, "
+        f"K `{env.noise_penalty.k_mode}`"
+        + (f" = {env.noise_penalty.k_fixed}" if env.noise_penalty.k_mode == "fixed" else " in [0, 1]"),
+        f"- rewards beyond Table 1: feet air time {env.rewards.feet_air_time} (Table 1: 0.05), action rate "
+        f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation} (see `configs/env.py`)",
+        f"- full config: `config.json` of the run; ONNX checked against JAX to "
+        f"{metadata['onnx']['max_abs_error_vs_jax']:.1e}",
+        "",
+    ]
+    if report is not None:
+        lines += _evaluation(report, config.config)
+    return "\n".join(lines)
+
+
+def main(args: ShipArgs) -> None:
+    for name in ("policy.onnx", "policy.json", "config.json"):
+        if not (args.run_dir / name).is_file():
+            raise ConfigError(
+                f"{args.run_dir / name} not found: export the run first (scripts/export_onnx.py)"
+            )
+    report = None
+    if args.report is not None:
+        try:
+            report = json.loads(args.report.read_text())
+        except (FileNotFoundError, json.JSONDecodeError) as err:
+            raise ConfigError(f"--report {args.report}: {err}") from None
+    card = model_card(args.run_dir, report)
+    args.dest.mkdir(parents=True, exist_ok=True)
+    for name in ("policy.onnx", "policy.json"):
+        tmp = args.dest / f".{name}.tmp"
+        shutil.copyfile(args.run_dir / name, tmp)
+        tmp.replace(args.dest / name)
+    write_atomically(args.dest / "MODEL_CARD.md", card.encode())
+    print(f"shipped {args.run_dir} -> {args.dest}")
+
+
+if __name__ == "__main__":
+    run(main, ShipArgs, description=__doc__)
