@@ -180,7 +180,7 @@ def test_targets_are_checked_against_the_issue_thresholds() -> None:
 
     spec = importlib.util.spec_from_file_location("evaluate_script", ROOT / "scripts" / "evaluate.py")
     module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(ROOT / "scripts"))
+    sys.modules["evaluate_script"] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     quiet_k1 = _summary(0.20, 0.38, peak=600.0) | {"sound_db_vs_baseline": -6.0}
     results = {
