@@ -5,7 +5,8 @@
 # what is left of CALL_SECONDS, then pack each run's newest checkpoint, logs and policy into OUT_DIR
 # as <variant>.tgz.NN parts of at most 15 MiB (reassemble with cat, carry them back in .dev/runs).
 #   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
-# DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming).
+# DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
+# VARIANTS="quiet" trains a subset of the three.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}
@@ -37,7 +38,7 @@ left=$(( budget - ($(date +%s) - start) ))
 minutes=$(python -c "print(round(max(0.5, ($left - 150) / 60), 2))")
 echo "training for $minutes min per run ($left s left in this call)"
 timeout $(( left - 35 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
-for variant in quiet baseline ablation; do
+for variant in ${VARIANTS:-quiet baseline ablation}; do
   dir=$runs/$variant
   [ -d "$dir/checkpoints" ] || continue
   latest=$(for c in "$dir"/checkpoints/*/checksums.json; do basename "$(dirname "$c")"; done | sort -n | tail -1)
