@@ -6,7 +6,8 @@
 # as <variant>.tgz.NN parts of at most 15 MiB (reassemble with cat, carry them back in .dev/runs).
 #   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
-# VARIANTS="quiet" trains a subset of the three.
+# VARIANTS="quiet" trains a subset of the three; MARGIN_S (default 150) is the time kept for start-up,
+# export and packing.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}
@@ -35,7 +36,7 @@ print(max(rows, key=lambda r: r['train_steps_per_s'])['graph_mode'])" "$out/logs
   flags+=(--env.sim.graph-mode "$mode")
 fi
 left=$(( budget - ($(date +%s) - start) ))
-minutes=$(python -c "print(round(max(0.5, ($left - 150) / 60), 2))")
+minutes=$(python -c "print(round(max(0.5, ($left - ${MARGIN_S:-150}) / 60), 2))")
 echo "training for $minutes min per run ($left s left in this call)"
 timeout $(( left - 35 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
 for variant in ${VARIANTS:-quiet baseline ablation}; do
