@@ -270,7 +270,7 @@ class Trainer:
                 new_state, env_state, metrics = iteration(train_state, env_state)
                 metrics = jax.device_get(metrics)
                 elapsed = time.perf_counter() - t0
-                env.check_overflow(np.asarray(metrics["info"])[None])
+                env.check_overflow(np.asarray(metrics["info_max"])[None])
                 if not np.isfinite(float(metrics["loss"])):
                     raise SimulationError(
                         f"the PPO loss became non-finite at iteration {it + 1}; the last checkpoint "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import point_mass
 
@@ -55,3 +56,36 @@ def test_ppo_improves_tracking_reward_on_point_mass() -> None:
     assert int(state.iteration) == ITERATIONS
     assert float(state.env_steps) == ITERATIONS * NUM_ENVS * config.num_steps
     assert elapsed < 120
+
+
+def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
+    """The trainer checks MuJoCo Warp's overflow bits on ``info_max``: one world-step must suffice."""
+    config = PPOConfig(
+        num_steps=8,
+        num_minibatches=2,
+        num_epochs=1,
+        latent_dim=2,
+        encoder_hidden=(8,),
+        actor_hidden=(8,),
+        critic_hidden=(8,),
+    )
+
+    def step_with_spike(state: point_mass.PointMassState, actions: jax.Array):
+        state, out = point_mass.step(state, actions)
+        spike = (state.time == 3)[:, None] & (jnp.arange(out.info.shape[0]) == 2)[:, None]
+        return state, out._replace(info=jnp.where(spike, 1000.0, out.info))
+
+    env_state, first = point_mass.reset(jax.random.PRNGKey(0), NUM_ENVS)
+    env_state = env_state._replace(time=jnp.zeros_like(env_state.time))
+    state = init_train_state(
+        jax.random.PRNGKey(1),
+        config,
+        point_mass.N_OBS,
+        point_mass.HISTORY_LEN,
+        point_mass.N_PRIV,
+        point_mass.N_ACTIONS,
+        first,
+    )
+    _, _, metrics = jax.jit(make_train_iteration(step_with_spike, config))(state, env_state)
+    np.testing.assert_array_equal(np.asarray(metrics["info_max"]), [1000.0, 1000.0])
+    assert np.all(np.asarray(metrics["info"]) < 1000.0 / (NUM_ENVS * config.num_steps) + 10.0)

@@ -182,10 +182,12 @@ def make_train_iteration(
     not set it; functions used outside it (e.g. evaluation with ``policy_mean``) run at the caller's
     precision.
 
-    Metrics (scalars unless noted): ``reward`` (mean per step), ``reward_terms`` ``[n_terms]`` and
-    ``info`` ``[n_info]`` (rollout means per column), ``episodes`` / ``falls`` / ``timeouts`` (counts of
-    episode ends), ``value`` and ``return`` (means), the loss metrics of :func:`ppo_loss` averaged over
-    all minibatch updates, ``learning_rate`` (after the update), ``action_std`` (mean over dims).
+    Metrics (scalars unless noted): ``reward`` (mean per step), ``reward_terms`` ``[n_terms]``,
+    ``info`` and ``info_max`` ``[n_info]`` (rollout means and maxima per column: a flag such as the
+    Warp env's overflow bits, raised in one world-step, survives only the maximum), ``episodes`` /
+    ``falls`` / ``timeouts`` (counts of episode ends), ``value`` and ``return`` (means), the loss
+    metrics of :func:`ppo_loss` averaged over all minibatch updates, ``learning_rate`` (after the
+    update), ``action_std`` (mean over dims).
 
     Args:
         env_step_fn: ``(env_state, actions [B, A]) -> (env_state, EnvStep)``, pure (for the Warp env the
@@ -359,6 +361,7 @@ def make_train_iteration(
                 "reward": jnp.mean(transitions.reward),
                 "reward_terms": jnp.mean(transitions.reward_terms, axis=(0, 1)),
                 "info": jnp.mean(transitions.info, axis=(0, 1)),
+                "info_max": jnp.max(transitions.info, axis=(0, 1)),
                 "episodes": jnp.sum(transitions.done),
                 "falls": jnp.sum(transitions.done * (1.0 - transitions.timeout)),
                 "timeouts": jnp.sum(transitions.timeout),
