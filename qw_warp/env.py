@@ -435,12 +435,11 @@ class QuietWalkEnv:
 
     def _act(self, actions: wp.array) -> None:
         robot = self.config.robot
-        wp.copy(self.previous_action, self.action)
         wp.launch(
             apply_actions,
             dim=(self.num_envs, NUM_ACTIONS),
             inputs=[self.leg_actuator, self.leg_stand, robot.action_scale, robot.action_clip, actions],
-            outputs=[self.action, self.d.ctrl],
+            outputs=[self.action, self.previous_action, self.d.ctrl],
         )
 
     def _rewards(self, reward_terms: wp.array, reward: wp.array, done: wp.array, timeout: wp.array) -> None:

@@ -186,19 +186,23 @@ def apply_actions(
     action_scale: float,
     action_clip: float,
     actions_in: wp.array2d[float],
-    action_out: wp.array2d[float],
+    action_io: wp.array2d[float],
+    previous_action_out: wp.array2d[float],
     ctrl_out: wp.array2d[float],
 ):
     """PD targets of the policy joints, Eq. 5: q_des = q_stand + clip(a) * a_scale (rad).
 
     One thread per (world, policy joint). MuJoCo's position actuators then apply
     tau = kp (q_des - q) - kd qdot, limited to the effort limit, at every 200 Hz physics step.
+    The clipped action replaces ``action_io``, whose old value moves to ``previous_action_out``
+    (for the action-rate reward).
     """
     worldid, j = wp.tid()
     a = wp.clamp(actions_in[worldid, j], -action_clip, action_clip)
     if not wp.isfinite(a):
         a = 0.0
-    action_out[worldid, j] = a
+    previous_action_out[worldid, j] = action_io[worldid, j]
+    action_io[worldid, j] = a
     ctrl_out[worldid, leg_actuator[j]] = leg_stand[j] + a * action_scale
 
 
