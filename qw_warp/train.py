@@ -73,19 +73,29 @@ def _comparable(config: TrainConfig) -> dict[str, Any]:
     return {k: v for k, v in to_dict(config).items() if k not in RUN_LENGTH_FIELDS}
 
 
+def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The records of a JSON-lines log (empty if absent); a line cut short by a kill is skipped."""
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict):
+            records.append(record)
+    return records
+
+
+def _write_jsonl(path: pathlib.Path, records: list[dict[str, Any]]) -> None:
+    write_atomically(path, "".join(json.dumps(r) + "\n" for r in records).encode())
+
+
 def truncate_metrics(path: pathlib.Path, iteration: int) -> None:
     """Drop the lines of ``metrics.jsonl`` past ``iteration`` (logged after the checkpoint resumed)."""
-    if not path.exists():
-        return
-    kept = [line for line in path.read_text().splitlines() if _logged_iteration(line) <= iteration]
-    write_atomically(path, "".join(line + "\n" for line in kept).encode())
-
-
-def _logged_iteration(line: str) -> float:
-    try:
-        return float(json.loads(line)["iteration"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-        return math.inf  # a line cut short by a kill: drop it
+    if path.exists():
+        _write_jsonl(path, [r for r in read_jsonl(path) if r.get("iteration", math.inf) <= iteration])
 
 
 def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
@@ -284,7 +294,8 @@ class Trainer:
                 for name, value in last.items():
                     if np.isfinite(value):
                         writer.add_scalar(name, value, step)
-                train_s = self.train_seconds + sum(iteration_s)
+                invocation_s = sum(iteration_s)
+                train_s = self.train_seconds + invocation_s
                 scalars = {k: float(v) if np.isfinite(v) else None for k, v in last.items()}
                 line = {"iteration": it + 1, "env_steps": step, "time/train_s": train_s, **scalars}
                 metrics_log.write(json.dumps(line))
@@ -301,7 +312,7 @@ class Trainer:
                 if done % config.log_every == 0 or done == total:
                     terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
                     tqdm.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
-                out_of_time = sum(iteration_s) >= time_limit_s
+                out_of_time = invocation_s >= time_limit_s
                 if done % config.checkpoint_every == 0 or done == total or out_of_time:
                     self.checkpointer.save(
                         train_state, env.simulator_state(), self._metadata(train_state, train_s)
@@ -327,8 +338,8 @@ class Trainer:
             "train_s": round(train_s, 2),
             "wall_s": round(time.perf_counter() - self.started, 2),
         }
-        with (self.run_dir / SESSIONS_FILE).open("a") as sessions:
-            sessions.write(json.dumps(session) + "\n")
+        sessions_path = self.run_dir / SESSIONS_FILE
+        _write_jsonl(sessions_path, [*read_jsonl(sessions_path), session])
         return TrainResult(
             run_dir=self.run_dir,
             iteration=int(train_state.iteration),

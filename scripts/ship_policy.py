@@ -22,7 +22,7 @@ from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
 from qw_warp.metrics import FEET
-from qw_warp.train import METRICS_FILE, SESSIONS_FILE, load_config
+from qw_warp.train import METRICS_FILE, SESSIONS_FILE, load_config, read_jsonl
 
 DESCRIPTIONS = {
     "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "
@@ -41,12 +41,6 @@ class ShipArgs:
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
     """report.json of scripts/evaluate.py to quote in the card."""
-
-
-def _jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
-    return (
-        [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
-    )
 
 
 def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
@@ -77,7 +71,7 @@ def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
 def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
     config = load_config(run_dir)
     metadata = json.loads((run_dir / "policy.json").read_text())
-    metrics, sessions = _jsonl(run_dir / METRICS_FILE), _jsonl(run_dir / SESSIONS_FILE)
+    metrics, sessions = read_jsonl(run_dir / METRICS_FILE), read_jsonl(run_dir / SESSIONS_FILE)
     training = metadata["training"]
     train_min = metrics[-1]["time/train_s"] / 60 if metrics else math.nan
     cards = sorted({s["device"] for s in sessions}) or ["unknown"]
