@@ -35,7 +35,8 @@ class Checkpointer:
     def __init__(self, directory: pathlib.Path, keep: int = 2):
         self.directory = pathlib.Path(directory).absolute()
         options = ocp.CheckpointManagerOptions(max_to_keep=max(1, keep), create=True)
-        self.manager = ocp.CheckpointManager(self.directory, options=options)
+        handlers = {"state": ocp.StandardCheckpointHandler(), "metadata": ocp.JsonCheckpointHandler()}
+        self.manager = ocp.CheckpointManager(self.directory, options=options, item_handlers=handlers)
 
     def latest_iteration(self) -> int | None:
         """Iteration of the newest complete checkpoint (committed by orbax, manifest written), or ``None``."""
@@ -69,7 +70,10 @@ class Checkpointer:
         try:
             restored = self.manager.restore(
                 step,
-                args=ocp.args.Composite(state=ocp.args.StandardRestore(), metadata=ocp.args.JsonRestore()),
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(self._local_target(step)),
+                    metadata=ocp.args.JsonRestore(),
+                ),
             )
             return step, restored["state"], restored["metadata"]
         except Exception as err:  # orbax and tensorstore raise many types for a damaged file
@@ -82,6 +86,17 @@ class Checkpointer:
                 f"checkpoint {self.directory / str(step)} is unreadable (truncated or corrupt): "
                 f"{reason[:300]}"
             ) from err
+
+    def _local_target(self, step: int) -> Any:
+        """The saved tree's shapes and dtypes, placed on this process's default device.
+
+        Without a target orbax restores every array onto the device it was saved from, so a
+        checkpoint written on ``cuda:0`` could not be read on a laptop's CPU (the export, the
+        evaluation) or on a machine whose GPU is numbered differently.
+        """
+        saved = self.manager.item_metadata(step)["state"]
+        device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+        return jax.tree.map(lambda leaf: jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=device), saved)
 
     def verify(self, step: int) -> None:
         """Check every file of checkpoint ``step`` against the SHA-256 manifest written with it.

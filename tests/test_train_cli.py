@@ -78,6 +78,21 @@ def _params(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
     return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in leaves}
 
 
+def _pretend_saved_on_cuda(step_dir: pathlib.Path) -> None:
+    """Rewrite the checkpoint's recorded device to ``cuda:0`` (and its manifest to match)."""
+    from qw_warp.checkpoint import MANIFEST, _checksums
+
+    sharding_file = step_dir / "state" / "_sharding"
+    shardings = json.loads(sharding_file.read_text())
+    assert shardings and all("cpu:0" in value for value in shardings.values())
+    on_cuda = {
+        key: json.dumps({"sharding_type": "SingleDeviceSharding", "device_str": "cuda:0"})
+        for key in shardings
+    }
+    sharding_file.write_text(json.dumps(on_cuda))
+    (step_dir / MANIFEST).write_text(json.dumps(_checksums(step_dir)))
+
+
 def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -> None:
     run_dir = tmp_path / "run"
     first = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
@@ -103,6 +118,9 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     # A fresh run must not overwrite it.
     again = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
     assert "already holds a run" in error_line(again)
+
+    # As if written on a GPU: orbax records the saving device; resume and export here on the CPU.
+    _pretend_saved_on_cuda(run_dir / "checkpoints" / "2")
 
     # Resume: continues at iteration 2 with the same counters, and equals an uninterrupted run.
     resumed = run(TRAIN, "--resume", "--out", run_dir, "--iterations", "3", "--no-progress", cwd=tmp_path)
