@@ -40,14 +40,18 @@ class SimConfig:
         iterations: solver iterations (mjlab / MuJoCo Warp G1 benchmark value).
         ls_iterations: line-search iterations.
         nconmax: contacts allocated per world (overflow is reported as an error, never silent).
-        njmax: constraint rows allocated per world.
+        njmax: constraint rows allocated per world. 192 rows overflowed (NEFC) within the first
+            iterations of a training run at 8192 worlds on an H200 (flailing robots touching the floor
+            with knees, hands and both feet); 400 rows and 64 contacts ran 1439 iterations without
+            overflow at the same speed.
         graph_mode: how ``wp.jax_callable`` captures the control step as a CUDA graph (ignored on the
             CPU). ``warp`` replays a graph only for the exact JAX buffer addresses it was captured
-            with; ``warp_staged`` / ``warp_staged_ex`` capture once against staging buffers and copy
-            inputs and outputs on each call (in or outside the graph). On an H100, training iterations
-            took about one graph capture (0.6 s) longer than the env-only rollout under ``warp``,
-            which points at re-captures when XLA hands the callable new addresses; compare the modes
-            with ``scripts/bench_train.py --graph-modes warp warp_staged`` before changing the default.
+            with, and XLA hands the callable new addresses in every training iteration, so under
+            ``warp`` every iteration paid a graph capture (about 0.5 s). ``warp_staged`` /
+            ``warp_staged_ex`` capture once against staging buffers and copy inputs and outputs on
+            each call. Measured with ``scripts/bench_train.py --graph-modes warp warp_staged
+            warp_staged_ex`` at 8192 worlds on an H200 (docs/BENCHMARKS.md): 160 k, 277 k and 276 k
+            training env steps/s; ``warp_staged`` is the default.
     """
 
     timestep: float = 0.005
@@ -57,9 +61,9 @@ class SimConfig:
     cone: Literal["pyramidal", "elliptic"] = "pyramidal"
     iterations: int = 10
     ls_iterations: int = 20
-    nconmax: int = 48
-    njmax: int = 192
-    graph_mode: Literal["warp", "warp_staged", "warp_staged_ex"] = "warp"
+    nconmax: int = 64
+    njmax: int = 400
+    graph_mode: Literal["warp", "warp_staged", "warp_staged_ex"] = "warp_staged"
 
     @property
     def control_dt(self) -> float:
