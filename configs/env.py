@@ -215,6 +215,20 @@ class NoisePenaltyConfig:
         k_max: upper end of the K range.
         k_fixed: K when ``k_mode == "fixed"``.
         contact_force_threshold: normal force (N) above which a foot counts as in contact.
+        k_curriculum: open the K range as the policy earns it instead of from the first iteration.
+            A level L in [0, 1] scales the range: K ~ U[k_min, k_min + L (k_max - k_min)] (uniform) or
+            K = L k_fixed (fixed). Training starts at L = 0 and raises L by ``k_curriculum_step``
+            after every iteration in which the worlds in the upper half of the current K range track
+            the vx command at ``k_curriculum_tracking`` or better (mean of exp(-(vx_cmd - vx)^2 /
+            sigma), 1 = perfect, about 0.54 for a robot that stands still under the command ranges)
+            and at most ``k_curriculum_fall_rate`` of the episodes that ended were falls. Not in the
+            paper. Why: with K ~ U[0, 1] from the start, a run on an H200 (docs/BENCHMARKS.md) learned
+            to walk at K < 0.5 and to stand still at K >= 0.5, where standing is free of the penalty,
+            before it could walk at all; the curriculum lets the gait exist before quietness is asked
+            of it. The level is saved with every checkpoint; evaluation always uses the full range.
+        k_curriculum_step: level increase per iteration that passes the gate.
+        k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise.
+        k_curriculum_fall_rate: largest fraction of ended episodes that may be falls.
     """
 
     velocity_source: Literal["corners", "com"] = "corners"
@@ -224,6 +238,10 @@ class NoisePenaltyConfig:
     k_max: float = 1.0
     k_fixed: float = 1.0
     contact_force_threshold: float = 1.0
+    k_curriculum: bool = True
+    k_curriculum_step: float = 0.02
+    k_curriculum_tracking: float = 0.75
+    k_curriculum_fall_rate: float = 0.1
 
 
 @dataclass(frozen=True)

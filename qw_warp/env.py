@@ -136,6 +136,11 @@ class QuietWalkEnv:
         self.history_length = config.observations.history_length
         if self.history_length < 1:
             raise ConfigError("observations.history_length must be >= 1")
+        pen = config.noise_penalty
+        if pen.k_curriculum and not 0.0 < pen.k_curriculum_step <= 1.0:
+            raise ConfigError(
+                f"noise_penalty.k_curriculum_step must lie in (0, 1], got {pen.k_curriculum_step}"
+            )
         with wp.ScopedDevice(self.device):
             self._build_buffers()
         self._step_callable = wp.jax_callable(
@@ -188,6 +193,10 @@ class QuietWalkEnv:
         self.reward_scale_dt = f32(scales * self.control_dt)
         c = cfg.commands
         self.command_ranges = f32([c.vx, c.vy, c.yaw_rate, c.base_height])
+        self.k_range = wp.zeros(1, dtype=wp.vec2)
+        self.k_level = 1.0
+        """Level of the K curriculum (``configs.env.NoisePenaltyConfig``): 1 = the configured range."""
+        self.set_k_level(1.0)
         obs = cfg.observations
         self.obs_scales = f32([obs.ang_vel_scale, obs.joint_pos_scale, obs.joint_vel_scale])
         self.command_scale = f32(obs.command_scale)
@@ -329,8 +338,7 @@ class QuietWalkEnv:
 
     def _reset_masked(self, mask: wp.array) -> None:
         cfg, d, m = self.config, self.d, self.m
-        rnd, pen = cfg.randomization, cfg.noise_penalty
-        k_range = (pen.k_min, pen.k_max) if pen.k_mode == "uniform" else (pen.k_fixed, pen.k_fixed)
+        rnd = cfg.randomization
         wp.launch(
             reset_worlds,
             dim=self.num_envs,
@@ -342,7 +350,7 @@ class QuietWalkEnv:
                 rnd.init_joint_noise,
                 self.command_ranges,
                 cfg.commands.standing_probability,
-                wp.vec2(*k_range),
+                self.k_range,
                 int(rnd.friction),
                 wp.vec2(*rnd.friction_range),
                 self.geom_foot,
@@ -428,7 +436,7 @@ class QuietWalkEnv:
         self._act(actions)
         self._physics()
         self._rewards(reward_terms, reward, done, timeout)
-        self._pack_info(info)
+        self._pack_info(info, reward_terms)
         self._reset_masked(done)
         self._advance(done)
         self._observe(obs, privileged, history, base_velocity)
@@ -488,7 +496,7 @@ class QuietWalkEnv:
             ],
         )
 
-    def _pack_info(self, info: wp.array) -> None:
+    def _pack_info(self, info: wp.array, reward_terms: wp.array) -> None:
         wp.launch(
             pack_info,
             dim=self.num_envs,
@@ -506,6 +514,9 @@ class QuietWalkEnv:
                 self.fell,
                 self.nan,
                 self.d.overflow,
+                reward_terms,
+                self.reward_scale_dt,
+                self.k_range,
                 self.torque_max,
                 self.torque_min,
                 self.velocity_max,
@@ -630,6 +641,25 @@ class QuietWalkEnv:
                 raise ConfigError(f"simulator state {name} has shape {value.shape}, expected {current.shape}")
             buffer.assign(value.astype(current.dtype))
         wp.synchronize_device(self.device)
+
+    # ------------------------------------------------------------------ K curriculum
+    def set_k_level(self, level: float) -> None:
+        """Sample K from ``level`` (in [0, 1]) of the configured range at the following resets.
+
+        Uniform: K ~ U[k_min, k_min + level (k_max - k_min)]; fixed: K = level k_fixed (see
+        ``NoisePenaltyConfig.k_curriculum``). Worlds keep their K until their episode ends. Call it
+        between control steps, not while a rollout runs (the step reads the range from the device).
+        """
+        if not 0.0 <= level <= 1.0:
+            raise ConfigError(f"the K level must lie in [0, 1], got {level}")
+        pen = self.config.noise_penalty
+        if pen.k_mode == "uniform":
+            k_range = (pen.k_min, pen.k_min + level * (pen.k_max - pen.k_min))
+        else:
+            k_range = (level * pen.k_fixed, level * pen.k_fixed)
+        self.k_range.assign(np.array([k_range], dtype=np.float32))
+        wp.synchronize_device(self.device)
+        self.k_level = float(level)
 
     # ------------------------------------------------------------------ health and metadata
     def check_overflow(self, info: jax.Array | np.ndarray) -> None:

@@ -32,6 +32,7 @@ from configs.train import TrainConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteration
 from qw_warp.checkpoint import Checkpointer
+from qw_warp.curriculum import next_k_level, upper_k_tracking
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
 from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
@@ -98,7 +99,15 @@ def truncate_metrics(path: pathlib.Path, iteration: int) -> None:
         _write_jsonl(path, [r for r in read_jsonl(path) if r.get("iteration", math.inf) <= iteration])
 
 
-def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[str, float]:
     """Scalars for the logs from one iteration's metrics (``samples = T * B`` world steps)."""
     info = np.asarray(metrics["info"])
     column = dict(zip(INFO_FIELDS, info, strict=True))
@@ -111,6 +120,10 @@ def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
         "episode/falls": float(metrics["falls"]),
         "episode/timeouts": float(metrics["timeouts"]),
         "command/k_mean": column["k"],
+        "command/tracking_vx": column["tracking_vx"],
+        "command/tracking_vx_upper_k": _or_nan(
+            upper_k_tracking(column["upper_k"], column["tracking_vx_upper_k"])
+        ),
         "reward/step": float(metrics["reward"]),
     }
     for name, value in zip(REWARD_TERMS, np.asarray(metrics["reward_terms"]), strict=True):
@@ -120,7 +133,7 @@ def summarize(metrics: dict[str, Any], samples: int) -> dict[str, float]:
         out[f"feet/touchdown_velocity_{side}"] = (
             column[f"touchdown_velocity_{side}"] / touchdowns if touchdowns else math.nan
         )
-        out[f"feet/touchdowns_per_s_{side}"] = touchdowns
+        out[f"feet/touchdowns_per_s_{side}"] = touchdowns / control_dt
         out[f"feet/v_max_{side}"] = column[f"v_max_{side}"]
     for name in (
         "loss",
@@ -209,7 +222,11 @@ class Trainer:
         self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
         self.train_seconds = 0.0
         """Training time of the earlier invocations of this run (from the checkpoint)."""
+        self.k_level = 0.0 if config.env.noise_penalty.k_curriculum else 1.0
+        """Level of the K curriculum (from the checkpoint when resuming)."""
+        self.env.set_k_level(self.k_level)  # before the first reset samples K
         self.train_state, self.env_state = self._initial_state()
+        self.env.set_k_level(self.k_level)
 
     def _initial_state(self) -> tuple[TrainState, tuple[()]]:
         env, config = self.env, self.config
@@ -235,6 +252,7 @@ class Trainer:
             )
         env.load_simulator_state(simulator)
         self.train_seconds = float(metadata.get("train_s", 0.0))
+        self.k_level = float(metadata.get("k_level", 1.0))
         return train_state, env_state
 
     def _metadata(self, train_state: TrainState, train_s: float) -> dict[str, Any]:
@@ -242,6 +260,7 @@ class Trainer:
             "iteration": int(train_state.iteration),
             "env_steps": int(train_state.env_steps),
             "train_s": train_s,
+            "k_level": self.k_level,
             "config": to_dict(self.config),
         }
 
@@ -288,8 +307,18 @@ class Trainer:
                     )
                 train_state = new_state
                 iteration_s.append(elapsed)
-                last = summarize(metrics, samples)
+                last = summarize(metrics, samples, env.control_dt)
                 last["perf/env_steps_per_s"] = samples / elapsed
+                last["command/k_level"] = self.k_level
+                self.k_level = next_k_level(
+                    self.k_level,
+                    _finite_or_none(last["command/tracking_vx_upper_k"]),
+                    last["episode/falls"],
+                    last["episode/count"],
+                    config.env.noise_penalty,
+                )
+                if self.k_level != last["command/k_level"]:
+                    env.set_k_level(self.k_level)
                 step = int(train_state.env_steps)
                 for name, value in last.items():
                     if np.isfinite(value):
@@ -305,7 +334,7 @@ class Trainer:
                 status = (
                     f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
                     f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
-                    f"K {last['command/k_mean']:.2f}"
+                    f"K {last['command/k_mean']:.2f} (level {last['command/k_level']:.2f})"
                 )
                 bar.set_postfix_str(status, refresh=False)
                 done = it + 1
@@ -324,8 +353,6 @@ class Trainer:
             bar.close()
             writer.close()
             metrics_log.close()
-        if config.export:
-            export_run(self.run_dir, env)
         train_s = sum(iteration_s)
         session = {
             "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -340,6 +367,8 @@ class Trainer:
         }
         sessions_path = self.run_dir / SESSIONS_FILE
         _write_jsonl(sessions_path, [*read_jsonl(sessions_path), session])
+        if config.export:
+            export_run(self.run_dir, env)
         return TrainResult(
             run_dir=self.run_dir,
             iteration=int(train_state.iteration),

@@ -20,7 +20,7 @@ from test_noise_penalty import reference_cost
 from configs import get_env_config
 from configs.env import CommandConfig, RandomizationConfig, SimConfig, TerminationConfig
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
-from qw_warp.errors import SimulationError
+from qw_warp.errors import ConfigError, SimulationError
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_spec
 
@@ -152,7 +152,15 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
             seen |= np.any(terms != 0.0, axis=0)
             touchdowns += int(state["touchdown"].sum())
             timeouts += int(expected["timeout"].sum())
-            env._pack_info(outputs["info"])
+            env._pack_info(outputs["info"], outputs["reward_terms"])
+            info = outputs["info"].numpy()
+            tracking_vx = expected["terms"][:, 0] / (env.config.rewards.track_lin_vel_x * env.control_dt)
+            upper_k = state["command"][:, 4] >= 0.5  # the upper half of the full range U[0, 1]
+            np.testing.assert_allclose(info_column(info, "tracking_vx"), tracking_vx, rtol=2e-4, atol=1e-6)
+            np.testing.assert_array_equal(info_column(info, "upper_k"), upper_k)
+            np.testing.assert_allclose(
+                info_column(info, "tracking_vx_upper_k"), tracking_vx * upper_k, rtol=2e-4, atol=1e-6
+            )
             env._reset_masked(outputs["done"])
             env._advance(outputs["done"])
             env._observe(outputs["obs"], outputs["privileged"], outputs["history"], outputs["base_velocity"])
@@ -277,6 +285,28 @@ def test_commands_stay_in_range_and_k_changes_only_at_reset() -> None:
     assert vx_changed > 0 and k_changed_at_reset > 0
     k = env.command.numpy()[:, 4]
     assert k.min() < 0.2 and k.max() > 0.8  # spread over U[0, 1]
+
+
+def test_k_level_scales_the_sampled_range_at_the_next_resets() -> None:
+    env = make_env(num_envs=64)
+    env.set_k_level(0.5)
+    env.reset()
+    k = env.command.numpy()[:, 4]
+    assert k.min() >= 0.0 and 0.4 < k.max() <= 0.5  # U[0, 0.5]
+    out = env.step(zeros(env))
+    np.testing.assert_array_equal(info_column(out.info, "upper_k"), k >= 0.25)
+    env.set_k_level(0.0)
+    assert np.all(env.command.numpy()[:, 4] == k)  # running episodes keep their K
+    env.reset()
+    assert np.all(env.command.numpy()[:, 4] == 0.0)
+    with pytest.raises(ConfigError, match="K level"):
+        env.set_k_level(1.5)
+
+    fixed = dataclasses.replace(get_env_config("ablation"), randomization=quiet_test_config().randomization)
+    ablation = QuietWalkEnv(fixed, num_envs=NUM_ENVS, device="cpu")
+    ablation.set_k_level(0.25)
+    ablation.reset()
+    np.testing.assert_array_equal(ablation.command.numpy()[:, 4], 0.25)  # K = level x k_fixed (1)
 
 
 @pytest.mark.parametrize(("variant", "k"), [("ablation", 1.0), ("baseline", 0.0)])

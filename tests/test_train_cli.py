@@ -15,6 +15,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 TRAIN = ROOT / "scripts" / "train_warp.py"
 EXPORT = ROOT / "scripts" / "export_onnx.py"
 SMALL = ["--device", "cpu", "--num-envs", "8", "--no-progress"]
+OPEN_GATE = [  # the K curriculum's gate always open, and episodes short enough to resample K each iteration
+    "--env.noise-penalty.k-curriculum-tracking",
+    "0",
+    "--env.noise-penalty.k-curriculum-fall-rate",
+    "1",
+    "--env.termination.episode-length-s",
+    "0.2",
+]
 
 
 def run(*args: str | pathlib.Path, cwd: pathlib.Path) -> subprocess.CompletedProcess[str]:
@@ -95,7 +103,7 @@ def _pretend_saved_on_cuda(step_dir: pathlib.Path) -> None:
 
 def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -> None:
     run_dir = tmp_path / "run"
-    first = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
+    first = run(TRAIN, *SMALL, *OPEN_GATE, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
     assert first.returncode == 0, first.stderr[-3000:]
     assert "done: iteration 2, 384 env steps" in first.stdout
 
@@ -129,6 +137,8 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     logged = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [line["iteration"] for line in logged] == [1, 2, 3]
     assert [line["env_steps"] for line in logged] == [192, 384, 576]
+    # The K curriculum, its gate open, rose one step per iteration, over the resume too.
+    assert [line["command/k_level"] for line in logged] == pytest.approx([0.0, 0.02, 0.04])
     times = [line["time/train_s"] for line in logged]
     assert 0 < times[0] < times[1] < times[2]  # cumulative over the two invocations
     shipped = run(ROOT / "scripts" / "ship_policy.py", run_dir, tmp_path / "ship", cwd=tmp_path)
@@ -137,7 +147,9 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     assert "PPO iterations 3, env steps 576, 8 worlds" in card and "2 invocation(s)" in card
     assert (tmp_path / "ship" / "policy.onnx").read_bytes() == (run_dir / "policy.onnx").read_bytes()
     straight_dir = tmp_path / "straight"
-    straight = run(TRAIN, *SMALL, "--iterations", "3", "--no-export", "--out", straight_dir, cwd=tmp_path)
+    straight = run(
+        TRAIN, *SMALL, *OPEN_GATE, "--iterations", "3", "--no-export", "--out", straight_dir, cwd=tmp_path
+    )
     assert straight.returncode == 0, straight.stderr[-3000:]
     resumed_params, straight_params = _params(run_dir), _params(straight_dir)
     assert resumed_params.keys() == straight_params.keys()

@@ -54,7 +54,7 @@ def reset_worlds(
     joint_noise: float,
     command_ranges: wp.array2d[float],
     standing_probability: float,
-    k_range: wp.vec2,
+    k_range: wp.array[wp.vec2],
     randomize_friction: int,
     friction_range: wp.vec2,
     geom_foot: wp.array[int],
@@ -110,7 +110,8 @@ def reset_worlds(
         action_out[worldid, j] = 0.0
 
     sample_motion_command(state, worldid, command_ranges, standing_probability, command_out)
-    command_out[worldid, 4] = wp.randf(state, k_range[0], k_range[1])
+    k_low_high = k_range[0]
+    command_out[worldid, 4] = wp.randf(state, k_low_high[0], k_low_high[1])
 
     friction = float(0.0)
     if randomize_friction != 0:
@@ -225,8 +226,16 @@ INFO_SCALARS: tuple[str, ...] = (
     "fell",
     "nan_reset",
     "overflow",
+    "tracking_vx",
+    "upper_k",
+    "tracking_vx_upper_k",
 )
-"""Leading columns of the step's ``info``; 4 x 12 joint extremes follow (see ``info_fields``)."""
+"""Leading columns of the step's ``info``; 4 x 12 joint extremes follow (see ``info_fields``).
+
+``tracking_vx`` is the vx-tracking score exp(-(vx_cmd - vx)^2 / sigma) in [0, 1]; ``upper_k`` is 1 for
+a world whose K lies in the upper half of the K range now sampled, and ``tracking_vx_upper_k`` their
+product, so that ``mean(tracking_vx_upper_k) / mean(upper_k)`` is those worlds' tracking score (the
+gate of the K curriculum, ``configs.env.NoisePenaltyConfig``)."""
 
 
 @wp.kernel
@@ -244,6 +253,9 @@ def pack_info(
     fell_in: wp.array[float],
     nan_in: wp.array[float],
     overflow_in: wp.array[int],
+    reward_terms_in: wp.array2d[float],
+    reward_scale_dt: wp.array[float],
+    k_range: wp.array[wp.vec2],
     torque_max_in: wp.array2d[float],
     torque_min_in: wp.array2d[float],
     velocity_max_in: wp.array2d[float],
@@ -268,9 +280,19 @@ def pack_info(
     info_out[worldid, 15] = fell_in[worldid]
     info_out[worldid, 16] = nan_in[worldid]
     info_out[worldid, 17] = float(overflow_in[worldid] & serious_overflow)
+    tracking_vx = float(0.0)
+    if reward_scale_dt[0] != 0.0:
+        tracking_vx = reward_terms_in[worldid, 0] / reward_scale_dt[0]
+    k_low_high = k_range[0]
+    upper = float(0.0)
+    if command_in[worldid, 4] >= 0.5 * (k_low_high[0] + k_low_high[1]):
+        upper = 1.0
+    info_out[worldid, 18] = tracking_vx
+    info_out[worldid, 19] = upper
+    info_out[worldid, 20] = tracking_vx * upper
     n = torque_max_in.shape[1]
     for j in range(n):
-        info_out[worldid, 18 + j] = torque_max_in[worldid, j]
-        info_out[worldid, 18 + n + j] = torque_min_in[worldid, j]
-        info_out[worldid, 18 + 2 * n + j] = velocity_max_in[worldid, j]
-        info_out[worldid, 18 + 3 * n + j] = velocity_min_in[worldid, j]
+        info_out[worldid, 21 + j] = torque_max_in[worldid, j]
+        info_out[worldid, 21 + n + j] = torque_min_in[worldid, j]
+        info_out[worldid, 21 + 2 * n + j] = velocity_max_in[worldid, j]
+        info_out[worldid, 21 + 3 * n + j] = velocity_min_in[worldid, j]

@@ -1,0 +1,40 @@
+"""The K curriculum: when the range of the quietness command K may widen (not in the paper).
+
+See ``configs.env.NoisePenaltyConfig.k_curriculum`` for why. The rule is legged_gym's command
+curriculum applied to K: after each PPO iteration the level rises by one step if the worlds whose K
+lies in the upper half of the range now sampled still track the vx command well and few episodes
+ended in a fall; otherwise it holds. It never falls back, so a run cannot oscillate.
+"""
+
+from __future__ import annotations
+
+from configs.env import NoisePenaltyConfig
+
+
+def upper_k_tracking(upper_k: float, tracking_vx_upper_k: float) -> float | None:
+    """Tracking score of the upper-K worlds from the rollout means of the two ``info`` columns."""
+    return tracking_vx_upper_k / upper_k if upper_k > 0.0 else None
+
+
+def next_k_level(
+    level: float,
+    tracking: float | None,
+    falls: float,
+    episodes: float,
+    config: NoisePenaltyConfig,
+) -> float:
+    """The level for the next iteration.
+
+    Args:
+        level: the current level in [0, 1].
+        tracking: the upper-K worlds' vx-tracking score this iteration (``None``: no such world).
+        falls: episodes that ended in a fall this iteration.
+        episodes: episodes that ended this iteration (falls and timeouts).
+        config: the gate's thresholds and step.
+    """
+    if not config.k_curriculum or level >= 1.0 or tracking is None:
+        return level
+    fall_rate = falls / episodes if episodes > 0 else 0.0
+    if tracking >= config.k_curriculum_tracking and fall_rate <= config.k_curriculum_fall_rate:
+        return min(1.0, level + config.k_curriculum_step)
+    return level

@@ -1,0 +1,43 @@
+"""The K curriculum's gate (``qw_warp.curriculum``) on hand-made iteration statistics."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from configs.env import NoisePenaltyConfig
+from qw_warp.curriculum import next_k_level, upper_k_tracking
+
+CONFIG = NoisePenaltyConfig(k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1)
+
+
+@pytest.mark.parametrize(
+    ("level", "tracking", "falls", "episodes", "expected"),
+    [
+        (0.0, 0.80, 1.0, 100.0, 0.1),  # tracking well, 1 % falls: up one step
+        (0.5, 0.74, 0.0, 100.0, 0.5),  # tracking too poor: hold
+        (0.5, 0.90, 11.0, 100.0, 0.5),  # 11 % falls: hold
+        (0.5, 0.90, 10.0, 100.0, 0.6),  # exactly at the fall limit: up
+        (0.5, 0.90, 0.0, 0.0, 0.6),  # no episode ended: no falls
+        (0.5, None, 0.0, 100.0, 0.5),  # no world in the upper half: hold
+        (0.95, 0.90, 0.0, 100.0, 1.0),  # capped at the full range
+        (1.0, 0.90, 0.0, 100.0, 1.0),
+    ],
+)
+def test_gate(level: float, tracking: float | None, falls: float, episodes: float, expected: float) -> None:
+    assert next_k_level(level, tracking, falls, episodes, CONFIG) == pytest.approx(expected)
+
+
+def test_disabled_curriculum_never_moves() -> None:
+    off = dataclasses.replace(CONFIG, k_curriculum=False)
+    assert next_k_level(0.3, 1.0, 0.0, 100.0, off) == 0.3
+
+
+def test_upper_k_tracking_is_the_conditional_mean() -> None:
+    # Four world-steps: two in the upper half tracking at 0.9 and 0.5; means over all four.
+    upper = [1.0, 1.0, 0.0, 0.0]
+    tracking = [0.9, 0.5, 0.2, 0.2]
+    products = [u * t for u, t in zip(upper, tracking, strict=True)]
+    assert upper_k_tracking(sum(upper) / 4, sum(products) / 4) == pytest.approx(0.7)
+    assert upper_k_tracking(0.0, 0.0) is None
