@@ -56,6 +56,13 @@ class PPOConfig:
     init_action_std: float = 1.0
     """Initial standard deviation of the Gaussian policy (state-independent, learned as log-std)."""
 
+    max_action_std: float | None = 1.0
+    """Cap on each dimension's standard deviation (``None``: uncapped, as in rsl_rl). Why: in a 16-min
+    H200 run uncapped, the entropy bonus grew the ankle-roll std to 8 (2 rad of PD-target noise at
+    ``action_scale`` 0.25, the joint's range is +-0.26 rad) while every other joint's fell to 0.14-0.43:
+    an action the reward barely sees has nothing to oppose ``+c_e * entropy``, and its noise slams the
+    ankle against its limits in every training step."""
+
     latent_dim: int = 16
     """Size of the estimator's dynamic latent ``z_t``."""
 

@@ -251,3 +251,25 @@ def test_adaptive_learning_rate_rule(lr: float, kl: float) -> None:
 
 def test_entropy_constant() -> None:
     assert float(gaussian_entropy(jnp.zeros(1))) == pytest.approx(0.5 * (1 + math.log(2 * math.pi)))
+
+
+def test_action_std_cap_limits_the_policy_and_blocks_the_entropy_push() -> None:
+    from configs.ppo import PPOConfig
+    from qw_warp.agents.networks import make_actor_critic
+    from qw_warp.agents.normalizer import init_normalizer
+
+    networks = make_actor_critic(PPOConfig(max_action_std=0.5, latent_dim=2, encoder_hidden=(8,)), A)
+    params = networks.init(jax.random.PRNGKey(0), 2, 4, 3)
+    raw = jnp.log(jnp.array([0.1, 0.4, 0.6, 2.0, 8.0]))
+    params = params._replace(actor={"params": {**params.actor["params"], "log_std": raw}})
+    expected = np.log([0.1, 0.4, 0.5, 0.5, 0.5])
+    np.testing.assert_allclose(networks.action_log_std(params), expected, rtol=1e-6)
+    policy = networks.policy(params, init_normalizer(4), jnp.zeros((3, 2, 4)))
+    np.testing.assert_allclose(policy.action_log_std, expected, rtol=1e-6)
+
+    # Above the cap the entropy bonus no longer reaches the parameter; below it, it does.
+    def entropy(log_std: jax.Array) -> jax.Array:
+        capped = params._replace(actor={"params": {**params.actor["params"], "log_std": log_std}})
+        return gaussian_entropy(networks.action_log_std(capped))
+
+    np.testing.assert_array_equal(jax.grad(entropy)(raw), [1.0, 1.0, 0.0, 0.0, 0.0])

@@ -73,6 +73,7 @@ class Actor(nn.Module):
     hidden: tuple[int, ...]
     n_actions: int
     init_action_std: float
+    max_action_std: float | None = None
 
     @nn.compact
     def __call__(self, actor_input: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -80,7 +81,12 @@ class Actor(nn.Module):
         log_std = self.param(
             "log_std", nn.initializers.constant(math.log(self.init_action_std)), (self.n_actions,)
         )
-        return mean, log_std
+        return mean, capped_log_std(log_std, self.max_action_std)
+
+
+def capped_log_std(log_std: jax.Array, max_action_std: float | None) -> jax.Array:
+    """The learned log-std with every dimension capped at ``log(max_action_std)`` (no cap: ``None``)."""
+    return log_std if max_action_std is None else jnp.minimum(log_std, math.log(max_action_std))
 
 
 class Critic(nn.Module):
@@ -160,6 +166,10 @@ class ActorCritic:
         )
         return PolicyOutput(mean, log_std, velocity)
 
+    def action_log_std(self, params: ActorCriticParams) -> jax.Array:
+        """``[A]`` the policy's log standard deviation, as :meth:`policy` uses it (capped)."""
+        return capped_log_std(params.actor["params"]["log_std"], self.actor.max_action_std)
+
     def policy_mean(
         self, params: ActorCriticParams, obs_normalizer: NormalizerState, history: jax.Array
     ) -> jax.Array:
@@ -177,7 +187,7 @@ def make_actor_critic(config: PPOConfig, n_actions: int) -> ActorCritic:
     """The networks of ``config`` for an ``n_actions``-dimensional action space."""
     return ActorCritic(
         encoder=EstimatorEncoder(config.encoder_hidden, config.latent_dim),
-        actor=Actor(config.actor_hidden, n_actions, config.init_action_std),
+        actor=Actor(config.actor_hidden, n_actions, config.init_action_std, config.max_action_std),
         critic=Critic(config.critic_hidden),
         normalize_observations=config.normalize_observations,
         normalizer_epsilon=config.normalizer_epsilon,

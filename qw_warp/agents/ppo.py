@@ -275,7 +275,7 @@ def make_train_iteration(
     ) -> tuple[ActorCriticParams, optax.OptState, jax.Array, Metrics]:
         """``num_epochs`` passes of ``num_minibatches`` shuffled gradient steps each."""
         optimizer = make_optimizer(config)
-        old_log_std = train_state.params.actor["params"]["log_std"]
+        old_log_std = train_state.networks.action_log_std(train_state.params)
         n_samples = samples.advantages.shape[0]
 
         def gradient_step(
@@ -368,7 +368,7 @@ def make_train_iteration(
                 "value": jnp.mean(transitions.values),
                 "return": jnp.mean(returns),
                 "learning_rate": learning_rate,
-                "action_std": jnp.mean(jnp.exp(params.actor["params"]["log_std"])),
+                "action_std": jnp.mean(jnp.exp(train_state.networks.action_log_std(params))),
             }
             return new_state, env_state, metrics
 
