@@ -1,13 +1,12 @@
 #!/usr/bin/env bash
 # One call of the shared GPU machine (see docs/BENCHMARKS.md), which keeps nothing between calls:
-# unpack the runs carried in .dev/runs, optionally measure the env and training benchmarks at 8192
-# worlds (and pick the fastest CUDA graph mode for new runs), train the three variants side by side for
-# what is left of CALL_SECONDS, then pack each run's newest checkpoint, logs and policy into OUT_DIR
+# unpack the runs carried in .dev/runs, optionally measure the env benchmark at 1024-16384 worlds
+# (bench), train the three variants side by side for what is left of CALL_SECONDS, then pack each run's newest checkpoint, logs and policy into OUT_DIR
 # as <variant>.tgz.NN parts of at most 15 MiB (reassemble with cat, carry them back in .dev/runs).
 #   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
-# VARIANTS="quiet" trains a subset of the three; MARGIN_S (default 150) is the time kept for start-up,
-# export and packing.
+# VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
+# (default 150) is the time kept for start-up, compilation, the staggered starts, export and packing.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}
@@ -24,22 +23,15 @@ for first in .dev/runs/*.tgz.00; do
 done
 flags=(--device "$device" --checkpoint-every 25)
 if [ "$bench" = bench ]; then
-  timeout 120 python scripts/bench_env.py --device "$device" --num-envs 8192 --repeats 3 \
+  timeout 200 python scripts/bench_env.py --device "$device" --num-envs 8192 1024 4096 16384 --repeats 3 \
     --out "$out/logs/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_env.log"
-  timeout 200 python scripts/bench_train.py --device "$device" --num-envs 8192 --iterations 4 \
-    --graph-modes warp warp_staged warp_staged_ex --out "$out/logs/bench_train.json" 2>&1 \
-    | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_train.log"
-  mode=$(python -c "import json, sys
-rows = json.load(open(sys.argv[1]))['rows']
-print(max(rows, key=lambda r: r['train_steps_per_s'])['graph_mode'])" "$out/logs/bench_train.json" 2>/dev/null || echo warp)
-  echo "graph mode for new runs: $mode"
-  flags+=(--env.sim.graph-mode "$mode")
 fi
 left=$(( budget - ($(date +%s) - start) ))
 minutes=$(python -c "print(round(max(0.5, ($left - ${MARGIN_S:-150}) / 60), 2))")
 echo "training for $minutes min per run ($left s left in this call)"
-timeout $(( left - 35 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
-for variant in ${VARIANTS:-quiet baseline ablation}; do
+timeout $(( left - 20 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
+for entry in ${VARIANTS:-quiet baseline ablation}; do
+  variant=${entry%%:*}
   dir=$runs/$variant
   [ -d "$dir/checkpoints" ] || continue
   latest=$(for c in "$dir"/checkpoints/*/checksums.json; do basename "$(dirname "$c")"; done | sort -n | tail -1)
