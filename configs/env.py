@@ -179,6 +179,8 @@ class RewardScales:
       over ``deviation_joints``, -1.0) from unitree_rl_gym's G1 config (its ``action_rate`` and
       ``hip_pos``), the legged_gym lineage of HOMIE: smooth targets and legs that neither splay nor
       twist while the gait forms.
+    * ``gait_contact`` (0.18) and ``swing_height`` (-20.0): only with ``GaitConfig.clock`` (off by
+      default), see there.
     """
 
     track_lin_vel_x: float = 1.5
@@ -195,11 +197,33 @@ class RewardScales:
     action_rate: float = -0.01
     hip_deviation: float = -1.0
     noise_penalty: float = -4.0
+    gait_contact: float = 0.18
+    swing_height: float = -20.0
     termination: float = -100.0
     tracking_sigma: float = 0.25
     air_time_target: float = 0.5
     deviation_joints: tuple[str, ...] = ("hip_roll", "hip_yaw")
     """Leg joints (name substrings) whose offset from the standing pose ``hip_deviation`` penalises."""
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """An optional gait clock, as unitree_rl_gym trains the G1 (``legged_gym/envs/g1``); not in the paper.
+
+    With ``clock`` on, each leg has a phase ``phi = (t / period_s + offset) mod 1`` (t: time since the
+    episode started; offset 0 for the left leg, 0.5 for the right), the policy observes
+    ``sin(2 pi phi_left), cos(2 pi phi_left)`` (between the last action and the command), and two reward
+    terms join Table 1: ``gait_contact``, per foot 1 when its contact state matches its phase (stance
+    while ``phi < stance_fraction``), and ``swing_height``, per foot not in contact ``(h_foot -
+    swing_height)^2`` with ``h_foot`` the lowest sole corner. Why it exists: without it the first
+    16-minute H200 run walked with a 4 Hz shuffle of 40-60 ms swings. unitree_rl_gym's target is 0.08 m
+    for the ankle-roll-link origin, which sits 0.035 m above the sole: 0.045 m of sole clearance here.
+    """
+
+    clock: bool = False
+    period_s: float = 0.8
+    stance_fraction: float = 0.55
+    swing_height: float = 0.045
 
 
 @dataclass(frozen=True)
@@ -324,6 +348,7 @@ class EnvConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     rewards: RewardScales = field(default_factory=RewardScales)
     noise_penalty: NoisePenaltyConfig = field(default_factory=NoisePenaltyConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
     commands: CommandConfig = field(default_factory=CommandConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     observations: ObservationConfig = field(default_factory=ObservationConfig)

@@ -42,11 +42,10 @@ from qw_warp.kernels.episode import (
 from qw_warp.kernels.foot_contact import NUM_CORNERS, NUM_FEET, foot_contact_forces, foot_substep
 from qw_warp.kernels.joint_extremes import joint_extremes
 from qw_warp.kernels.observations import (
-    NUM_OBS,
-    NUM_PRIVILEGED,
-    OBS_TERMS,
-    PRIVILEGED_TERMS,
     compute_observations,
+    observation_terms,
+    privileged_terms,
+    term_slices,
 )
 from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
 from qw_warp.model import RobotLayout, build_model
@@ -216,7 +215,7 @@ class QuietWalkEnv:
         self.fresh = zeros(n, dtype=int)
         self.friction = zeros(n)
         self.added_mass = zeros(n)
-        self.history = zeros(n, self.history_length, NUM_OBS)
+        self.history = zeros(n, self.history_length, self.num_obs)
         # per control step
         self.v_max = zeros(n, NUM_FEET)
         self.h_at_v_max = zeros(n, NUM_FEET)
@@ -248,9 +247,9 @@ class QuietWalkEnv:
     def _output_dims(self) -> dict[str, tuple[int, ...]]:
         n = self.num_envs
         return {
-            "obs": (n, NUM_OBS),
-            "history": (n, self.history_length, NUM_OBS),
-            "privileged": (n, NUM_PRIVILEGED),
+            "obs": (n, self.num_obs),
+            "history": (n, self.history_length, self.num_obs),
+            "privileged": (n, self.num_privileged),
             "base_velocity": (n, 3),
             "reward": (n,),
             "reward_terms": (n, NUM_TERMS),
@@ -261,12 +260,21 @@ class QuietWalkEnv:
 
     # ------------------------------------------------------------------ sizes for the learner
     @property
+    def observation_terms(self) -> tuple[tuple[str, int], ...]:
+        return observation_terms(self.config.gait.clock)
+
+    @property
+    def privileged_slices(self) -> dict[str, slice]:
+        """Where each part of the privileged observation lies (``kernels.observations``)."""
+        return term_slices(privileged_terms(self.config.gait.clock))
+
+    @property
     def num_obs(self) -> int:
-        return NUM_OBS
+        return sum(size for _, size in self.observation_terms)
 
     @property
     def num_privileged(self) -> int:
-        return NUM_PRIVILEGED
+        return sum(size for _, size in privileged_terms(self.config.gait.clock))
 
     @property
     def num_actions(self) -> int:
@@ -401,6 +409,9 @@ class QuietWalkEnv:
                 self.command_scale,
                 self.noise_levels,
                 self.rng_counter,
+                int(self.config.gait.clock),
+                self.config.gait.period_s,
+                self.control_dt,
                 d.qpos,
                 d.qvel,
                 self.action,
@@ -412,6 +423,7 @@ class QuietWalkEnv:
                 self.air_time,
                 self.friction,
                 self.added_mass,
+                self.episode_step,
                 self.fresh,
             ],
             outputs=[obs, privileged, self.history, base_velocity],
@@ -468,6 +480,10 @@ class QuietWalkEnv:
                 term.min_base_height,
                 math.cos(term.max_tilt),
                 self.max_episode_steps,
+                int(cfg.gait.clock),
+                cfg.gait.period_s,
+                cfg.gait.stance_fraction,
+                cfg.gait.swing_height,
                 d.qpos,
                 d.qvel,
                 d.actuator_force,
@@ -479,6 +495,7 @@ class QuietWalkEnv:
                 self.v_max,
                 self.h_at_v_max,
                 self.foot_vel,
+                self.foot_height,
                 self.self_contacts,
                 self.air_time,
                 self.episode_step,
@@ -723,19 +740,25 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
         "control_rate_hz": 1.0 / config.sim.control_dt,
         "pd_rate_hz": 1.0 / config.sim.timestep,
         "history_length": obs.history_length,
-        "observation_terms": [{"name": name, "size": size} for name, size in OBS_TERMS],
+        "observation_terms": [
+            {"name": name, "size": size} for name, size in observation_terms(config.gait.clock)
+        ],
         "observation_scales": {
             "base_ang_vel": obs.ang_vel_scale,
             "projected_gravity": 1.0,
             "joint_pos": obs.joint_pos_scale,
             "joint_vel": obs.joint_vel_scale,
             "last_action": 1.0,
+            "gait_clock": 1.0,
             "command": list(obs.command_scale),
         },
         "observation_notes": (
             "base_ang_vel and projected_gravity in the pelvis (IMU body) frame; joint_pos relative to "
-            "standing_pose; last_action is the previous clipped policy output"
+            "standing_pose; last_action is the previous clipped policy output; gait_clock (when present) "
+            "is sin, cos(2 pi phi) with phi = (t / gait.period_s) mod 1, t = control steps since the start "
+            "x the control period, at the step whose action is computed"
         ),
+        "gait": dataclasses.asdict(config.gait),
         "command_layout": [
             "vx (m/s)",
             "vy (m/s)",
@@ -750,6 +773,8 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
             "base_height": list(config.commands.base_height),
             "K": [config.noise_penalty.k_min, config.noise_penalty.k_max],
         },
-        "privileged_terms": [{"name": name, "size": size} for name, size in PRIVILEGED_TERMS],
+        "privileged_terms": [
+            {"name": name, "size": size} for name, size in privileged_terms(config.gait.clock)
+        ],
         "env_config": dataclasses.asdict(config),
     }

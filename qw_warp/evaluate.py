@@ -34,20 +34,8 @@ from configs.env import (
     TerminationConfig,
 )
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
-from qw_warp.kernels.observations import PRIVILEGED_TERMS
 from qw_warp.metrics import FEET, IMPACT_FORCE_N
 from qw_warp.policy import ShippedPolicy
-
-
-def _privileged_slices() -> dict[str, slice]:
-    slices, start = {}, 0
-    for name, size in PRIVILEGED_TERMS:
-        slices[name] = slice(start, start + size)
-        start += size
-    return slices
-
-
-PRIVILEGED = _privileged_slices()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +108,7 @@ def record(
     env = QuietWalkEnv(config, num_envs=num_envs, device=device, seed=seed)
     first = env.reset()
     steps = int(round(seconds / env.control_dt))
+    part = env.privileged_slices
 
     @jax.jit
     def rollout(history: jax.Array) -> tuple[jax.Array, ...]:
@@ -128,10 +117,10 @@ def record(
             p = step.privileged
             outputs = (
                 step.info,
-                p[:, PRIVILEGED["base_lin_vel"]],
-                p[:, PRIVILEGED["foot_force"]],
-                p[:, PRIVILEGED["foot_contact"]],
-                p[:, PRIVILEGED["corner_vel"]].reshape(-1, 2, 4, 3),
+                p[:, part["base_lin_vel"]],
+                p[:, part["foot_force"]],
+                p[:, part["foot_contact"]],
+                p[:, part["corner_vel"]].reshape(-1, 2, 4, 3),
                 step.done,
             )
             return step.history, outputs

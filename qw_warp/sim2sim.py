@@ -84,20 +84,30 @@ class PolicyRunner:
         self.action_scale, self.action_clip = meta["action_scale"], meta["action_clip"]
         self.last_action = np.zeros(len(joints))
         self.history: np.ndarray | None = None
+        self.terms = [t["name"] for t in meta["observation_terms"]]
+        self.control_dt = 1.0 / meta["control_rate_hz"]
+        self.gait_period = meta.get("gait", {}).get("period_s")
+        self.episode_step = 0
+        """Control steps since the walk started (the gait clock's time); :meth:`act` advances it."""
 
     def observe(self, data: mujoco.MjData, command: np.ndarray) -> np.ndarray:
         gravity = base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0])
         s = self.scales
-        obs = np.concatenate(
-            [
-                data.qvel[3:6] * s["base_ang_vel"],
-                gravity * s["projected_gravity"],
-                (data.qpos[self.qpos_adr] - self.stand) * s["joint_pos"],
-                data.qvel[self.dof_adr] * s["joint_vel"],
-                self.last_action * s["last_action"],
-                command * self.command_scale,
-            ]
-        ).astype(np.float32)
+        parts = {
+            "base_ang_vel": data.qvel[3:6] * s["base_ang_vel"],
+            "projected_gravity": gravity * s["projected_gravity"],
+            "joint_pos": (data.qpos[self.qpos_adr] - self.stand) * s["joint_pos"],
+            "joint_vel": data.qvel[self.dof_adr] * s["joint_vel"],
+            "last_action": self.last_action * s["last_action"],
+            "command": command * self.command_scale,
+        }
+        if "gait_clock" in self.terms:
+            phase = (self.episode_step * self.control_dt / self.gait_period) % 1.0
+            parts["gait_clock"] = np.array([np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)])
+        unknown = [name for name in self.terms if name not in parts]
+        if unknown:
+            raise ConfigError(f"policy.json observes {unknown}, which this runner cannot compute")
+        obs = np.concatenate([parts[name] for name in self.terms]).astype(np.float32)
         if self.history is None:
             self.history = np.repeat(obs[None], self.history_length, axis=0)
         else:
@@ -108,6 +118,7 @@ class PolicyRunner:
         (actions,) = self.session.run(["actions"], {"history": self.history[None]})
         action = np.clip(actions[0], -self.action_clip, self.action_clip)
         self.last_action = action
+        self.episode_step += 1
         data.ctrl[self.actuator] = self.stand + action * self.action_scale
         for actuator, target in self.held:
             data.ctrl[actuator] = target

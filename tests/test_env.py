@@ -18,7 +18,7 @@ from conftest import quiet_test_config
 from test_noise_penalty import reference_cost
 
 from configs import get_env_config
-from configs.env import CommandConfig, RandomizationConfig, SimConfig, TerminationConfig
+from configs.env import CommandConfig, GaitConfig, RandomizationConfig, SimConfig, TerminationConfig
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.errors import ConfigError, SimulationError
 from qw_warp.kernels.rewards import REWARD_TERMS
@@ -94,6 +94,7 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
             ),
             0.0,  # noise penalty: vectorised below
             float(fell),
+            *gait_terms(state, w, env),
         ]
     noise, fell = REWARD_TERMS.index("noise_penalty"), REWARD_TERMS.index("termination")
     raw[:, noise] = reference_cost(
@@ -106,6 +107,19 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
     return {"terms": terms, "reward": terms.sum(1), "timeout": timeout, "air_time": air_time}
 
 
+def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple[float, float]:
+    """``gait_contact`` and ``swing_height`` of world ``w`` (zero without the gait clock)."""
+    gait = env.config.gait
+    if not gait.clock:
+        return 0.0, 0.0
+    t = (state["episode_step"][w] + 1) * env.control_dt  # the step just simulated
+    phases = np.array([(t / gait.period_s) % 1.0, (t / gait.period_s + 0.5) % 1.0])
+    stance = phases < gait.stance_fraction
+    contact = state["in_contact"][w] == 1
+    swing = np.where(contact, 0.0, (state["foot_height"][w] - gait.swing_height) ** 2)
+    return float(np.sum(contact == stance)), float(np.sum(swing))
+
+
 REWARD_INPUTS = ("qpos", "qvel", "actuator_force")
 ENV_INPUTS = (
     "command",
@@ -116,6 +130,7 @@ ENV_INPUTS = (
     "v_max",
     "h_at_v_max",
     "foot_vel",
+    "foot_height",
     "self_contacts",
     "air_time",
     "episode_step",
@@ -123,11 +138,13 @@ ENV_INPUTS = (
 
 
 def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
-    # Moving commands (so the air-time term is live) and short episodes (so a timeout occurs).
+    # Moving commands (so the air-time term is live), short episodes (so a timeout occurs) and the
+    # gait clock on (so its two terms are live).
     env = make_env(
         num_envs=6,
         commands=CommandConfig(vx=(0.3, 1.0), standing_probability=0.0),
         termination=TerminationConfig(episode_length_s=0.3, min_base_height=0.74),
+        gait=GaitConfig(clock=True, period_s=0.29),  # no step lands on a phase boundary
     )
     env.reset()
     rng = np.random.default_rng(0)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import jax
 import mujoco
 import numpy as np
+import pytest
 from conftest import quiet_test_config
 
+from configs.env import GaitConfig
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import init_normalizer
@@ -15,12 +17,15 @@ from qw_warp.export import policy_to_onnx, write_policy
 from qw_warp.sim2sim import PolicyRunner, run_sim2sim
 
 
-def test_runner_observation_equals_the_env_observation(tmp_path) -> None:
-    env = QuietWalkEnv(quiet_test_config(), num_envs=3, device="cpu", seed=4)
+@pytest.mark.parametrize("gait_clock", [False, True])
+def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: bool) -> None:
+    config = quiet_test_config(gait=GaitConfig(clock=gait_clock, period_s=0.7))
+    env = QuietWalkEnv(config, num_envs=3, device="cpu", seed=4)
     env.reset()
     actions = 0.5 * jax.random.normal(jax.random.PRNGKey(0), (3, 12))
     for _ in range(3):
         out = env.step(actions)
+    assert env.num_obs == 47 + 2 * gait_clock
     networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
     params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
     model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
@@ -34,6 +39,7 @@ def test_runner_observation_equals_the_env_observation(tmp_path) -> None:
         data.qpos[:], data.qvel[:] = qpos[w], qvel[w]
         runner.last_action = env.action.numpy()[w]
         runner.history = None
+        runner.episode_step = int(env.episode_step.numpy()[w])
         obs = runner.observe(data, env.command.numpy()[w])
         np.testing.assert_allclose(obs, np.asarray(out.obs)[w], rtol=1e-5, atol=1e-5)
 

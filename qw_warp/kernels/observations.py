@@ -1,12 +1,13 @@
 """Policy observation o_t (Eq. 3), its history, and the critic's privileged observation.
 
-Layout of ``o_t`` (``OBS_TERMS``, 47 values): base angular velocity (3, base frame, rad/s, x
-``ang_vel_scale``), gravity direction (3, base frame), leg joint positions relative to q_stand
+Layout of ``o_t`` (``observation_terms``, 47 values): base angular velocity (3, base frame, rad/s,
+x ``ang_vel_scale``), gravity direction (3, base frame), leg joint positions relative to q_stand
 (12, rad, x ``joint_pos_scale``), leg joint velocities (12, rad/s, x ``joint_vel_scale``), the
-previous action a_(t-1) (12), and the command c_cmd = [vx, vy, yaw rate, height, K] (5, x
-``command_scale``). Noise, when enabled, is uniform and added before scaling.
+previous action a_(t-1) (12), with the gait clock on ``sin, cos(2 pi phi_left)`` (2, the phase at
+the time the next action is applied, see ``gait.py``), and the command c_cmd = [vx, vy, yaw rate,
+height, K] (5, x ``command_scale``). Noise, when enabled, is uniform and added before scaling.
 
-The privileged observation (``PRIVILEGED_TERMS``) is the noise-free o_t followed by what only the
+The privileged observation (``privileged_terms``) is the noise-free o_t followed by what only the
 simulator knows: base linear velocity (3, base frame), base height (1), foot heights (2), the 8
 corner velocities (24, world frame), foot normal forces (2, N), contact flags (2), air times (2),
 sole friction (1) and added base mass (1). Foot and corner quantities are those of the last substep
@@ -24,30 +25,48 @@ from qw_warp.kernels.base_state import (
     projected_gravity,
 )
 from qw_warp.kernels.episode import RNG_OBS_NOISE, world_rng
+from qw_warp.kernels.gait import leg_phase
 
 NUM_LEG = 12
-OBS_TERMS: tuple[tuple[str, int], ...] = (
-    ("base_ang_vel", 3),
-    ("projected_gravity", 3),
-    ("joint_pos", NUM_LEG),
-    ("joint_vel", NUM_LEG),
-    ("last_action", NUM_LEG),
-    ("command", 5),
-)
-NUM_OBS = sum(n for _, n in OBS_TERMS)
-PRIVILEGED_TERMS: tuple[tuple[str, int], ...] = (
-    ("policy_obs_clean", NUM_OBS),
-    ("base_lin_vel", 3),
-    ("base_height", 1),
-    ("foot_height", 2),
-    ("corner_vel", 24),
-    ("foot_force", 2),
-    ("foot_contact", 2),
-    ("air_time", 2),
-    ("friction", 1),
-    ("added_mass", 1),
-)
-NUM_PRIVILEGED = sum(n for _, n in PRIVILEGED_TERMS)
+
+
+def observation_terms(gait_clock: bool = False) -> tuple[tuple[str, int], ...]:
+    """Names and sizes of o_t's parts, in order (the gait clock only with ``GaitConfig.clock``)."""
+    clock = (("gait_clock", 2),) if gait_clock else ()
+    return (
+        ("base_ang_vel", 3),
+        ("projected_gravity", 3),
+        ("joint_pos", NUM_LEG),
+        ("joint_vel", NUM_LEG),
+        ("last_action", NUM_LEG),
+        *clock,
+        ("command", 5),
+    )
+
+
+def privileged_terms(gait_clock: bool = False) -> tuple[tuple[str, int], ...]:
+    """Names and sizes of the privileged observation's parts, in order."""
+    return (
+        ("policy_obs_clean", sum(n for _, n in observation_terms(gait_clock))),
+        ("base_lin_vel", 3),
+        ("base_height", 1),
+        ("foot_height", 2),
+        ("corner_vel", 24),
+        ("foot_force", 2),
+        ("foot_contact", 2),
+        ("air_time", 2),
+        ("friction", 1),
+        ("added_mass", 1),
+    )
+
+
+def term_slices(terms: tuple[tuple[str, int], ...]) -> dict[str, slice]:
+    """Where each named part lies in the flat vector."""
+    slices, start = {}, 0
+    for name, size in terms:
+        slices[name] = slice(start, start + size)
+        start += size
+    return slices
 
 
 @wp.func
@@ -74,6 +93,9 @@ def compute_observations(
     command_scale: wp.array[float],
     noise_levels: wp.array[float],
     rng_counter: wp.array[int],
+    gait_clock: int,
+    gait_period: float,
+    control_dt: float,
     # Data in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
@@ -87,6 +109,7 @@ def compute_observations(
     air_time_in: wp.array2d[float],
     friction_in: wp.array[float],
     added_mass_in: wp.array[float],
+    episode_step_in: wp.array[int],
     # In/out:
     fresh_io: wp.array[int],
     # Out:
@@ -136,6 +159,11 @@ def compute_observations(
     for j in range(NUM_LEG):
         put(obs_out, privileged_out, worldid, i, action_in[worldid, j], 0.0, 1.0)
         i += 1
+    if gait_clock != 0:
+        angle = 2.0 * wp.pi * leg_phase(episode_step_in[worldid], control_dt, gait_period, 0)
+        put(obs_out, privileged_out, worldid, i, wp.sin(angle), 0.0, 1.0)
+        put(obs_out, privileged_out, worldid, i + 1, wp.cos(angle), 0.0, 1.0)
+        i += 2
     for c in range(5):
         put(obs_out, privileged_out, worldid, i, command_in[worldid, c], 0.0, command_scale[c])
         i += 1
@@ -169,14 +197,15 @@ def compute_observations(
     privileged_out[worldid, i] = added_mass_in[worldid]
 
     length = history_out.shape[1]
+    num_obs = obs_out.shape[1]
     if fresh_io[worldid] != 0:
         for h in range(length):
-            for k in range(NUM_OBS):
+            for k in range(num_obs):
                 history_out[worldid, h, k] = obs_out[worldid, k]
         fresh_io[worldid] = 0
     else:
         for h in range(length - 1):
-            for k in range(NUM_OBS):
+            for k in range(num_obs):
                 history_out[worldid, h, k] = history_out[worldid, h + 1, k]
-        for k in range(NUM_OBS):
+        for k in range(num_obs):
             history_out[worldid, length - 1, k] = obs_out[worldid, k]

@@ -18,6 +18,7 @@ Choices where the paper is silent or ambiguous (each also in ``configs.env``):
     which keeps the legs from splaying and twisting while a gait is still being found.
   * Noise penalty: Eq. 12, see ``noise_penalty.py``.
   * Termination: 1 when the episode ends by a fall (not by timeout).
+  * Gait contact and swing height: zero unless the gait clock is on (``configs.env.GaitConfig``).
   * A world whose state is not finite (the simulator blew up) ends its episode with all terms 0 and
     is flagged in ``info`` as a recovered NaN reset.
 """
@@ -32,6 +33,7 @@ from qw_warp.kernels.base_state import (
     base_rotation,
     projected_gravity,
 )
+from qw_warp.kernels.gait import leg_phase
 from qw_warp.kernels.noise_penalty import noise_cost
 
 REWARD_TERMS: tuple[str, ...] = (
@@ -50,6 +52,8 @@ REWARD_TERMS: tuple[str, ...] = (
     "hip_deviation",
     "noise_penalty",
     "termination",
+    "gait_contact",
+    "swing_height",
 )
 NUM_TERMS = len(REWARD_TERMS)
 
@@ -88,6 +92,10 @@ def compute_rewards(
     min_base_height: float,
     cos_max_tilt: float,
     max_episode_steps: int,
+    gait_clock: int,
+    gait_period: float,
+    stance_fraction: float,
+    swing_height: float,
     # Data in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
@@ -101,6 +109,7 @@ def compute_rewards(
     v_max_in: wp.array2d[float],
     h_at_v_max_in: wp.array2d[float],
     foot_vel_in: wp.array2d[wp.vec3],
+    foot_height_in: wp.array2d[float],
     self_contacts_in: wp.array[int],
     # Env state in/out:
     air_time_io: wp.array2d[float],
@@ -159,7 +168,17 @@ def compute_rewards(
         slip = float(0.0)
         air = float(0.0)
         noise = float(0.0)
+        gait_contact = float(0.0)
+        swing = float(0.0)
         for foot in range(2):
+            if gait_clock != 0:
+                stance = leg_phase(step, control_dt, gait_period, foot) < stance_fraction
+                contact = in_contact_in[worldid, foot] == 1
+                if contact == stance:
+                    gait_contact += 1.0
+                if not contact:
+                    clearance = foot_height_in[worldid, foot] - swing_height
+                    swing += clearance * clearance
             v = foot_vel_in[worldid, foot]
             if in_contact_in[worldid, foot] == 1:
                 slip += wp.sqrt(v[0] * v[0] + v[1] * v[1])
@@ -191,6 +210,8 @@ def compute_rewards(
         terms_out[worldid, 12] = deviation
         terms_out[worldid, 13] = noise
         terms_out[worldid, 14] = fell
+        terms_out[worldid, 15] = gait_contact
+        terms_out[worldid, 16] = swing
     else:
         nan = 1.0
 
