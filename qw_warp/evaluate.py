@@ -10,7 +10,9 @@ per-substep kernels (200 Hz), always from the four sole corners whatever the var
   about the G1's weight), mean and peak, per foot;
 * Table 4: peak positive and negative ankle-pitch velocity (rad/s) and torque (N m), per foot;
 * Table 5: the peak |torque| of each leg joint;
-* tracking: mean actual forward velocity (base frame) against the command; falls.
+* tracking: mean actual forward velocity (base frame) against the command; falls;
+* gait: touchdowns per second and the swing clearance (highest lowest-corner height of each swing),
+  per foot, which tell a stepping gait from a shuffle whose touchdown figures would mean little.
 
 The relative sound level (:func:`relative_sound_level_db`) assumes, as the paper (Section 2.1) and
 MUTE argue, that the radiated sound pressure of an impact is proportional to the touchdown velocity,
@@ -184,6 +186,11 @@ def summarize(
             "impact_force": _stats(force[force > IMPACT_FORCE_N]),
             "peak_force": float(force.max()) if force.size else math.nan,
             "touchdowns_per_s": float(touchdown.sum() / max(1, alive.sum()) / r.control_dt),
+            "swing_clearance": _stats(
+                swing_clearances(
+                    r.foot_contact[..., FEET.index(side)] > 0.5, r.column(f"foot_height_{side}"), alive
+                )
+            ),
         }
     peaks = {}
     for j, joint in enumerate(leg_joints):
@@ -200,6 +207,27 @@ def summarize(
         }
     out["joints"] = peaks
     return out
+
+
+def swing_clearances(contact: np.ndarray, height: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """The highest lowest-corner height (m) of every complete swing of one foot.
+
+    A swing is a run of control steps out of contact (``contact [T, B]`` false), while ``alive``,
+    that ends in contact; ``height [T, B]`` is the foot's lowest sole corner above the ground. A
+    foot that slides instead of stepping has few swings and clearances of a millimetre or so.
+    """
+    clearances = []
+    for world in range(contact.shape[1]):
+        highest = None
+        for in_contact, h, live in zip(contact[:, world], height[:, world], alive[:, world], strict=True):
+            if not live:
+                break
+            if not in_contact:
+                highest = h if highest is None else max(highest, h)
+            elif highest is not None:
+                clearances.append(highest)
+                highest = None
+    return np.asarray(clearances, dtype=np.float64)
 
 
 def touchdown_velocities(recording: Recording, warmup_s: float) -> np.ndarray:

@@ -156,6 +156,23 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         )
     lines += [
         "",
+        "## Gait: touchdowns and swing clearance (not in the paper)",
+        "",
+        "A shuffling foot has few swings of a few millimetres; its touchdown velocities say little.",
+        "",
+        "| Method | touchdowns/s L | touchdowns/s R | swing clearance L (mm) | swing clearance R (mm) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, s in main.items():
+        c = [s[side]["swing_clearance"] for side in FEET]
+        rates = [fmt(s[side]["touchdowns_per_s"], 2) for side in FEET]
+        lines.append(
+            f"| {name} | {rates[0]} | {rates[1]} | "
+            f"{fmt(1000 * c[0]['mean'], 1)} +- {fmt(1000 * c[0]['std'], 1)} | "
+            f"{fmt(1000 * c[1]['mean'], 1)} +- {fmt(1000 * c[1]['std'], 1)} |"
+        )
+    lines += [
+        "",
         "## Table 3: impact contact forces above 330 N (N)",
         "",
         "| Method | average L | average R | peak L | peak R |",

@@ -20,7 +20,14 @@ from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import NormalizerState
 from qw_warp.env import INFO_FIELDS
-from qw_warp.evaluate import Recording, Setting, relative_sound_level_db, summarize, touchdown_velocities
+from qw_warp.evaluate import (
+    Recording,
+    Setting,
+    relative_sound_level_db,
+    summarize,
+    swing_clearances,
+    touchdown_velocities,
+)
 from qw_warp.export import policy_to_onnx, write_policy
 from qw_warp.policy import load_policy
 
@@ -80,6 +87,18 @@ def test_sound_level_follows_velocity_squared() -> None:
     assert relative_sound_level_db(2 * v, v) == pytest.approx(20 * math.log10(2))
     assert relative_sound_level_db(v, v) == pytest.approx(0.0)
     assert math.isnan(relative_sound_level_db(np.array([]), v))
+
+
+def test_swing_clearance_is_the_highest_point_of_each_complete_swing() -> None:
+    #              stance, swing (3 steps, peak 0.05), stance, swing cut by the end of the recording
+    contact = np.array([1, 0, 0, 0, 1, 1, 0, 0], bool)[:, None]
+    height = np.array([0.0, 0.02, 0.05, 0.01, 0.0, 0.0, 0.03, 0.04])[:, None]
+    alive = np.ones_like(contact)
+    np.testing.assert_allclose(swing_clearances(contact, height, alive), [0.05])
+    # A second world that falls (alive ends) in mid-swing contributes nothing.
+    two = np.concatenate([contact, contact], 1), np.concatenate([height, height], 1)
+    alive = np.stack([np.ones(8, bool), np.arange(8) < 3], 1)
+    np.testing.assert_allclose(swing_clearances(*two, alive), [0.05])
 
 
 def test_summary_statistics_match_numpy() -> None:
