@@ -213,8 +213,9 @@ def swing_clearances(contact: np.ndarray, height: np.ndarray, alive: np.ndarray)
     """The highest lowest-corner height (m) of every complete swing of one foot.
 
     A swing is a run of control steps out of contact (``contact [T, B]`` false), while ``alive``,
-    that ends in contact; ``height [T, B]`` is the foot's lowest sole corner above the ground. A
-    foot that slides instead of stepping has few swings and clearances of a millimetre or so.
+    that ends in contact; ``height [T, B]`` is the foot's lowest sole corner above the ground. The
+    corners bound the rounded sole capsules, so a foot that unloads without lifting reads a few
+    millimetres below zero; a stepping foot reads centimetres.
     """
     clearances = []
     for world in range(contact.shape[1]):

@@ -158,7 +158,10 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         "",
         "## Gait: touchdowns and swing clearance (not in the paper)",
         "",
-        "A shuffling foot has few swings of a few millimetres; its touchdown velocities say little.",
+        "Swing clearance: the highest point of the lowest sole corner in each swing. The corners are those"
+        " of the capsules' bounding rectangle, up to 1 cm below the rounded capsule ends, so a foot that"
+        " only unloads without lifting reads a few millimetres below zero. A shuffle shows many short"
+        " swings near or below 0 mm, and its touchdown velocities say little.",
         "",
         "| Method | touchdowns/s L | touchdowns/s R | swing clearance L (mm) | swing clearance R (mm) |",
         "| --- | --- | --- | --- | --- |",
