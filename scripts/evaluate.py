@@ -101,7 +101,14 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
         )
         peaks = [quiet[f]["impact_force"]["max"] for f in FEET]
         peak = max((p for p in peaks if not math.isnan(p)), default=0.0)
-        checks.append(("quiet K=1 peak impact force <= 550 N", f"{peak:.0f} N", peak <= 550.0))
+        stepping = all(quiet[f]["touchdown_velocity"]["count"] > 0 for f in FEET)
+        checks.append(
+            (
+                "quiet K=1 peak impact force <= 550 N (while stepping)",
+                f"{peak:.0f} N" if stepping else f"{peak:.0f} N, but no touchdowns",
+                stepping and peak <= 550.0,
+            )
+        )
         vx = quiet["tracking"]["actual_vx"]
         checks.append(("quiet K=1 actual speed >= 0.36 m/s", f"{fmt(vx)} m/s", vx >= 0.36))
         if "sound_db_vs_baseline" in quiet:

@@ -182,7 +182,7 @@ def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: p
 
 def _summary(touchdown: float, vx: float, falls: int = 0, peak: float = math.nan) -> dict:
     foot = {
-        "touchdown_velocity": {"mean": touchdown, "std": 0.0},
+        "touchdown_velocity": {"mean": touchdown, "std": 0.0, "count": 0 if math.isnan(touchdown) else 9},
         "impact_force": {"mean": peak, "max": peak},
     }
     return {
@@ -214,11 +214,15 @@ def test_targets_are_checked_against_the_issue_thresholds() -> None:
     assert met["baseline walks: tracks >= 90 % of 0.4 m/s, no falls"]
     assert not met["quiet K=0 walks: tracks >= 90 % of 0.4 m/s, no falls"]  # 75 % and a fall
     assert met["quiet K=1 touchdown velocity <= 0.25 m/s, both feet"]
-    assert not met["quiet K=1 peak impact force <= 550 N"]
+    assert not met["quiet K=1 peak impact force <= 550 N (while stepping)"]  # 600 N
     assert met["quiet K=1 actual speed >= 0.36 m/s"]
     assert met["quiet K=1 at least 5 dB under the baseline"]
     assert met["touchdown velocity falls monotonically over the K sweep"]
     assert met["quiet K=0 quieter than the baseline (touchdown velocity)"]
+    # A quiet policy that stands at K = 1 has no impacts, and still misses the force target.
+    results["vx_0.4"]["quiet K=1"] = _summary(math.nan, 0.0, peak=math.nan)
+    standing = {t: ok for t, _, ok in module.check_targets(results)}
+    assert not standing["quiet K=1 peak impact force <= 550 N (while stepping)"]
     results["k_sweep"]["0.5"]["touchdown"] = 0.45
     assert not dict((t, ok) for t, _, ok in module.check_targets(results))[
         "touchdown velocity falls monotonically over the K sweep"
