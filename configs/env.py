@@ -179,7 +179,7 @@ class RewardScales:
       over ``deviation_joints``, -1.0) from unitree_rl_gym's G1 config (its ``action_rate`` and
       ``hip_pos``), the legged_gym lineage of HOMIE: smooth targets and legs that neither splay nor
       twist while the gait forms.
-    * ``gait_contact`` (0.18) and ``swing_height`` (-20.0): only with ``GaitConfig.clock`` (off by
+    * ``gait_contact`` (0.18) and ``swing_height`` (-20.0): only with ``GaitConfig.clock`` (on by
       default), see there.
     """
 
@@ -216,11 +216,14 @@ class GaitConfig:
     terms join Table 1: ``gait_contact``, per foot 1 when its contact state matches its phase (stance
     while ``phi < stance_fraction``), and ``swing_height``, per foot not in contact ``(h_foot -
     swing_height)^2`` with ``h_foot`` the lowest sole corner. Why it exists: without it the first
-    16-minute H200 run walked with a 4 Hz shuffle of 40-60 ms swings. unitree_rl_gym's target is 0.08 m
-    for the ankle-roll-link origin, which sits 0.035 m above the sole: 0.045 m of sole clearance here.
+    16-minute H200 run shuffled (about 11 touchdowns per second per foot, the soles never clear the
+    ground), which makes its touchdown figures meaningless. On by default for all three variants, so
+    their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and rewards.
+    unitree_rl_gym's target is 0.08 m for the ankle-roll-link origin, which sits 0.035 m above the
+    sole: 0.045 m of sole clearance here.
     """
 
-    clock: bool = False
+    clock: bool = True
     period_s: float = 0.8
     stance_fraction: float = 0.55
     swing_height: float = 0.045

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One call of the shared GPU machine (see docs/BENCHMARKS.md), which keeps nothing between calls:
 # unpack the runs carried in .dev/runs, optionally measure the env benchmark at 1024-16384 worlds
-# (bench), train the three variants side by side for what is left of CALL_SECONDS, then pack each run's newest checkpoint, logs and policy into OUT_DIR
-# as <variant>.tgz.NN parts of at most 15 MiB (reassemble with cat, carry them back in .dev/runs).
+# (bench), train the three variants side by side for what is left of CALL_SECONDS, then pack every
+# run's newest checkpoint, logs and policy into OUT_DIR as runs.tgz.NN parts of at most 15 MiB (the
+# device returns at most 8 files; carry the parts back in .dev/runs, they are unpacked first).
 #   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
 # VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
@@ -30,18 +31,19 @@ left=$(( budget - ($(date +%s) - start) ))
 minutes=$(python -c "print(round(max(0.5, ($left - ${MARGIN_S:-150}) / 60), 2))")
 echo "training for $minutes min per run ($left s left in this call)"
 timeout $(( left - 20 )) bash scripts/train_variants.sh "$runs" "$minutes" "$envs" "${flags[@]}"
+files=()
 for entry in ${VARIANTS:-quiet baseline ablation}; do
   variant=${entry%%:*}
   dir=$runs/$variant
+  cp "$runs/$variant.log" "$out/logs/" 2>/dev/null
   [ -d "$dir/checkpoints" ] || continue
   latest=$(for c in "$dir"/checkpoints/*/checksums.json; do basename "$(dirname "$c")"; done | sort -n | tail -1)
-  files=()
   for f in config.json metrics.jsonl sessions.jsonl tb policy.onnx policy.json "checkpoints/$latest"; do
     [ -e "$dir/$f" ] && files+=("$variant/$f")
   done
-  tar -czf - -C "$runs" "${files[@]}" | split -b 15m -d - "$out/$variant.tgz."
-  cp "$runs/$variant.log" "$out/logs/" 2>/dev/null
 done
+# One archive for every run, in 15 MiB parts: the device returns at most 8 files of 16 MiB.
+[ ${#files[@]} -gt 0 ] && tar -czf - -C "$runs" "${files[@]}" | split -b 15m -d - "$out/runs.tgz."
 (nvidia-smi --query-gpu=name --format=csv,noheader || echo cpu; date -u +%FT%TZ) > "$out/logs/machine.txt" 2>&1
 tar -czf "$out/logs.tgz" -C "$out" logs && rm -rf "$out/logs"
 ls -la "$out"

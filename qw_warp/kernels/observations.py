@@ -1,11 +1,12 @@
 """Policy observation o_t (Eq. 3), its history, and the critic's privileged observation.
 
-Layout of ``o_t`` (``observation_terms``, 47 values): base angular velocity (3, base frame, rad/s,
-x ``ang_vel_scale``), gravity direction (3, base frame), leg joint positions relative to q_stand
-(12, rad, x ``joint_pos_scale``), leg joint velocities (12, rad/s, x ``joint_vel_scale``), the
-previous action a_(t-1) (12), with the gait clock on ``sin, cos(2 pi phi_left)`` (2, the phase at
-the time the next action is applied, see ``gait.py``), and the command c_cmd = [vx, vy, yaw rate,
-height, K] (5, x ``command_scale``). Noise, when enabled, is uniform and added before scaling.
+Layout of ``o_t`` (``observation_terms``, 49 values, 47 without the gait clock): base angular
+velocity (3, base frame, rad/s, x ``ang_vel_scale``), gravity direction (3, base frame), leg joint
+positions relative to q_stand (12, rad, x ``joint_pos_scale``), leg joint velocities (12, rad/s,
+x ``joint_vel_scale``), the previous action a_(t-1) (12), with the gait clock on
+``sin, cos(2 pi phi_left)`` (2, the phase at the time the next action is applied, see ``gait.py``),
+and the command c_cmd = [vx, vy, yaw rate, height, K] (5, x ``command_scale``). Noise, when enabled,
+is uniform and added before scaling.
 
 The privileged observation (``privileged_terms``) is the noise-free o_t followed by what only the
 simulator knows: base linear velocity (3, base frame), base height (1), foot heights (2), the 8
