@@ -254,7 +254,9 @@ class NoisePenaltyConfig:
             before it could walk at all; the curriculum lets the gait exist before quietness is asked
             of it. The level is saved with every checkpoint; evaluation always uses the full range.
         k_curriculum_step: level increase per iteration that passes the gate.
-        k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise.
+        k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise. 0.7 is
+            exp(-0.3^2 / 0.25), a robot within about 0.3 m/s of its commands, well above one that
+            stands (about 0.54).
         k_curriculum_fall_rate: largest fraction of ended episodes that may be falls.
     """
 
@@ -267,7 +269,7 @@ class NoisePenaltyConfig:
     contact_force_threshold: float = 1.0
     k_curriculum: bool = True
     k_curriculum_step: float = 0.02
-    k_curriculum_tracking: float = 0.75
+    k_curriculum_tracking: float = 0.7
     k_curriculum_fall_rate: float = 0.1
 
 
