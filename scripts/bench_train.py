@@ -38,8 +38,9 @@ class TrainBenchArgs:
     """Environment variant."""
     matmul_precision: Literal["default", "high", "highest"] = "default"
     """``ppo.matmul_precision`` of the update."""
-    graph_modes: tuple[Literal["warp", "warp_staged", "warp_staged_ex"], ...] = ("warp",)
-    """``env.sim.graph_mode`` values to compare (one training run each, same process)."""
+    graph_modes: tuple[Literal["warp", "warp_staged", "warp_staged_ex"], ...] = ("warp_staged",)
+    """``env.sim.graph_mode`` values to compare (one training run each, same process); the env-only
+    column always uses the config's mode (``warp_staged`` by default)."""
     out: str | None = None
     """Write the results as JSON to this file."""
 

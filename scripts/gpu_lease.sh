@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # One call of the shared GPU machine (see docs/BENCHMARKS.md), which keeps nothing between calls:
-# unpack the runs carried in .dev/runs, optionally measure the env benchmark at 1024-16384 worlds
-# (bench), train the three variants side by side for what is left of CALL_SECONDS, then pack every
-# run's newest checkpoint, logs and policy into OUT_DIR as runs.tgz.NN parts of at most 15 MiB (the
-# device returns at most 8 files; carry the parts back in .dev/runs, they are unpacked first).
+# unpack the runs carried in .dev/runs, optionally (bench) measure the env at 1024-16384 worlds and
+# training against env-only at 4096 and 8192, train the variants side by side for what is left of
+# CALL_SECONDS, then pack every run's newest checkpoint, logs and policy into OUT_DIR as runs.tgz.NN
+# parts of at most 15 MiB (the device returns at most 8 files; carry the parts back in .dev/runs,
+# they are unpacked first).
 #   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
 # VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
@@ -26,6 +27,8 @@ flags=(--device "$device" --checkpoint-every 25)
 if [ "$bench" = bench ]; then
   timeout 200 python scripts/bench_env.py --device "$device" --num-envs 8192 1024 4096 16384 --repeats 3 \
     --out "$out/logs/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_env.log"
+  timeout 150 python scripts/bench_train.py --device "$device" --num-envs 8192 4096 --iterations 4 \
+    --out "$out/logs/bench_train.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_train.log"
 fi
 left=$(( budget - ($(date +%s) - start) ))
 minutes=$(python -c "print(round(max(0.5, ($left - ${MARGIN_S:-150}) / 60), 2))")
