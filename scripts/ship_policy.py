@@ -103,8 +103,18 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         f"velocity source `{env.noise_penalty.velocity_source}`, "
         f"K `{env.noise_penalty.k_mode}`"
         + (f" = {env.noise_penalty.k_fixed}" if env.noise_penalty.k_mode == "fixed" else " in [0, 1]"),
+        f"- K curriculum: {'on' if env.noise_penalty.k_curriculum else 'off'}"
+        + (f", level {metrics[-1].get('command/k_level', math.nan):.2f} at the end" if metrics else ""),
+        f"- gait clock: {'on, period ' + str(env.gait.period_s) + ' s' if env.gait.clock else 'off'}; "
+        f"action std cap {config.ppo.max_action_std}",
         f"- rewards beyond Table 1: feet air time {env.rewards.feet_air_time} (Table 1: 0.05), action rate "
-        f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation} (see `configs/env.py`)",
+        f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation}"
+        + (
+            f", gait contact {env.rewards.gait_contact}, swing height {env.rewards.swing_height}"
+            if env.gait.clock
+            else ""
+        )
+        + " (see `configs/env.py`)",
         f"- full config: `config.json` of the run; ONNX checked against JAX to "
         f"{metadata['onnx']['max_abs_error_vs_jax']:.1e}",
         "",
