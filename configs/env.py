@@ -8,7 +8,7 @@ by ``qw_warp.model``, whatever the menagerie file says. The three paper variants
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 LEG_JOINTS: tuple[str, ...] = (
     "left_hip_pitch_joint",
@@ -272,6 +272,9 @@ class NoisePenaltyConfig:
     k_curriculum_tracking: float = 0.7
     k_curriculum_fall_rate: float = 0.1
 
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False}
+    """Files written before the K curriculum existed sampled the full range from the start."""
+
 
 @dataclass(frozen=True)
 class CommandConfig:
@@ -358,3 +361,6 @@ class EnvConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     observations: ObservationConfig = field(default_factory=ObservationConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"gait": GaitConfig(clock=False)}
+    """Files written before the gait clock existed (``configs.serialize.from_dict``) had none."""

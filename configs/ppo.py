@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,9 @@ class PPOConfig:
     ``action_scale`` 0.25, the joint's range is +-0.26 rad) while every other joint's fell to 0.14-0.43:
     an action the reward barely sees has nothing to oppose ``+c_e * entropy``, and its noise slams the
     ankle against its limits in every training step."""
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"max_action_std": None}
+    """Files written before the cap existed trained uncapped."""
 
     latent_dim: int = 16
     """Size of the estimator's dynamic latent ``z_t``."""

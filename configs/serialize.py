@@ -45,6 +45,11 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     """Rebuild ``cls`` from :func:`to_dict` output.
 
+    A field missing from ``data`` takes its default, unless ``cls.LEGACY_DEFAULTS`` names it: then it
+    takes the value that reproduces what files written before the field existed meant (a run saved
+    before the gait clock existed had none, so its policy observes 47 values, not the 49 of today's
+    default).
+
     Raises:
         ConfigError: on a key that ``cls`` does not have (a config from another version), or a value
             of the wrong shape.
@@ -56,4 +61,5 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     unknown = sorted(set(data) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}")
-    return cls(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in data.items()})
+    legacy = {k: v for k, v in getattr(cls, "LEGACY_DEFAULTS", {}).items() if k not in data}
+    return cls(**legacy, **{k: _convert(hints[k], v, f"{where}.{k}") for k, v in data.items()})

@@ -18,7 +18,7 @@ import pytest
 from configs.env import EnvConfig
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
-from qw_warp.agents.normalizer import NormalizerState
+from qw_warp.agents.normalizer import NormalizerState, init_normalizer
 from qw_warp.env import INFO_FIELDS
 from qw_warp.evaluate import (
     Recording,
@@ -229,3 +229,15 @@ def test_targets_are_checked_against_the_issue_thresholds() -> None:
     assert not dict((t, ok) for t, _, ok in module.check_targets(results))[
         "touchdown velocity falls monotonically over the K sweep"
     ]
+
+
+def test_policy_whose_onnx_disagrees_with_its_env_config_is_a_clear_error(tmp_path: pathlib.Path) -> None:
+    networks = make_actor_critic(PPOConfig(encoder_hidden=(8,), actor_hidden=(8,), latent_dim=2), 12)
+    params = networks.init(jax.random.PRNGKey(0), HISTORY, N_OBS - 2, 85)  # no clock in the ONNX
+    model = policy_to_onnx(networks, params, init_normalizer(N_OBS - 2), HISTORY, N_OBS - 2)
+    metadata = {"env_config": dataclasses.asdict(EnvConfig()), "training": {"config": "quiet"}}  # clock on
+    write_policy(tmp_path, model, metadata)
+    from qw_warp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="takes 47 observation values, its env_config builds 49"):
+        _ = load_policy(tmp_path).env_config

@@ -1,0 +1,35 @@
+"""Typed configs to JSON and back, including files written by earlier versions."""
+
+from __future__ import annotations
+
+import pytest
+
+from configs.env import EnvConfig, GaitConfig
+from configs.ppo import PPOConfig
+from configs.serialize import from_dict, to_dict
+from configs.train import TrainConfig
+from qw_warp.errors import ConfigError
+
+
+def test_round_trip_keeps_every_field() -> None:
+    config = TrainConfig(env=EnvConfig(gait=GaitConfig(period_s=0.7)), ppo=PPOConfig(latent_dim=8))
+    assert from_dict(TrainConfig, to_dict(config)) == config
+
+
+def test_a_file_from_before_a_field_existed_means_what_it_meant_then() -> None:
+    saved = to_dict(TrainConfig())
+    del saved["env"]["gait"], saved["env"]["noise_penalty"]["k_curriculum"], saved["ppo"]["max_action_std"]
+    old = from_dict(TrainConfig, saved)
+    assert old.env.gait.clock is False  # no clock: its policy observes 47 values
+    assert old.env.noise_penalty.k_curriculum is False
+    assert old.ppo.max_action_std is None
+    # A missing field without a legacy value takes today's default.
+    del saved["env"]["sim"]["njmax"]
+    assert from_dict(TrainConfig, saved).env.sim.njmax == EnvConfig().sim.njmax
+
+
+def test_unknown_field_is_a_clear_error() -> None:
+    saved = to_dict(EnvConfig())
+    saved["rewards"]["loudness"] = 1.0
+    with pytest.raises(ConfigError, match=r"config.rewards: unknown field\(s\) loudness"):
+        from_dict(EnvConfig, saved)
