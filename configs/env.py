@@ -242,6 +242,12 @@ class NoisePenaltyConfig:
         k_max: upper end of the K range.
         k_fixed: K when ``k_mode == "fixed"``.
         contact_force_threshold: normal force (N) above which a foot counts as in contact.
+        touchdown_min_air_s: a contact that begins counts as a touchdown only after the foot spent at
+            least this long (s, rounded to physics substeps, at least one) below the threshold. Why:
+            with 1 N the force flickers around the threshold while a foot rests or slides; in C
+            MuJoCo 20 of 49 contact onsets of the first H200 policy came after a single substep
+            without contact, and each counted as a landing at rest (diluting Table 2's touchdown
+            velocity) and paid the air-time term. Files written before this field counted every onset.
         k_curriculum: open the K range as the policy earns it instead of from the first iteration.
             A level L in [0, 1] scales the range: K ~ U[k_min, k_min + L (k_max - k_min)] (uniform) or
             K = L k_fixed (fixed). Training starts at L = 0 and raises L by ``k_curriculum_step``
@@ -267,13 +273,15 @@ class NoisePenaltyConfig:
     k_max: float = 1.0
     k_fixed: float = 1.0
     contact_force_threshold: float = 1.0
+    touchdown_min_air_s: float = 0.01
     k_curriculum: bool = True
     k_curriculum_step: float = 0.02
     k_curriculum_tracking: float = 0.7
     k_curriculum_fall_rate: float = 0.1
 
-    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False}
-    """Files written before the K curriculum existed sampled the full range from the start."""
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False, "touchdown_min_air_s": 0.0}
+    """Files written before these fields existed sampled the full K range from the start and counted
+    every contact onset as a touchdown."""
 
 
 @dataclass(frozen=True)

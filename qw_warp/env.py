@@ -48,6 +48,7 @@ from qw_warp.kernels.observations import (
     term_slices,
 )
 from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
+from qw_warp.metrics import touchdown_min_air_substeps
 from qw_warp.model import RobotLayout, build_model
 from qw_warp.transition import EnvStep
 
@@ -211,6 +212,7 @@ class QuietWalkEnv:
         self.episode_return = zeros(n)
         self.air_time = zeros(n, NUM_FEET)
         self.in_contact = zeros(n, NUM_FEET, dtype=int)
+        self.airborne_substeps = zeros(n, NUM_FEET, dtype=int)
         self.push_timer = zeros(n, dtype=int)
         self.fresh = zeros(n, dtype=int)
         self.friction = zeros(n)
@@ -243,6 +245,7 @@ class QuietWalkEnv:
         self.world_subtreemass0 = float(mjm.body_subtreemass[0])
         self.push_interval_steps = max(1, int(round(cfg.randomization.push_interval_s / self.control_dt)))
         self.resample_steps = max(1, int(round(c.resample_interval_s / self.control_dt)))
+        self.touchdown_min_air_substeps = touchdown_min_air_substeps(cfg)
 
     def _output_dims(self) -> dict[str, tuple[int, ...]]:
         n = self.num_envs
@@ -321,6 +324,7 @@ class QuietWalkEnv:
                     self.corner_local,
                     use_corners,
                     cfg.noise_penalty.contact_force_threshold,
+                    self.touchdown_min_air_substeps,
                     substep,
                     d.xpos,
                     d.xmat,
@@ -329,6 +333,7 @@ class QuietWalkEnv:
                     d.subtree_com,
                     self.foot_force,
                     self.in_contact,
+                    self.airborne_substeps,
                     self.v_max,
                     self.h_at_v_max,
                     self.touchdown,
@@ -386,6 +391,7 @@ class QuietWalkEnv:
                 self.episode_return,
                 self.air_time,
                 self.in_contact,
+                self.airborne_substeps,
                 self.push_timer,
                 self.fresh,
                 self.friction,
@@ -617,6 +623,7 @@ class QuietWalkEnv:
         "episode_return",
         "air_time",
         "in_contact",
+        "airborne_substeps",
         "push_timer",
         "fresh",
         "friction",

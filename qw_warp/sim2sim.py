@@ -22,7 +22,7 @@ import numpy as np
 from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
-from qw_warp.metrics import FEET, IMPACT_FORCE_N
+from qw_warp.metrics import FEET, IMPACT_FORCE_N, touchdown_min_air_substeps
 from qw_warp.model import build_model
 
 
@@ -199,7 +199,8 @@ def run_sim2sim(
 
     floor = layout.floor_geom
     threshold = env_config.noise_penalty.contact_force_threshold
-    in_contact = [False, False]
+    min_air = touchdown_min_air_substeps(env_config)
+    airborne = [0, 0]  # substeps since each foot's last contact (as the env's foot kernel counts)
     touchdowns: dict[str, list[float]] = {s: [] for s in FEET}
     impacts: dict[str, list[float]] = {s: [] for s in FEET}
     v_max_sum = dict.fromkeys(FEET, 0.0)
@@ -238,10 +239,12 @@ def run_sim2sim(
                 speed = max(0.0, float(-corner_vel[:, 2].min()))
                 step_v_max[foot] = max(step_v_max[foot], speed)
                 step_force[foot] = max(step_force[foot], forces[foot])
-                contact_now = forces[foot] > threshold
-                if contact_now and not in_contact[foot] and step >= warmup:
-                    touchdowns[side].append(speed)
-                in_contact[foot] = contact_now
+                if forces[foot] > threshold:
+                    if airborne[foot] >= min_air and step >= warmup:
+                        touchdowns[side].append(speed)
+                    airborne[foot] = 0
+                else:
+                    airborne[foot] += 1
         if step >= warmup:
             for foot, side in enumerate(FEET):
                 v_max_sum[side] += step_v_max[foot]

@@ -55,6 +55,7 @@ def run_corner_kernel(m, d, layout):
             corner_local,
             1,
             1.0,
+            1,
             0,
             d.xpos,
             d.xmat,
@@ -62,6 +63,7 @@ def run_corner_kernel(m, d, layout):
             d.cvel,
             d.subtree_com,
             z2(),
+            z2(int),
             z2(int),
             z2(),
             z2(),
@@ -118,3 +120,53 @@ def test_after_step_the_corners_describe_the_state_before_integration(sim, warp_
         )
         np.testing.assert_allclose(pos[w], ref_pos, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(vel[w], ref_vel, rtol=1e-5, atol=1e-5 * np.abs(ref_vel).max())
+
+
+def test_contact_chatter_is_not_a_touchdown(sim, warp_cpu):
+    """A contact counts as a landing only after ``min_air_substeps`` substeps without contact."""
+    _, layout, _, d = sim
+    corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
+    in_contact = wp.ones((NWORLD, 2), dtype=int)  # the feet start on the ground, as after a reset
+    airborne = wp.zeros((NWORLD, 2), dtype=int)
+    # Left foot normal force (N) per substep: on, a one-substep flicker, on, then two substeps off.
+    forces = [10.0, 0.0, 10.0, 10.0, 0.0, 0.0, 10.0]
+    events = []
+    for force in forces:
+        foot_force = wp.array(np.tile([[force, 10.0]], (NWORLD, 1)).astype(np.float32), dtype=float)
+        touchdown = wp.zeros((NWORLD, 2), dtype=float)
+        z2 = lambda dtype=float: wp.zeros((NWORLD, 2), dtype=dtype)  # noqa: E731
+        wp.launch(
+            foot_substep,
+            dim=(NWORLD, 2),
+            inputs=[
+                wp.array(layout.foot_body, dtype=int),
+                wp.array(layout.foot_root, dtype=int),
+                corner_local,
+                1,
+                1.0,
+                2,
+                0,
+                d.xpos,
+                d.xmat,
+                d.xipos,
+                d.cvel,
+                d.subtree_com,
+                foot_force,
+                in_contact,
+                airborne,
+                z2(),
+                z2(),
+                touchdown,
+                z2(),
+                z2(),
+            ],
+            outputs=[
+                wp.zeros((NWORLD, 2, 4), dtype=wp.vec3),
+                wp.zeros((NWORLD, 2, 4), dtype=wp.vec3),
+                wp.zeros((NWORLD, 2), dtype=wp.vec3),
+                z2(),
+            ],
+        )
+        events.append(touchdown.numpy()[0].tolist())
+    assert [left for left, _ in events] == [0, 0, 0, 0, 0, 0, 1]  # the flicker at substep 2 is not one
+    assert all(right == 0 for _, right in events)  # the right foot never left the ground

@@ -82,6 +82,7 @@ def reset_worlds(
     episode_return_out: wp.array[float],
     air_time_out: wp.array2d[float],
     in_contact_out: wp.array2d[int],
+    airborne_substeps_out: wp.array2d[int],
     push_timer_out: wp.array[int],
     fresh_out: wp.array[int],
     friction_out: wp.array[float],
@@ -135,6 +136,7 @@ def reset_worlds(
     for foot in range(2):
         air_time_out[worldid, foot] = 0.0
         in_contact_out[worldid, foot] = 1
+        airborne_substeps_out[worldid, foot] = 0
     push_timer_out[worldid] = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
     fresh_out[worldid] = 1
 

@@ -96,6 +96,7 @@ def foot_substep(
     corner_local: wp.array2d[wp.vec3],
     use_corners: int,
     contact_threshold: float,
+    min_air_substeps: int,
     substep: int,
     # Data in:
     xpos_in: wp.array2d[wp.vec3],
@@ -106,6 +107,7 @@ def foot_substep(
     foot_force_in: wp.array2d[float],
     # In/out (per control step accumulators, reset by the caller at substep 0):
     in_contact_io: wp.array2d[int],
+    airborne_substeps_io: wp.array2d[int],
     v_max_io: wp.array2d[float],
     h_at_v_max_io: wp.array2d[float],
     touchdown_io: wp.array2d[float],
@@ -129,8 +131,11 @@ def foot_substep(
       * ``v_max``: the largest ``s``; ``h_at_v_max``: ``h_foot`` at that substep, so the height weight
         of Eq. 12 is evaluated at the same instant as the velocity;
       * ``touchdown``: 1 if the foot's floor normal force crossed ``contact_threshold`` (N) from below
-        in any substep; ``touchdown_velocity``: the fastest corner's descending speed at that substep
-        (always from the corners, the paper's Table 2 metric);
+        in any substep after at least ``min_air_substeps`` substeps below it (``airborne_substeps``
+        counts them across control steps), so that contact chatter, a force flickering around the
+        threshold while the foot rests, is not a landing; ``touchdown_velocity``: the fastest
+        corner's descending speed at that substep (always from the corners, the paper's Table 2
+        metric);
       * ``peak_force``: the largest foot normal force (N).
     """
     worldid, foot = wp.tid()
@@ -166,8 +171,13 @@ def foot_substep(
     contact = int(0)
     if force > contact_threshold:
         contact = 1
-    if contact == 1 and in_contact_io[worldid, foot] == 0 and touchdown_io[worldid, foot] == 0.0:
-        touchdown_io[worldid, foot] = 1.0
-        touchdown_velocity_io[worldid, foot] = corner_speed
+    airborne = airborne_substeps_io[worldid, foot]
+    if contact == 1:
+        if airborne >= min_air_substeps and touchdown_io[worldid, foot] == 0.0:
+            touchdown_io[worldid, foot] = 1.0
+            touchdown_velocity_io[worldid, foot] = corner_speed
+        airborne_substeps_io[worldid, foot] = 0
+    elif airborne < 1000000:
+        airborne_substeps_io[worldid, foot] = airborne + 1
     in_contact_io[worldid, foot] = contact
     peak_force_io[worldid, foot] = wp.max(peak_force_io[worldid, foot], force)
