@@ -8,17 +8,20 @@ ended in a fall; otherwise it holds. It never falls back, so a run cannot oscill
 
 from __future__ import annotations
 
+import math
+
 from configs.env import NoisePenaltyConfig
 
 
-def upper_k_tracking(upper_k: float, tracking_vx_upper_k: float) -> float | None:
-    """Tracking score of the upper-K worlds from the rollout means of the two ``info`` columns."""
-    return tracking_vx_upper_k / upper_k if upper_k > 0.0 else None
+def upper_k_tracking(upper_k: float, tracking_vx_upper_k: float) -> float:
+    """Tracking score of the upper-K worlds from the rollout means of the two ``info`` columns
+    (NaN when no world-step had its K in the upper half)."""
+    return tracking_vx_upper_k / upper_k if upper_k > 0.0 else math.nan
 
 
 def next_k_level(
     level: float,
-    tracking: float | None,
+    tracking: float,
     falls: float,
     episodes: float,
     config: NoisePenaltyConfig,
@@ -27,12 +30,12 @@ def next_k_level(
 
     Args:
         level: the current level in [0, 1].
-        tracking: the upper-K worlds' vx-tracking score this iteration (``None``: no such world).
+        tracking: the upper-K worlds' vx-tracking score this iteration (NaN: no such world).
         falls: episodes that ended in a fall this iteration.
         episodes: episodes that ended this iteration (falls and timeouts).
         config: the gate's thresholds and step.
     """
-    if not config.k_curriculum or level >= 1.0 or tracking is None:
+    if not config.k_curriculum or level >= 1.0 or not math.isfinite(tracking):
         return level
     fall_rate = falls / episodes if episodes > 0 else 0.0
     if tracking >= config.k_curriculum_tracking and fall_rate <= config.k_curriculum_fall_rate:

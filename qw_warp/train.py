@@ -99,14 +99,6 @@ def truncate_metrics(path: pathlib.Path, iteration: int) -> None:
         _write_jsonl(path, [r for r in read_jsonl(path) if r.get("iteration", math.inf) <= iteration])
 
 
-def _or_nan(value: float | None) -> float:
-    return math.nan if value is None else value
-
-
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
 def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[str, float]:
     """Scalars for the logs from one iteration's metrics (``samples = T * B`` world steps)."""
     info = np.asarray(metrics["info"])
@@ -121,9 +113,7 @@ def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[
         "episode/timeouts": float(metrics["timeouts"]),
         "command/k_mean": column["k"],
         "command/tracking_vx": column["tracking_vx"],
-        "command/tracking_vx_upper_k": _or_nan(
-            upper_k_tracking(column["upper_k"], column["tracking_vx_upper_k"])
-        ),
+        "command/tracking_vx_upper_k": upper_k_tracking(column["upper_k"], column["tracking_vx_upper_k"]),
         "reward/step": float(metrics["reward"]),
     }
     for name, value in zip(REWARD_TERMS, np.asarray(metrics["reward_terms"]), strict=True):
@@ -312,7 +302,7 @@ class Trainer:
                 last["command/k_level"] = self.k_level
                 self.k_level = next_k_level(
                     self.k_level,
-                    _finite_or_none(last["command/tracking_vx_upper_k"]),
+                    last["command/tracking_vx_upper_k"],
                     last["episode/falls"],
                     last["episode/count"],
                     config.env.noise_penalty,

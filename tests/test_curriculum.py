@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 
@@ -20,12 +21,12 @@ CONFIG = NoisePenaltyConfig(k_curriculum_step=0.1, k_curriculum_tracking=0.75, k
         (0.5, 0.90, 11.0, 100.0, 0.5),  # 11 % falls: hold
         (0.5, 0.90, 10.0, 100.0, 0.6),  # exactly at the fall limit: up
         (0.5, 0.90, 0.0, 0.0, 0.6),  # no episode ended: no falls
-        (0.5, None, 0.0, 100.0, 0.5),  # no world in the upper half: hold
+        (0.5, math.nan, 0.0, 100.0, 0.5),  # no world in the upper half: hold
         (0.95, 0.90, 0.0, 100.0, 1.0),  # capped at the full range
         (1.0, 0.90, 0.0, 100.0, 1.0),
     ],
 )
-def test_gate(level: float, tracking: float | None, falls: float, episodes: float, expected: float) -> None:
+def test_gate(level: float, tracking: float, falls: float, episodes: float, expected: float) -> None:
     assert next_k_level(level, tracking, falls, episodes, CONFIG) == pytest.approx(expected)
 
 
@@ -40,4 +41,4 @@ def test_upper_k_tracking_is_the_conditional_mean() -> None:
     tracking = [0.9, 0.5, 0.2, 0.2]
     products = [u * t for u, t in zip(upper, tracking, strict=True)]
     assert upper_k_tracking(sum(upper) / 4, sum(products) / 4) == pytest.approx(0.7)
-    assert upper_k_tracking(0.0, 0.0) is None
+    assert math.isnan(upper_k_tracking(0.0, 0.0))
