@@ -194,8 +194,7 @@ class QuietWalkEnv:
         c = cfg.commands
         self.command_ranges = f32([c.vx, c.vy, c.yaw_rate, c.base_height])
         self.k_range = wp.zeros(1, dtype=wp.vec2)
-        self.k_level = 1.0
-        """Level of the K curriculum (``configs.env.NoisePenaltyConfig``): 1 = the configured range."""
+        """K range sampled at resets: the configured one until the trainer's K curriculum narrows it."""
         self.set_k_level(1.0)
         obs = cfg.observations
         self.obs_scales = f32([obs.ang_vel_scale, obs.joint_pos_scale, obs.joint_vel_scale])
@@ -683,7 +682,6 @@ class QuietWalkEnv:
             k_range = (level * pen.k_fixed, level * pen.k_fixed)
         self.k_range.assign(np.array([k_range], dtype=np.float32))
         wp.synchronize_device(self.device)
-        self.k_level = float(level)
 
     # ------------------------------------------------------------------ health and metadata
     def check_overflow(self, info: jax.Array | np.ndarray) -> None:
