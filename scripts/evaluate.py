@@ -78,6 +78,11 @@ def fmt(x: float, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
+def fmt_spread(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> str:
+    """``mean +- std`` of a statistics dict (``qw_warp.evaluate._stats``), times ``scale``."""
+    return f"{fmt(scale * stats['mean'], digits)} +- {fmt(scale * stats['std'], digits)}"
+
+
 def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
     """The issue's targets at vx = 0.4 m/s as ``(target, measured, met)``, for the policies present."""
     main, checks = results["vx_0.4"], []
@@ -158,7 +163,7 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         td = [s[f]["touchdown_velocity"] for f in FEET]
         lines.append(
             f"| {name} | {fmt(s['left']['v_max_mean'])} | {fmt(s['right']['v_max_mean'])} | "
-            f"{fmt(td[0]['mean'])} +- {fmt(td[0]['std'])} | {fmt(td[1]['mean'])} +- {fmt(td[1]['std'])} | "
+            f"{fmt_spread(td[0])} | {fmt_spread(td[1])} | "
             f"{s['falls']}/{s['worlds']} | {fmt(s.get('sound_db_vs_baseline', math.nan), 2)} |"
         )
     lines += [
@@ -178,8 +183,7 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         rates = [fmt(s[side]["touchdowns_per_s"], 2) for side in FEET]
         lines.append(
             f"| {name} | {rates[0]} | {rates[1]} | "
-            f"{fmt(1000 * c[0]['mean'], 1)} +- {fmt(1000 * c[0]['std'], 1)} | "
-            f"{fmt(1000 * c[1]['mean'], 1)} +- {fmt(1000 * c[1]['std'], 1)} |"
+            f"{fmt_spread(c[0], 1, 1000.0)} | {fmt_spread(c[1], 1, 1000.0)} |"
         )
     lines += [
         "",
