@@ -41,8 +41,11 @@ def reference_corners(mjm, layout, qpos, qvel):
     return pos, vel
 
 
-def run_corner_kernel(m, d, layout):
-    corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
+def run_foot_substep(
+    d, layout, foot_force=None, in_contact=None, airborne=None, touchdown=None, min_air_substeps=1
+):
+    """One launch of ``foot_substep`` on ``d``'s kinematics; the contact state arrays default to zeros
+    (pass them to follow them across launches). Returns the corner positions and velocities."""
     z2 = lambda dtype=float: wp.zeros((NWORLD, 2), dtype=dtype)  # noqa: E731
     corner_pos = wp.zeros((NWORLD, 2, 4), dtype=wp.vec3)
     corner_vel = wp.zeros((NWORLD, 2, 4), dtype=wp.vec3)
@@ -52,22 +55,22 @@ def run_corner_kernel(m, d, layout):
         inputs=[
             wp.array(layout.foot_body, dtype=int),
             wp.array(layout.foot_root, dtype=int),
-            corner_local,
+            wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3),
             1,
             1.0,
-            1,
+            min_air_substeps,
             0,
             d.xpos,
             d.xmat,
             d.xipos,
             d.cvel,
             d.subtree_com,
+            z2() if foot_force is None else foot_force,
+            z2(int) if in_contact is None else in_contact,
+            z2(int) if airborne is None else airborne,
             z2(),
-            z2(int),
-            z2(int),
             z2(),
-            z2(),
-            z2(),
+            z2() if touchdown is None else touchdown,
             z2(),
             z2(),
         ],
@@ -95,7 +98,7 @@ def test_corner_velocity_matches_mujoco_jacobian(sim, warp_cpu):
         mjw.kinematics(m, d)
         mjw.com_pos(m, d)
         mjw.com_vel(m, d)
-        pos, vel = run_corner_kernel(m, d, layout)
+        pos, vel = run_foot_substep(d, layout)
     for w in range(NWORLD):
         ref_pos, ref_vel = reference_corners(
             mjm, layout, qpos[w].astype(np.float32), qvel[w].astype(np.float32)
@@ -112,7 +115,7 @@ def test_after_step_the_corners_describe_the_state_before_integration(sim, warp_
         d.qvel.assign(qvel.astype(np.float32))
         mjw.step(m, d)
         after_qpos = d.qpos.numpy()
-        pos, vel = run_corner_kernel(m, d, layout)
+        pos, vel = run_foot_substep(d, layout)
     assert not np.allclose(after_qpos, qpos.astype(np.float32))  # the state did move on
     for w in range(NWORLD):
         ref_pos, ref_vel = reference_corners(
@@ -125,7 +128,6 @@ def test_after_step_the_corners_describe_the_state_before_integration(sim, warp_
 def test_contact_chatter_is_not_a_touchdown(sim, warp_cpu):
     """A contact counts as a landing only after ``min_air_substeps`` substeps without contact."""
     _, layout, _, d = sim
-    corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
     in_contact = wp.ones((NWORLD, 2), dtype=int)  # the feet start on the ground, as after a reset
     airborne = wp.zeros((NWORLD, 2), dtype=int)
     # Left foot normal force (N) per substep: on, a one-substep flicker, on, then two substeps off.
@@ -134,39 +136,7 @@ def test_contact_chatter_is_not_a_touchdown(sim, warp_cpu):
     for force in forces:
         foot_force = wp.array(np.tile([[force, 10.0]], (NWORLD, 1)).astype(np.float32), dtype=float)
         touchdown = wp.zeros((NWORLD, 2), dtype=float)
-        z2 = lambda dtype=float: wp.zeros((NWORLD, 2), dtype=dtype)  # noqa: E731
-        wp.launch(
-            foot_substep,
-            dim=(NWORLD, 2),
-            inputs=[
-                wp.array(layout.foot_body, dtype=int),
-                wp.array(layout.foot_root, dtype=int),
-                corner_local,
-                1,
-                1.0,
-                2,
-                0,
-                d.xpos,
-                d.xmat,
-                d.xipos,
-                d.cvel,
-                d.subtree_com,
-                foot_force,
-                in_contact,
-                airborne,
-                z2(),
-                z2(),
-                touchdown,
-                z2(),
-                z2(),
-            ],
-            outputs=[
-                wp.zeros((NWORLD, 2, 4), dtype=wp.vec3),
-                wp.zeros((NWORLD, 2, 4), dtype=wp.vec3),
-                wp.zeros((NWORLD, 2), dtype=wp.vec3),
-                z2(),
-            ],
-        )
+        run_foot_substep(d, layout, foot_force, in_contact, airborne, touchdown, min_air_substeps=2)
         events.append(touchdown.numpy()[0].tolist())
     assert [left for left, _ in events] == [0, 0, 0, 0, 0, 0, 1]  # the flicker at substep 2 is not one
     assert all(right == 0 for _, right in events)  # the right foot never left the ground
