@@ -179,8 +179,11 @@ class RewardScales:
       over ``deviation_joints``, -1.0) from unitree_rl_gym's G1 config (its ``action_rate`` and
       ``hip_pos``), the legged_gym lineage of HOMIE: smooth targets and legs that neither splay nor
       twist while the gait forms.
-    * ``gait_contact`` (0.18) and ``swing_height`` (-20.0): only with ``GaitConfig.clock`` (on by
+    * ``gait_contact`` (0.18) and ``feet_phase`` (2.0): only with ``GaitConfig.clock`` (on by
       default), see there.
+    * ``air_time_target`` 0.3 s instead of legged_gym's 0.5 s: the clock's swing lasts 0.36 s
+      (``(1 - stance_fraction) * period_s``), which a 0.5 s target would penalise at every touchdown;
+      the shuffle of the first H200 run (swings under 0.1 s) still pays.
     """
 
     track_lin_vel_x: float = 1.5
@@ -198,35 +201,46 @@ class RewardScales:
     hip_deviation: float = -1.0
     noise_penalty: float = -4.0
     gait_contact: float = 0.18
-    swing_height: float = -20.0
+    feet_phase: float = 2.0
     termination: float = -100.0
     tracking_sigma: float = 0.25
-    air_time_target: float = 0.5
+    air_time_target: float = 0.3
     deviation_joints: tuple[str, ...] = ("hip_roll", "hip_yaw")
     """Leg joints (name substrings) whose offset from the standing pose ``hip_deviation`` penalises."""
 
 
 @dataclass(frozen=True)
 class GaitConfig:
-    """An optional gait clock, as unitree_rl_gym trains the G1 (``legged_gym/envs/g1``); not in the paper.
+    """An optional gait clock, as unitree_rl_gym and mujoco_playground train the G1; not in the paper.
 
-    With ``clock`` on, each leg has a phase ``phi = (t / period_s + offset) mod 1`` (t: time since the
+    With ``clock`` on, each leg has a phase ``phi = (t / period + offset) mod 1`` (t: time since the
     episode started; offset 0 for the left leg, 0.5 for the right), the policy observes
     ``sin(2 pi phi_left), cos(2 pi phi_left)`` (between the last action and the command), and two reward
-    terms join Table 1: ``gait_contact``, per foot 1 when its contact state matches its phase (stance
-    while ``phi < stance_fraction``), and ``swing_height``, per foot not in contact ``(h_foot -
-    swing_height)^2`` with ``h_foot`` the lowest sole corner. Why it exists: without it the first
-    16-minute H200 run shuffled (about 11 touchdowns per second per foot, the soles never clear the
-    ground), which makes its touchdown figures meaningless. On by default for all three variants, so
-    their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and rewards.
-    unitree_rl_gym's target is 0.08 m for the ankle-roll-link origin, which sits 0.035 m above the
-    sole: 0.045 m of sole clearance here.
+    terms join Table 1:
+
+    * ``gait_contact`` (unitree_rl_gym's ``contact``): per foot 1 when its contact state matches its
+      phase (stance while ``phi < stance_fraction``).
+    * ``feet_phase`` (mujoco_playground's G1 ``feet_phase``): ``exp(-sum_feet (h_foot - h_target(phi))^2
+      / height_sigma)`` with ``h_foot`` the lowest sole corner and ``h_target`` 0 in stance and a smooth
+      rise to ``swing_height`` and back in swing (``qw_warp.kernels.gait.swing_target_height``), whose
+      vertical velocity is zero at touchdown.
+
+    Why it exists: without it the first 16-minute H200 run shuffled (about 11 touchdowns per second per
+    foot, the soles never clear the ground), which makes its touchdown figures meaningless. unitree_rl_gym
+    pairs its contact term with a swing-height penalty ``-20 (h - 0.08)^2`` paid only while a foot is in
+    the air, which a shuffling foot that never leaves the ground does not pay at all; the dense
+    ``feet_phase`` term pays for the whole trajectory, stance included. ``height_sigma`` keeps
+    mujoco_playground's ratio to the squared swing height (0.01 / 0.15^2 = 0.44): a foot left on the
+    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. On by default for all three
+    variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and
+    rewards.
     """
 
     clock: bool = True
     period_s: float = 0.8
     stance_fraction: float = 0.55
-    swing_height: float = 0.045
+    swing_height: float = 0.07
+    height_sigma: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -260,9 +274,11 @@ class NoisePenaltyConfig:
             before it could walk at all; the curriculum lets the gait exist before quietness is asked
             of it. The level is saved with every checkpoint; evaluation always uses the full range.
         k_curriculum_step: level increase per iteration that passes the gate.
-        k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise. 0.7 is
-            exp(-0.3^2 / 0.25), a robot within about 0.3 m/s of its commands, well above one that
-            stands (about 0.54).
+        k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise. 0.65 is
+            exp(-0.33^2 / 0.25), a robot within about 0.33 m/s of its commands, well above one that
+            stands (about 0.54). The first H200 run's tracking over all worlds reached only 0.69 after
+            16 minutes, so 0.7 risked a level that never rises within a 10-minute run; the gate still
+            stops the level wherever the upper-K worlds fall back towards standing.
         k_curriculum_fall_rate: largest fraction of ended episodes that may be falls.
     """
 
@@ -276,7 +292,7 @@ class NoisePenaltyConfig:
     touchdown_min_air_s: float = 0.01
     k_curriculum: bool = True
     k_curriculum_step: float = 0.02
-    k_curriculum_tracking: float = 0.7
+    k_curriculum_tracking: float = 0.65
     k_curriculum_fall_rate: float = 0.1
 
     LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False, "touchdown_min_air_s": 0.0}

@@ -489,6 +489,7 @@ class QuietWalkEnv:
                 cfg.gait.period_s,
                 cfg.gait.stance_fraction,
                 cfg.gait.swing_height,
+                cfg.gait.height_sigma,
                 d.qpos,
                 d.qvel,
                 d.actuator_force,

@@ -107,7 +107,7 @@ def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[
     per_episode = samples / episodes if episodes else math.nan
     out = {
         "episode/return": column["episode_return"] * per_episode,
-        "episode/length_s": column["episode_length"] * per_episode,
+        "episode/length_s": column["episode_length"] * per_episode * control_dt,
         "episode/count": episodes,
         "episode/falls": float(metrics["falls"]),
         "episode/timeouts": float(metrics["timeouts"]),

@@ -110,7 +110,7 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         f"- rewards beyond Table 1: feet air time {env.rewards.feet_air_time} (Table 1: 0.05), action rate "
         f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation}"
         + (
-            f", gait contact {env.rewards.gait_contact}, swing height {env.rewards.swing_height}"
+            f", gait contact {env.rewards.gait_contact}, feet phase {env.rewards.feet_phase}"
             if env.gait.clock
             else ""
         )

@@ -107,8 +107,28 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
     return {"terms": terms, "reward": terms.sum(1), "timeout": timeout, "air_time": air_time}
 
 
+def swing_target(phase: np.ndarray, gait: GaitConfig) -> np.ndarray:
+    """The clock's target sole clearance: 0 in stance, a cubic rise to the apex and back in swing."""
+    s = np.clip((phase - gait.stance_fraction) / (1.0 - gait.stance_fraction), 0.0, 1.0)
+    up, down = np.clip(2 * s, 0, 1), np.clip(2 * s - 1, 0, 1)
+    rise = gait.swing_height * (3 * up**2 - 2 * up**3)
+    fall = gait.swing_height * (1 - (3 * down**2 - 2 * down**3))
+    return np.where(phase < gait.stance_fraction, 0.0, np.where(s < 0.5, rise, fall))
+
+
+def test_swing_target_is_smooth_and_peaks_at_mid_swing() -> None:
+    gait = GaitConfig()
+    phase = np.linspace(0.0, 1.0, 2001, endpoint=False)
+    target = swing_target(phase, gait)
+    assert np.all(target[phase < gait.stance_fraction] == 0.0)
+    apex = gait.stance_fraction + (1 - gait.stance_fraction) / 2
+    assert target.max() == pytest.approx(gait.swing_height)
+    assert phase[np.argmax(target)] == pytest.approx(apex, abs=1e-3)
+    assert np.max(np.abs(np.diff(target))) < 0.002  # continuous, no jump at lift-off or touchdown
+
+
 def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple[float, float]:
-    """``gait_contact`` and ``swing_height`` of world ``w`` (zero without the gait clock)."""
+    """``gait_contact`` and ``feet_phase`` of world ``w`` (zero without the gait clock)."""
     gait = env.config.gait
     if not gait.clock:
         return 0.0, 0.0
@@ -116,8 +136,8 @@ def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple
     phases = np.array([(t / gait.period_s) % 1.0, (t / gait.period_s + 0.5) % 1.0])
     stance = phases < gait.stance_fraction
     contact = state["in_contact"][w] == 1
-    swing = np.where(contact, 0.0, (state["foot_height"][w] - gait.swing_height) ** 2)
-    return float(np.sum(contact == stance)), float(np.sum(swing))
+    error = state["foot_height"][w] - swing_target(phases, gait)
+    return float(np.sum(contact == stance)), float(np.exp(-np.sum(error**2) / gait.height_sigma))
 
 
 REWARD_INPUTS = ("qpos", "qvel", "actuator_force")

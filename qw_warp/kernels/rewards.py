@@ -18,7 +18,7 @@ Choices where the paper is silent or ambiguous (each also in ``configs.env``):
     which keeps the legs from splaying and twisting while a gait is still being found.
   * Noise penalty: Eq. 12, see ``noise_penalty.py``.
   * Termination: 1 when the episode ends by a fall (not by timeout).
-  * Gait contact and swing height: zero unless the gait clock is on (``configs.env.GaitConfig``).
+  * Gait contact and feet phase: zero unless the gait clock is on (``configs.env.GaitConfig``).
   * A world whose state is not finite (the simulator blew up) ends its episode with all terms 0 and
     is flagged in ``info`` as a recovered NaN reset.
 """
@@ -33,7 +33,7 @@ from qw_warp.kernels.base_state import (
     base_rotation,
     projected_gravity,
 )
-from qw_warp.kernels.gait import leg_phase
+from qw_warp.kernels.gait import leg_phase, swing_target_height
 from qw_warp.kernels.noise_penalty import noise_cost
 
 REWARD_TERMS: tuple[str, ...] = (
@@ -53,7 +53,7 @@ REWARD_TERMS: tuple[str, ...] = (
     "noise_penalty",
     "termination",
     "gait_contact",
-    "swing_height",
+    "feet_phase",
 )
 NUM_TERMS = len(REWARD_TERMS)
 
@@ -96,6 +96,7 @@ def compute_rewards(
     gait_period: float,
     stance_fraction: float,
     swing_height: float,
+    phase_height_sigma: float,
     # Data in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
@@ -169,16 +170,15 @@ def compute_rewards(
         air = float(0.0)
         noise = float(0.0)
         gait_contact = float(0.0)
-        swing = float(0.0)
+        phase_error = float(0.0)
         for foot in range(2):
             if gait_clock != 0:
-                stance = leg_phase(step, control_dt, gait_period, foot) < stance_fraction
-                contact = in_contact_in[worldid, foot] == 1
-                if contact == stance:
+                phase = leg_phase(step, control_dt, gait_period, foot)
+                if (in_contact_in[worldid, foot] == 1) == (phase < stance_fraction):
                     gait_contact += 1.0
-                if not contact:
-                    clearance = foot_height_in[worldid, foot] - swing_height
-                    swing += clearance * clearance
+                target = swing_target_height(phase, stance_fraction, swing_height)
+                error = foot_height_in[worldid, foot] - target
+                phase_error += error * error
             v = foot_vel_in[worldid, foot]
             if in_contact_in[worldid, foot] == 1:
                 slip += wp.sqrt(v[0] * v[0] + v[1] * v[1])
@@ -211,7 +211,8 @@ def compute_rewards(
         terms_out[worldid, 13] = noise
         terms_out[worldid, 14] = fell
         terms_out[worldid, 15] = gait_contact
-        terms_out[worldid, 16] = swing
+        if gait_clock != 0:
+            terms_out[worldid, 16] = wp.exp(-phase_error / phase_height_sigma)
     else:
         nan = 1.0
 
