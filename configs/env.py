@@ -231,7 +231,9 @@ class GaitConfig:
     the air, which a shuffling foot that never leaves the ground does not pay at all; the dense
     ``feet_phase`` term pays for the whole trajectory, stance included. ``height_sigma`` keeps
     mujoco_playground's ratio to the squared swing height (0.01 / 0.15^2 = 0.44): a foot left on the
-    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. On by default for all three
+    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. The clock runs under every
+    command, so a zero velocity command asks for stepping in place (as in unitree_rl_gym). On by
+    default for all three
     variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and
     rewards.
     """
