@@ -231,7 +231,9 @@ class GaitConfig:
     the air, which a shuffling foot that never leaves the ground does not pay at all; the dense
     ``feet_phase`` term pays for the whole trajectory, stance included. ``height_sigma`` keeps
     mujoco_playground's ratio to the squared swing height (0.01 / 0.15^2 = 0.44): a foot left on the
-    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. The clock runs under every
+    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. Averaged over a gait cycle, a
+    shuffle (both soles always on the ground) earns 0.60 of it, a gait that reaches 2, 3.5 and 5 cm of
+    the 7 cm earns 0.72, 0.83 and 0.94, so every centimetre of lift pays. The clock runs under every
     command, so a zero velocity command asks for stepping in place (as in unitree_rl_gym). On by
     default for all three
     variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and
