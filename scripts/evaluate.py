@@ -144,6 +144,15 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
     return checks
 
 
+def markdown_table(title: str, header: list[str], rows: list[list[str]], note: str = "") -> list[str]:
+    """Report lines of one section: a blank line, ``## title``, an optional paragraph, the table."""
+    lines = ["", f"## {title}", ""]
+    if note:
+        lines += [note, ""]
+    lines += ["| " + " | ".join(header) + " |", "| --- |" + " --- |" * (len(header) - 1)]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
 def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
     main = results["vx_0.4"]
     lines = [
@@ -153,104 +162,97 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         f"walking after {args.warmup_s:g} s, {args.device}. Foot statistics at the 200 Hz physics rate, "
         "from the four "
         "sole corners.",
-        "",
-        "## Table 2: largest downward corner velocity and touchdown velocity (m/s)",
-        "",
-        "| Method | mean v_max L | mean v_max R | touchdown L | touchdown R | falls | dB vs baseline |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for name, s in main.items():
-        td = [s[f]["touchdown_velocity"] for f in FEET]
-        lines.append(
-            f"| {name} | {fmt(s['left']['v_max_mean'])} | {fmt(s['right']['v_max_mean'])} | "
-            f"{fmt_spread(td[0])} | {fmt_spread(td[1])} | "
-            f"{s['falls']}/{s['worlds']} | {fmt(s.get('sound_db_vs_baseline', math.nan), 2)} |"
-        )
-    lines += [
-        "",
-        "## Gait: touchdowns and swing clearance (not in the paper)",
-        "",
-        "Swing clearance: the highest point of the lowest sole corner in each swing. The corners are those"
-        " of the capsules' bounding rectangle, up to 1 cm below the rounded capsule ends, so a foot that"
-        " only unloads without lifting reads a few millimetres below zero. A shuffle shows many short"
+    lines += markdown_table(
+        "Table 2: largest downward corner velocity and touchdown velocity (m/s)",
+        ["Method", "mean v_max L", "mean v_max R", "touchdown L", "touchdown R", "falls", "dB vs baseline"],
+        [
+            [
+                name,
+                *(fmt(s[side]["v_max_mean"]) for side in FEET),
+                *(fmt_spread(s[side]["touchdown_velocity"]) for side in FEET),
+                f"{s['falls']}/{s['worlds']}",
+                fmt(s.get("sound_db_vs_baseline", math.nan), 2),
+            ]
+            for name, s in main.items()
+        ],
+    )
+    lines += markdown_table(
+        "Gait: touchdowns and swing clearance (not in the paper)",
+        ["Method", "touchdowns/s L", "touchdowns/s R", "swing clearance L (mm)", "swing clearance R (mm)"],
+        [
+            [
+                name,
+                *(fmt(s[side]["touchdowns_per_s"], 2) for side in FEET),
+                *(fmt_spread(s[side]["swing_clearance"], 1, 1000.0) for side in FEET),
+            ]
+            for name, s in main.items()
+        ],
+        note="Swing clearance: the highest point of the lowest sole corner in each swing. The corners are"
+        " those of the capsules' bounding rectangle, up to 1 cm below the rounded capsule ends, so a foot"
+        " that only unloads without lifting reads a few millimetres below zero. A shuffle shows many short"
         " swings near or below 0 mm, and its touchdown velocities say little.",
-        "",
-        "| Method | touchdowns/s L | touchdowns/s R | swing clearance L (mm) | swing clearance R (mm) |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for name, s in main.items():
-        c = [s[side]["swing_clearance"] for side in FEET]
-        rates = [fmt(s[side]["touchdowns_per_s"], 2) for side in FEET]
-        lines.append(
-            f"| {name} | {rates[0]} | {rates[1]} | "
-            f"{fmt_spread(c[0], 1, 1000.0)} | {fmt_spread(c[1], 1, 1000.0)} |"
-        )
-    lines += [
-        "",
-        "## Table 3: impact contact forces above 330 N (N)",
-        "",
-        "| Method | average L | average R | peak L | peak R |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for name, s in main.items():
-        f = [s[side]["impact_force"] for side in FEET]
-        lines.append(
-            f"| {name} | {fmt(f[0]['mean'], 1)} | {fmt(f[1]['mean'], 1)} | "
-            f"{fmt(f[0]['max'], 1)} | {fmt(f[1]['max'], 1)} |"
-        )
-    lines += [
-        "",
-        "## Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
-        "",
-        "| Method | foot | velocity + | velocity - | torque + | torque - |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
-    for name, s in main.items():
-        for side in FEET:
-            j = s["joints"][f"{side}_ankle_pitch_joint"]
-            lines.append(
-                f"| {name} | {side} | {fmt(j['velocity_pos'], 2)} | {fmt(j['velocity_neg'], 2)} | "
-                f"{fmt(j['torque_pos'], 2)} | {fmt(j['torque_neg'], 2)} |"
-            )
-    joints = list(next(iter(main.values()))["joints"])
-    lines += ["", "## Table 5: peak |torque| per leg joint (N m)", "", "| Joint | " + " | ".join(main) + " |"]
-    lines.append("| --- |" + " --- |" * len(main))
-    for joint in joints:
-        lines.append(
-            f"| {joint} | "
-            + " | ".join(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())
-            + " |"
-        )
-    lines += [
-        "",
-        "## Velocity tracking at 0.4 m/s",
-        "",
-        "| Method | actual vx (m/s) | ratio |",
-        "| --- | --- | --- |",
-    ]
-    for name, s in main.items():
-        lines.append(f"| {name} | {fmt(s['tracking']['actual_vx'])} | {fmt(s['tracking']['ratio'], 2)} |")
+    )
+    lines += markdown_table(
+        "Table 3: impact contact forces above 330 N (N)",
+        ["Method", "average L", "average R", "peak L", "peak R"],
+        [
+            [
+                name,
+                *(fmt(s[side]["impact_force"]["mean"], 1) for side in FEET),
+                *(fmt(s[side]["impact_force"]["max"], 1) for side in FEET),
+            ]
+            for name, s in main.items()
+        ],
+    )
+    ankle = {
+        "velocity_pos": "velocity +",
+        "velocity_neg": "velocity -",
+        "torque_pos": "torque +",
+        "torque_neg": "torque -",
+    }
+    lines += markdown_table(
+        "Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
+        ["Method", "foot", *ankle.values()],
+        [
+            [name, side, *(fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
+            for name, s in main.items()
+            for side in FEET
+        ],
+    )
+    lines += markdown_table(
+        "Table 5: peak |torque| per leg joint (N m)",
+        ["Joint", *main],
+        [
+            [joint, *(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
+            for joint in next(iter(main.values()))["joints"]
+        ],
+    )
+    lines += markdown_table(
+        "Velocity tracking at 0.4 m/s",
+        ["Method", "actual vx (m/s)", "ratio"],
+        [[name, fmt(s["tracking"]["actual_vx"]), fmt(s["tracking"]["ratio"], 2)] for name, s in main.items()],
+    )
     if "speeds" in results:
-        lines += ["", "## Table 6: touchdown velocity (m/s, mean of both feet) against commanded speed", ""]
-        lines.append("| Method | " + " | ".join(f"{v:g} m/s" for v in SPEEDS) + " |")
-        lines.append("| --- |" + " --- |" * len(SPEEDS))
-        for name, by_speed in results["speeds"].items():
-            lines.append(
-                f"| {name} | " + " | ".join(fmt(by_speed.get(f"{v:g}", math.nan)) for v in SPEEDS) + " |"
-            )
+        lines += markdown_table(
+            "Table 6: touchdown velocity (m/s, mean of both feet) against commanded speed",
+            ["Method", *(f"{v:g} m/s" for v in SPEEDS)],
+            [
+                [name, *(fmt(by_speed.get(f"{v:g}", math.nan)) for v in SPEEDS)]
+                for name, by_speed in results["speeds"].items()
+            ],
+        )
     if "k_sweep" in results:
-        lines += [
-            "",
-            "## K sweep (quiet policy, 0.4 m/s)",
-            "",
-            "| K | touchdown velocity (m/s) | actual vx (m/s) |",
-        ]
-        lines.append("| --- | --- | --- |")
-        for k, s in results["k_sweep"].items():
-            lines.append(f"| {k} | {fmt(s['touchdown'])} | {fmt(s['actual_vx'])} |")
-    lines += ["", "## Targets", "", "| Target | Measured | Met |", "| --- | --- | --- |"]
-    for target, measured, met in results["targets"]:
-        lines.append(f"| {target} | {measured} | {'yes' if met else '**no**'} |")
+        lines += markdown_table(
+            "K sweep (quiet policy, 0.4 m/s)",
+            ["K", "touchdown velocity (m/s)", "actual vx (m/s)"],
+            [[k, fmt(s["touchdown"]), fmt(s["actual_vx"])] for k, s in results["k_sweep"].items()],
+        )
+    lines += markdown_table(
+        "Targets",
+        ["Target", "Measured", "Met"],
+        [[target, measured, "yes" if met else "**no**"] for target, measured, met in results["targets"]],
+    )
     lines += [
         "",
         "Sound estimate: 10 log10(mean(v_td^2) / mean(v_td,baseline^2)), assuming radiated pressure "
