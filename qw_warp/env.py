@@ -46,6 +46,7 @@ from qw_warp.kernels.observations import (
     observation_terms,
     privileged_terms,
     term_slices,
+    terms_size,
 )
 from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
 from qw_warp.metrics import touchdown_min_air_substeps
@@ -272,11 +273,11 @@ class QuietWalkEnv:
 
     @property
     def num_obs(self) -> int:
-        return sum(size for _, size in self.observation_terms)
+        return terms_size(self.observation_terms)
 
     @property
     def num_privileged(self) -> int:
-        return sum(size for _, size in privileged_terms(self.config.gait.clock))
+        return terms_size(privileged_terms(self.config.gait.clock))
 
     @property
     def num_actions(self) -> int:

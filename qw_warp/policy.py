@@ -23,7 +23,7 @@ from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
 from qw_warp.export import METADATA_FILE, ONNX_FILE
-from qw_warp.kernels.observations import observation_terms
+from qw_warp.kernels.observations import observation_terms, terms_size
 
 
 def _layers(weights: dict[str, np.ndarray], prefix: str) -> list[tuple[jax.Array, jax.Array]]:
@@ -63,7 +63,7 @@ class ShippedPolicy:
             ConfigError: if that environment's observation is not the one the ONNX file takes.
         """
         config = from_dict(EnvConfig, self.metadata["env_config"], where=f"{self.name} env_config")
-        built = sum(size for _, size in observation_terms(config.gait.clock))
+        built = terms_size(observation_terms(config.gait.clock))
         if built != self.num_obs:
             raise ConfigError(
                 f"{self.name}: policy.onnx takes {self.num_obs} observation values, its env_config builds "

@@ -29,12 +29,12 @@ from qw_warp.evaluate import (
     touchdown_velocities,
 )
 from qw_warp.export import policy_to_onnx, write_policy
-from qw_warp.kernels.observations import observation_terms
+from qw_warp.kernels.observations import observation_terms, terms_size
 from qw_warp.policy import load_policy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HISTORY = 6
-N_OBS = sum(size for _, size in observation_terms(EnvConfig().gait.clock))
+N_OBS = terms_size(observation_terms(EnvConfig().gait.clock))
 
 
 @pytest.fixture(scope="module")

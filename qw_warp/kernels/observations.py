@@ -48,7 +48,7 @@ def observation_terms(gait_clock: bool = False) -> tuple[tuple[str, int], ...]:
 def privileged_terms(gait_clock: bool = False) -> tuple[tuple[str, int], ...]:
     """Names and sizes of the privileged observation's parts, in order."""
     return (
-        ("policy_obs_clean", sum(n for _, n in observation_terms(gait_clock))),
+        ("policy_obs_clean", terms_size(observation_terms(gait_clock))),
         ("base_lin_vel", 3),
         ("base_height", 1),
         ("foot_height", 2),
@@ -59,6 +59,11 @@ def privileged_terms(gait_clock: bool = False) -> tuple[tuple[str, int], ...]:
         ("friction", 1),
         ("added_mass", 1),
     )
+
+
+def terms_size(terms: tuple[tuple[str, int], ...]) -> int:
+    """Number of values in the flat vector of ``terms``."""
+    return sum(size for _, size in terms)
 
 
 def term_slices(terms: tuple[tuple[str, int], ...]) -> dict[str, slice]:
