@@ -146,32 +146,40 @@ def write_results(path: str, args: object, rows: list[dict[str, float]]) -> None
     )
 
 
-def print_table(args: BenchArgs, rows: list[dict[str, float]]) -> None:
-    columns = [  # (header, key, scale, format)
-        ("envs", "num_envs", 1, "d"),
-        ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
-        ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
-        ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
-        ("env/raw", "fraction_of_physics", 100, ".1f"),
-        ("build s", "env_build_s", 1, ".1f"),
-        ("1st reset s", "first_reset_s", 1, ".1f"),
-        ("jit s", "jax_compile_s", 1, ".1f"),
-        ("1st roll s", "first_rollout_s", 1, ".2f"),
-    ]
-    print(f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}")
-    print(" | ".join(f"{h:>{len(h)}}" for h, *_ in columns))
-    for r in rows:
-        cells = []
-        for h, key, scale, fmt in columns:
-            value = r[key] * scale if fmt != "d" else int(r[key])
-            cells.append(f"{value:>{len(h)}{fmt}}")
-        print(" | ".join(cells))
-    print("env/raw in %: the full env step against bare mujoco_warp.step of the same worlds, same run")
+COLUMNS = (  # (header, key, scale, format)
+    ("envs", "num_envs", 1, "d"),
+    ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
+    ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
+    ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+    ("env/raw", "fraction_of_physics", 100, ".1f"),
+    ("build s", "env_build_s", 1, ".1f"),
+    ("1st reset s", "first_reset_s", 1, ".1f"),
+    ("jit s", "jax_compile_s", 1, ".1f"),
+    ("1st roll s", "first_rollout_s", 1, ".2f"),
+)
+
+
+def table_header(args: BenchArgs) -> str:
+    return (
+        f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}\n"
+        + " | ".join(f"{h:>{len(h)}}" for h, *_ in COLUMNS)
+    )
+
+
+def table_row(row: dict[str, float]) -> str:
+    cells = []
+    for header, key, scale, fmt in COLUMNS:
+        value = row[key] * scale if fmt != "d" else int(row[key])
+        cells.append(f"{value:>{len(header)}{fmt}}")
+    return " | ".join(cells)
 
 
 def main(args: BenchArgs) -> list[dict[str, float]]:
+    """Measure every world count; each row is printed, and the JSON rewritten, as soon as it is measured
+    (a call cut short by its time limit keeps the rows it finished)."""
     wp.config.quiet = True
     rows = []
+    print(table_header(args), flush=True)
     for n in args.num_envs:
         env, row, actions = measure_env(args, n)
         physics_steps_per_s = measure_raw_physics(args, env, actions)
@@ -179,10 +187,11 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]
         rows.append(row)
+        print(table_row(row), flush=True)
+        if args.out:
+            write_results(args.out, args, rows)
         del env
-    print_table(args, rows)
-    if args.out:
-        write_results(args.out, args, rows)
+    print("env/raw in %: the full env step against bare mujoco_warp.step of the same worlds, same run")
     return rows
 
 

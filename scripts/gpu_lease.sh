@@ -1,18 +1,18 @@
 #!/usr/bin/env bash
 # One call of the shared GPU machine (see docs/BENCHMARKS.md), which keeps nothing between calls:
-# unpack the runs carried in .dev/runs, optionally (bench) measure the env at 1024-16384 worlds and
-# training against env-only at 4096 and 8192, train the variants side by side for what is left of
+# unpack the runs carried in .dev/runs, optionally measure the env at 1024-16384 worlds (bench_env) and
+# also training against env-only at 4096 and 8192 (bench), train the variants side by side for what is left of
 # CALL_SECONDS, then pack every run's newest checkpoint, logs and policy into OUT_DIR as runs.tgz.NN
 # parts of at most 15 MiB (the device returns at most 8 files; carry the parts back in .dev/runs,
 # they are unpacked first).
-#   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]
+#   bash scripts/gpu_lease.sh OUT_DIR [CALL_SECONDS [bench|bench_env]]
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
 # VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
 # (default 150) is the time kept for start-up, compilation, the staggered starts, export and packing.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}
-out=${1:?usage: gpu_lease.sh OUT_DIR [CALL_SECONDS [bench]]}
+out=${1:?usage: gpu_lease.sh OUT_DIR [CALL_SECONDS [bench|bench_env]]}
 budget=${2:-570}
 bench=${3:-}
 start=$(date +%s)
@@ -24,9 +24,11 @@ for first in .dev/runs/*.tgz.00; do
   [ -e "$first" ] && cat "${first%.00}".?? | tar -xzf - -C "$runs" && echo "unpacked ${first%.tgz.00}"
 done
 flags=(--device "$device" --checkpoint-every 25)
-if [ "$bench" = bench ]; then
+if [ "$bench" = bench ] || [ "$bench" = bench_env ]; then
   timeout 200 python scripts/bench_env.py --device "$device" --num-envs 8192 1024 4096 16384 --repeats 3 \
     --out "$out/logs/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_env.log"
+fi
+if [ "$bench" = bench ]; then
   timeout 150 python scripts/bench_train.py --device "$device" --num-envs 8192 4096 --iterations 4 \
     --out "$out/logs/bench_train.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_train.log"
 fi
