@@ -18,7 +18,7 @@ import dataclasses
 import json
 import pathlib
 import time
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -146,7 +146,11 @@ def write_results(path: str, args: object, rows: list[dict[str, float]]) -> None
     )
 
 
-COLUMNS = (  # (header, key, scale, format)
+Column = tuple[str, str, float, str]
+"""A printed table column: header, row key, scale applied to the value, format spec (``d``: integer,
+``s``: text, left-aligned)."""
+
+COLUMNS: tuple[Column, ...] = (
     ("envs", "num_envs", 1, "d"),
     ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
     ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
@@ -159,18 +163,19 @@ COLUMNS = (  # (header, key, scale, format)
 )
 
 
-def table_header(args: BenchArgs) -> str:
-    return (
-        f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}\n"
-        + " | ".join(f"{h:>{len(h)}}" for h, *_ in COLUMNS)
-    )
+def table_header(columns: tuple[Column, ...]) -> str:
+    return " | ".join(header for header, *_ in columns)
 
 
-def table_row(row: dict[str, float]) -> str:
+def table_row(columns: tuple[Column, ...], row: dict[str, Any]) -> str:
+    """One row under ``table_header(columns)``, each cell as wide as its header."""
     cells = []
-    for header, key, scale, fmt in COLUMNS:
-        value = row[key] * scale if fmt != "d" else int(row[key])
-        cells.append(f"{value:>{len(header)}{fmt}}")
+    for header, key, scale, fmt in columns:
+        if fmt == "s":
+            cells.append(f"{row[key]:<{len(header)}}")
+        else:
+            value = int(row[key]) if fmt == "d" else row[key] * scale
+            cells.append(f"{value:>{len(header)}{fmt}}")
     return " | ".join(cells)
 
 
@@ -179,7 +184,8 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     (a call cut short by its time limit keeps the rows it finished)."""
     wp.config.quiet = True
     rows = []
-    print(table_header(args), flush=True)
+    print(f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}")
+    print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         env, row, actions = measure_env(args, n)
         physics_steps_per_s = measure_raw_physics(args, env, actions)
@@ -187,7 +193,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]
         rows.append(row)
-        print(table_row(row), flush=True)
+        print(table_row(COLUMNS, row), flush=True)
         if args.out:
             write_results(args.out, args, rows)
         del env

@@ -18,7 +18,7 @@ from typing import Literal
 import jax
 import tyro
 import warp as wp
-from bench_env import BenchArgs, measure_env, write_results
+from bench_env import BenchArgs, Column, measure_env, table_header, table_row, write_results
 
 from configs import get_env_config
 from configs.ppo import PPOConfig
@@ -45,10 +45,29 @@ class TrainBenchArgs:
     """Write the results as JSON to this file."""
 
 
+COLUMNS: tuple[Column, ...] = (
+    ("  envs", "num_envs", 1, "d"),
+    ("graph mode    ", "graph_mode", 1, "s"),
+    ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+    ("train k/s", "train_steps_per_s", 1e-3, ".1f"),
+    ("train/env %", "fraction_of_env", 100, ".1f"),
+    ("iter s", "iteration_s", 1, ".3f"),
+    ("compile s", "train_compile_s", 1, ".1f"),
+    ("1st iter s", "first_iteration_s", 1, ".2f"),
+)
+
+
 def main(args: TrainBenchArgs) -> list[dict[str, float]]:
+    """Measure every world count and graph mode; each row is printed, and the JSON rewritten, as soon
+    as it is measured (a call cut short by its time limit keeps the rows it finished)."""
     wp.config.quiet = True
     ppo = PPOConfig(matmul_precision=args.matmul_precision)
     rows = []
+    print(
+        f"device: {args.device}, {args.config}, PPO {ppo.num_steps} steps x {ppo.num_epochs} epochs x "
+        f"{ppo.num_minibatches} minibatches, matmul precision {args.matmul_precision}"
+    )
+    print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         bench = BenchArgs(device=args.device, num_envs=(n,), rollout_steps=ppo.num_steps, config=args.config)
         env, env_row, _ = measure_env(bench, n)
@@ -85,21 +104,10 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
                     "first_iteration_s": result.iteration_s[0],
                 }
             )
+            print(table_row(COLUMNS, rows[-1]), flush=True)
+            if args.out:
+                write_results(args.out, args, rows)
         jax.clear_caches()
-    print(
-        f"device: {args.device}, {args.config}, PPO {ppo.num_steps} steps x {ppo.num_epochs} epochs x "
-        f"{ppo.num_minibatches} minibatches, matmul precision {args.matmul_precision}"
-    )
-    print("  envs | graph mode     | env k/s | train k/s | train/env | iter s | compile s | 1st iter s")
-    for r in rows:
-        print(
-            f"{r['num_envs']:>6} | {r['graph_mode']:<14} | {r['env_steps_per_s'] / 1e3:>7.1f} | "
-            f"{r['train_steps_per_s'] / 1e3:>9.1f} | "
-            f"{r['fraction_of_env']:>9.1%} | {r['iteration_s']:>6.3f} | {r['train_compile_s']:>9.1f} | "
-            f"{r['first_iteration_s']:>10.2f}"
-        )
-    if args.out:
-        write_results(args.out, args, rows)
     return rows
 
 

@@ -15,6 +15,10 @@ envs=${NUM_ENVS:-4096}
 out=${1:?usage: gpu_lease.sh OUT_DIR [CALL_SECONDS [bench|bench_env]]}
 budget=${2:-570}
 bench=${3:-}
+case $bench in
+  "" | bench | bench_env) ;;
+  *) echo "gpu_lease.sh: the third argument is bench or bench_env, not '$bench'" >&2; exit 2 ;;
+esac
 start=$(date +%s)
 root=$(cd "$(dirname "$0")/.." && pwd)
 runs=$root/runs
