@@ -235,9 +235,8 @@ class GaitConfig:
     shuffle (both soles always on the ground) earns 0.60 of it, a gait that reaches 2, 3.5 and 5 cm of
     the 7 cm earns 0.72, 0.83 and 0.94, so every centimetre of lift pays. The clock runs under every
     command, so a zero velocity command asks for stepping in place (as in unitree_rl_gym). On by
-    default for all three
-    variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the paper's observation and
-    rewards.
+    default for all three variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the
+    paper's observation and rewards.
     """
 
     clock: bool = True
