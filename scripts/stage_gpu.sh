@@ -13,11 +13,18 @@ top=$(git rev-parse --show-toplevel)
 cd "$top"
 cache=${DEV_WHEEL_CACHE:-$HOME/.cache/qw-device-wheels}
 shared=$top/../shared
-wheels=$(ls "$cache"/*.whl 2>/dev/null) || { echo "stage_gpu.sh: no wheels in $cache; run ../shared/device/stage.sh first" >&2; exit 1; }
+# The newest wheel of each package in the cache, as stage.sh picks them (an older version left in the
+# cache would otherwise be installed over it).
+wheels=()
+for f in $(ls -t "$cache"/*.whl 2>/dev/null); do
+  name=$(basename "$f"); name=${name%%-*}
+  [[ " ${wheels[*]##*/} " == *" $name-"* ]] || wheels+=("$f")
+done
+(( ${#wheels[@]} )) || { echo "stage_gpu.sh: no wheels in $cache; run ../shared/device/stage.sh first" >&2; exit 1; }
 build=$(mktemp -d)
 trap 'rm -rf "$build"' EXIT
 python3 -m pip install -q --no-index --no-deps --no-compile --target "$build/site" --python-version 3.12 \
-  --implementation cp --only-binary=:all: --platform manylinux_2_28_x86_64 $wheels
+  --implementation cp --only-binary=:all: --platform manylinux_2_28_x86_64 "${wheels[@]}"
 rm -rf "$build"/site/warp/bin/warp-clang.so "$build"/site/warp/tests "$build"/site/warp/examples
 tar -cf - -C "$build/site" . | xz -9 -T0 > "$build/site.tar.xz"
 sum=$(sha256sum "$build/site.tar.xz" | cut -d' ' -f1)
