@@ -18,6 +18,7 @@ import dataclasses
 import json
 import pathlib
 import time
+from collections.abc import Callable
 from typing import Any, Literal
 
 import jax
@@ -90,52 +91,80 @@ def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str,
     )
 
 
-def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
-    """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
+def time_control_windows(
+    env: QuietWalkEnv, actions: np.ndarray, repeats: int, control_step: Callable[[wp.array], None]
+) -> float:
+    """Seconds of ``repeats`` windows of ``control_step(action)`` over ``actions [T, B, 12]``, on Warp alone.
 
-    The physics limit of the same work: the env's own ``Data`` is stepped with the same actions
-    (``actions [T, B, 12]``, turned into PD targets by the one-line ``apply_actions`` kernel), but
-    without the foot, reward, reset and observation kernels. Every timed window of ``T`` control
-    steps starts from the env's state after its rollout, so the physics sees the states the env step
-    saw (run on without resets, fallen robots lying still would be cheaper to simulate).
+    Every window starts from the env's state after its rollout (``qpos``, ``qvel``, warm start, ``ctrl``,
+    time restored), so each one sees the states the env step saw. On CUDA the part of the step after
+    writing the action is captured once as a graph and replayed, as ``mujoco_warp``'s own benchmarks do.
     """
-    config = env.config.sim
     d = env.d
     with wp.ScopedDevice(env.device):
-        start = {
-            name: getattr(d, name).numpy() for name in ("qpos", "qvel", "qacc_warmstart", "ctrl", "time")
-        }
+        start = {name: getattr(d, name).numpy() for name in env.SIMULATOR_STATE_DATA}
         targets = [wp.array(a, dtype=float) for a in actions.astype(np.float32)]
+        staged = wp.zeros_like(targets[0])
 
         def restore() -> None:
             for name, value in start.items():
                 getattr(d, name).assign(value)
             wp.synchronize_device()
 
-        def physics() -> None:
-            for _ in range(config.substeps):
-                mjw.step(env.m, d)
-
         restore()
-        physics()
+        control_step(staged)
         graph = None
         if env.device.is_cuda:
             with wp.ScopedCapture() as capture:
-                physics()
+                control_step(staged)
             graph = capture.graph
         elapsed = 0.0
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             restore()
             t0 = time.perf_counter()
             for target in targets:
-                env._act(target)
+                wp.copy(staged, target)
                 if graph is not None:
                     wp.capture_launch(graph)
                 else:
-                    physics()
+                    control_step(staged)
             wp.synchronize_device()
             elapsed += time.perf_counter() - t0
-        return env.num_envs * len(targets) * args.repeats * config.substeps / elapsed
+        return elapsed
+
+
+def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
+    """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
+
+    The physics limit of the same work: the env's own ``Data`` is stepped with the same actions
+    (turned into PD targets by the one-line ``apply_actions`` kernel), but without the foot, reward,
+    reset and observation kernels.
+    """
+
+    def physics(action: wp.array) -> None:
+        env._act(action)
+        for _ in range(env.config.sim.substeps):
+            mjw.step(env.m, env.d)
+
+    elapsed = time_control_windows(env, actions, args.repeats, physics)
+    return env.num_envs * len(actions) * args.repeats * env.config.sim.substeps / elapsed
+
+
+def measure_warp_step(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
+    """Env steps/s of the full control step launched from Warp without JAX (a CUDA graph on GPU).
+
+    The same kernels as ``QuietWalkEnv.step`` with the same actions, outside ``wp.jax_callable``: its gap
+    to the raw physics is the cost of our kernels, its gap to the JAX-driven step the cost of the
+    JAX interface (buffer staging, the callable's launch, XLA's scan).
+    """
+    with wp.ScopedDevice(env.device):
+        outputs = [wp.zeros(shape, dtype=float) for shape in env._output_dims().values()]
+
+    def control_step(action: wp.array) -> None:
+        env._control_step(action, *outputs)
+
+    elapsed = time_control_windows(env, actions, args.repeats, control_step)
+    return env.num_envs * len(actions) * args.repeats / elapsed
 
 
 def write_results(path: str, args: object, rows: list[dict[str, float]]) -> None:
@@ -155,6 +184,8 @@ COLUMNS: tuple[Column, ...] = (
     ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
     ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
     ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+    ("warp k/s", "warp_env_steps_per_s", 1e-3, ".1f"),
+    ("warp/raw", "warp_fraction_of_physics", 100, ".1f"),
     ("env/raw", "fraction_of_physics", 100, ".1f"),
     ("build s", "env_build_s", 1, ".1f"),
     ("1st reset s", "first_reset_s", 1, ".1f"),
@@ -188,16 +219,21 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         env, row, actions = measure_env(args, n)
+        row["warp_env_steps_per_s"] = measure_warp_step(args, env, actions)
         physics_steps_per_s = measure_raw_physics(args, env, actions)
         row["raw_physics_steps_per_s"] = physics_steps_per_s
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]
+        row["warp_fraction_of_physics"] = row["warp_env_steps_per_s"] / row["raw_env_steps_per_s"]
         rows.append(row)
         print(table_row(COLUMNS, row), flush=True)
         if args.out:
             write_results(args.out, args, rows)
         del env
-    print("env/raw in %: the full env step against bare mujoco_warp.step of the same worlds, same run")
+    print(
+        "env/raw in %: the full JAX-driven env step against bare mujoco_warp.step of the same worlds, same"
+        " run; warp: the same control step launched from Warp without JAX"
+    )
     return rows
 
 
