@@ -120,16 +120,27 @@ class QuietWalkEnv:
         num_envs: number of worlds ``B`` (>= 1).
         device: ``cuda`` or ``cpu`` (the Warp CPU device, for testing).
         seed: seed of every random stream (resets, commands, pushes, observation noise).
+        world_offset: global index of this env's first world when the worlds of one run are split
+            over several processes (``qw_warp.distributed``): world ``w`` of this env draws the random
+            numbers of global world ``world_offset + w``, so the split does not change the run.
     """
 
     def __init__(
-        self, config: EnvConfig, num_envs: int, device: Literal["cuda", "cpu"] = "cuda", seed: int = 0
+        self,
+        config: EnvConfig,
+        num_envs: int,
+        device: Literal["cuda", "cpu"] = "cuda",
+        seed: int = 0,
+        world_offset: int = 0,
     ):
         if num_envs < 1:
             raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+        if world_offset < 0:
+            raise ConfigError(f"world_offset must be >= 0, got {world_offset}")
         self.config = config
         self.num_envs = num_envs
         self.seed = int(seed) % (2**31 - 1)
+        self.world_offset = world_offset
         self.device = resolve_device(device)
         self.mj_model, self.layout = build_model(config)
         self.control_dt = config.sim.control_dt
@@ -357,6 +368,7 @@ class QuietWalkEnv:
             dim=self.num_envs,
             inputs=[
                 self.seed,
+                self.world_offset,
                 self.qpos_stand,
                 self.ctrl_stand,
                 self.leg_qpos_adr,
@@ -408,6 +420,7 @@ class QuietWalkEnv:
             dim=self.num_envs,
             inputs=[
                 self.seed,
+                self.world_offset,
                 self.leg_qpos_adr,
                 self.leg_dof_adr,
                 self.leg_stand,
@@ -557,6 +570,7 @@ class QuietWalkEnv:
             dim=self.num_envs,
             inputs=[
                 self.seed,
+                self.world_offset,
                 self.command_ranges,
                 cfg.commands.standing_probability,
                 self.resample_steps,
@@ -635,6 +649,9 @@ class QuietWalkEnv:
         "corner_vel",
     )
     """Episode buffers read by the next control step before it writes them."""
+    SHARED_STATE = ("env.rng_counter",)
+    """State buffers that are not per world: the control-step counter of the random streams, the same
+    in every process of a run split over several (``qw_warp.distributed.gather_worlds``)."""
 
     def _state_buffers(self) -> dict[str, wp.array]:
         return {
@@ -648,10 +665,16 @@ class QuietWalkEnv:
         wp.synchronize_device(self.device)
         return {name: buffer.numpy().copy() for name, buffer in self._state_buffers().items()}
 
-    def load_simulator_state(self, state: dict[str, np.ndarray]) -> None:
+    def load_simulator_state(self, state: dict[str, np.ndarray], first_world: int = 0) -> None:
         """Restore what :meth:`simulator_state` returned, so stepping continues bit for bit.
 
         Call it after :meth:`reset` (which loads the kernels before any CUDA graph is captured).
+
+        Args:
+            state: the buffers of :meth:`simulator_state`, of this env's worlds or of more.
+            first_world: the index in ``state``'s per-world buffers of this env's first world (its
+                ``world_offset`` when ``state`` holds every world of a run split over processes);
+                :attr:`SHARED_STATE` is taken whole.
 
         Raises:
             ConfigError: if a buffer is missing or its shape differs (another world count or model).
@@ -662,6 +685,8 @@ class QuietWalkEnv:
             raise ConfigError(f"simulator state lacks {', '.join(missing)}")
         for name, buffer in buffers.items():
             value, current = np.asarray(state[name]), buffer.numpy()
+            if name not in self.SHARED_STATE:
+                value = value[first_world : first_world + self.num_envs]
             if value.shape != current.shape:
                 raise ConfigError(f"simulator state {name} has shape {value.shape}, expected {current.shape}")
             buffer.assign(value.astype(current.dtype))

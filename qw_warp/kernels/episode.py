@@ -4,7 +4,10 @@ Everything runs inside the control step, one thread per world, with no host roun
 whose ``done`` flag is set is reset in place while the others carry on.
 
 Random numbers: each kernel seeds Warp's PCG generator with ``(seed, purpose)`` mixed with the
-step counter ``rng_counter[0]`` and the world id, so a run is reproducible from its seed.
+step counter ``rng_counter[0]`` and the *global* world index ``world_offset + worldid``, so a run is
+reproducible from its seed and world ``w`` draws the same numbers whether it is simulated in one batch
+of ``B`` worlds or in a shard of another process (``world_offset`` = the global index of the shard's
+first world; 0 on one device).
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ RNG_OBS_NOISE = 4
 
 
 @wp.func
-def world_rng(seed: int, purpose: int, counter: int, worldid: int) -> wp.uint32:
-    return wp.rand_init(seed * 1000003 + purpose * 7919 + counter, worldid)
+def world_rng(seed: int, purpose: int, counter: int, world: int) -> wp.uint32:
+    """PCG state of global world ``world`` for one ``purpose`` at control step ``counter``."""
+    return wp.rand_init(seed * 1000003 + purpose * 7919 + counter, world)
 
 
 @wp.func
@@ -48,6 +52,7 @@ def sample_motion_command(
 def reset_worlds(
     # Config:
     seed: int,
+    world_offset: int,
     qpos_stand: wp.array[float],
     ctrl_stand: wp.array[float],
     leg_qpos_adr: wp.array[int],
@@ -94,7 +99,7 @@ def reset_worlds(
     worldid = wp.tid()
     if reset_mask[worldid] <= 0.0:
         return
-    state = world_rng(seed, RNG_RESET, rng_counter[0], worldid)
+    state = world_rng(seed, RNG_RESET, rng_counter[0], world_offset + worldid)
 
     for i in range(qpos_out.shape[1]):
         qpos_out[worldid, i] = qpos_stand[i]
@@ -144,6 +149,7 @@ def reset_worlds(
 @wp.kernel
 def advance_episode(
     seed: int,
+    world_offset: int,
     command_ranges: wp.array2d[float],
     standing_probability: float,
     resample_steps: int,
@@ -165,12 +171,12 @@ def advance_episode(
         return
     step = episode_step_in[worldid]
     if step % resample_steps == 0:
-        state = world_rng(seed, RNG_COMMAND, rng_counter[0], worldid)
+        state = world_rng(seed, RNG_COMMAND, rng_counter[0], world_offset + worldid)
         sample_motion_command(state, worldid, command_ranges, standing_probability, command_io)
     if push != 0:
         timer = push_timer_io[worldid] - 1
         if timer <= 0:
-            state = world_rng(seed, RNG_PUSH, rng_counter[0], worldid)
+            state = world_rng(seed, RNG_PUSH, rng_counter[0], world_offset + worldid)
             qvel_io[worldid, 0] = qvel_io[worldid, 0] + wp.randf(state, -push_velocity, push_velocity)
             qvel_io[worldid, 1] = qvel_io[worldid, 1] + wp.randf(state, -push_velocity, push_velocity)
             timer = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))

@@ -92,6 +92,7 @@ def put(
 @wp.kernel
 def compute_observations(
     seed: int,
+    world_offset: int,
     leg_qpos_adr: wp.array[int],
     leg_dof_adr: wp.array[int],
     leg_stand: wp.array[float],
@@ -131,7 +132,7 @@ def compute_observations(
     history filled with the current o_t.
     """
     worldid = wp.tid()
-    state = world_rng(seed, RNG_OBS_NOISE, rng_counter[0], worldid)
+    state = world_rng(seed, RNG_OBS_NOISE, rng_counter[0], world_offset + worldid)
     rot = base_rotation(qpos_in, worldid)
     gravity = projected_gravity(rot)
     ang_vel = base_angular_velocity(qvel_in, worldid)
