@@ -17,7 +17,8 @@ class PPOConfig:
     """Passes over the rollout per iteration."""
 
     num_minibatches: int = 4
-    """Minibatches per epoch; must divide ``num_steps * num_envs``."""
+    """Minibatches per epoch; must divide ``num_steps``: each minibatch takes ``num_steps /
+    num_minibatches`` steps of every world (stratified by world, see ``qw_warp.agents.ppo``)."""
 
     clip_epsilon: float = 0.2
     """``epsilon`` of the clipped ratio (Eq. 6), also the value-clipping range when ``clip_value_loss``."""

@@ -23,6 +23,7 @@ import sys
 
 from configs.train import TrainConfig
 from configs.variants import VARIANTS
+from qw_warp.agents.ppo import validate_config
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.train import CONFIG_FILE, RUN_LENGTH_FIELDS, Trainer, load_config, save_config
@@ -101,12 +102,7 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
         raise ConfigError(f"--max-minutes must be > 0, got {config.max_minutes}")
     if config.checkpoint_every < 1 or config.log_every < 1:
         raise ConfigError("--checkpoint-every and --log-every must be >= 1")
-    samples = config.num_envs * config.ppo.num_steps
-    if samples % config.ppo.num_minibatches:
-        raise ConfigError(
-            f"--ppo.num-minibatches {config.ppo.num_minibatches} must divide "
-            f"num_envs * ppo.num_steps = {samples}"
-        )
+    validate_config(config.ppo)
     return config, run_dir
 
 

@@ -8,6 +8,10 @@ or by a "fall" when ``|v| > FALL_SPEED``.
 
 Observation ``[v + noise, c]`` (``n_obs = 4``), history of the last ``HISTORY_LEN`` observations,
 privileged ``[v, c, t / EPISODE_LEN]`` (``n_priv = 5``), ``base_velocity = [v_x, v_y, 0]``.
+
+Every world draws from its own key (``fold_in(rng, w)`` at reset), so the state is per world through
+and through and a world's trajectory does not depend on how many worlds are stepped beside it or on
+which device: the state can be split over devices (``tests/test_distributed.py``).
 """
 
 from __future__ import annotations
@@ -44,10 +48,20 @@ class PointMassState(NamedTuple):
     history: jax.Array
     """``[B, HISTORY_LEN, N_OBS]``"""
     rng: jax.Array
+    """``[B, 2]`` one key per world."""
 
 
-def _observe(rng: jax.Array, velocity: jax.Array, command: jax.Array) -> jax.Array:
-    noise = OBS_NOISE * jax.random.normal(rng, velocity.shape)
+def _split(keys: jax.Array, num: int) -> jax.Array:
+    """``[num, B, 2]``: ``num`` new keys of every world."""
+    return jax.vmap(lambda key: jax.random.split(key, num), out_axes=1)(keys)
+
+
+def _uniform(keys: jax.Array, size: int, low: float, high: float) -> jax.Array:
+    return jax.vmap(lambda key: jax.random.uniform(key, (size,), minval=low, maxval=high))(keys)
+
+
+def _observe(keys: jax.Array, velocity: jax.Array, command: jax.Array) -> jax.Array:
+    noise = OBS_NOISE * jax.vmap(lambda key: jax.random.normal(key, (2,)))(keys)
     return jnp.concatenate([velocity + noise, command], axis=-1)
 
 
@@ -61,10 +75,11 @@ def _base_velocity(velocity: jax.Array) -> jax.Array:
 
 def reset(rng: jax.Array, num_envs: int) -> tuple[PointMassState, EnvStep]:
     """All worlds at rest with fresh commands and staggered episode clocks."""
-    rng, command_rng, time_rng, obs_rng = jax.random.split(rng, 4)
+    keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(rng, jnp.arange(num_envs))
+    rng, command_rng, time_rng, obs_rng = _split(keys, 4)
     velocity = jnp.zeros((num_envs, 2))
-    command = jax.random.uniform(command_rng, (num_envs, 2), minval=-COMMAND_RANGE, maxval=COMMAND_RANGE)
-    time = jax.random.randint(time_rng, (num_envs,), 0, EPISODE_LEN)
+    command = _uniform(command_rng, 2, -COMMAND_RANGE, COMMAND_RANGE)
+    time = jax.vmap(lambda key: jax.random.randint(key, (), 0, EPISODE_LEN))(time_rng)
     obs = _observe(obs_rng, velocity, command)
     history = jnp.repeat(obs[:, None], HISTORY_LEN, axis=1)
     state = PointMassState(velocity, command, time, history, rng)
@@ -85,7 +100,7 @@ def reset(rng: jax.Array, num_envs: int) -> tuple[PointMassState, EnvStep]:
 
 def step(state: PointMassState, actions: jax.Array) -> tuple[PointMassState, EnvStep]:
     """One control step; worlds whose episode ended are reset in place (see ``EnvStep``)."""
-    rng, command_rng, obs_rng = jax.random.split(state.rng, 3)
+    rng, command_rng, obs_rng = _split(state.rng, 3)
     velocity = state.velocity + DT * (actions - DAMPING * state.velocity)
     time = state.time + 1
 
@@ -98,9 +113,7 @@ def step(state: PointMassState, actions: jax.Array) -> tuple[PointMassState, Env
     timed_out = (time >= EPISODE_LEN) & ~fell
     done = fell | timed_out
 
-    new_command = jax.random.uniform(
-        command_rng, state.command.shape, minval=-COMMAND_RANGE, maxval=COMMAND_RANGE
-    )
+    new_command = _uniform(command_rng, 2, -COMMAND_RANGE, COMMAND_RANGE)
     velocity = jnp.where(done[:, None], 0.0, velocity)
     command = jnp.where(done[:, None], new_command, state.command)
     time = jnp.where(done, 0, time)

@@ -12,6 +12,8 @@ import math
 import jax
 import jax.numpy as jnp
 
+from qw_warp.agents.collectives import global_mean
+
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -85,16 +87,22 @@ def compute_gae(
     return advantages, advantages + values
 
 
-def normalize_advantages(advantages: jax.Array) -> jax.Array:
+def normalize_advantages(advantages: jax.Array, axis_name: str | None = None) -> jax.Array:
     """Zero-mean, unit-variance advantages over the whole rollout (rsl_rl's default).
 
+    ``mean`` and ``std = sqrt(mean((A - mean)^2))`` are taken over the samples of every device when the
+    worlds are split over the mesh axis ``axis_name`` (see ``qw_warp.agents.collectives``).
+
     Args:
-        advantages: ``[...]`` advantages of all samples.
+        advantages: ``[...]`` advantages of all samples (of this device).
+        axis_name: mesh axis of the devices, or ``None`` for one device.
 
     Returns:
         ``[...]`` ``(A - mean) / (std + 1e-8)``.
     """
-    return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    mean = global_mean(advantages, axis_name)
+    std = jnp.sqrt(global_mean((advantages - mean) ** 2, axis_name))
+    return (advantages - mean) / (std + 1e-8)
 
 
 def gaussian_log_prob(actions: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:

@@ -7,6 +7,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from qw_warp.agents.collectives import device_count, global_mean
+
 
 class NormalizerState(NamedTuple):
     """Statistics of every sample seen so far, per feature.
@@ -32,23 +34,29 @@ def init_normalizer(size: int) -> NormalizerState:
     return NormalizerState(jnp.zeros(size), jnp.ones(size), jnp.zeros(()))
 
 
-def update_normalizer(state: NormalizerState, batch: jax.Array) -> NormalizerState:
+def update_normalizer(
+    state: NormalizerState, batch: jax.Array, axis_name: str | None = None
+) -> NormalizerState:
     """Merge a batch into the statistics with Chan et al.'s parallel update.
 
     With ``n = n_a + n_b`` and ``delta = mean_b - mean_a``: ``mean = mean_a + delta * n_b / n`` and
     ``var = (n_a var_a + n_b var_b + delta^2 n_a n_b / n) / n``. A state of count 0 takes the batch's
-    statistics whatever its mean and variance.
+    statistics whatever its mean and variance. When the worlds are split over the mesh axis
+    ``axis_name``, the batch is the union of every device's ``[N, D]`` samples: ``n_b`` counts them
+    all and ``mean_b``, ``var_b = mean((x - mean_b)^2)`` are taken over all of them, so every device
+    ends with the same statistics.
 
     Args:
         state: statistics so far.
-        batch: ``[N, D]`` new samples.
+        batch: ``[N, D]`` new samples (of this device).
+        axis_name: mesh axis of the devices, or ``None`` for one device.
 
     Returns:
         The statistics of all samples.
     """
-    batch_count = jnp.asarray(batch.shape[0], jnp.float32)
-    batch_mean = jnp.mean(batch, axis=0)
-    batch_var = jnp.var(batch, axis=0)
+    batch_count = jnp.asarray(batch.shape[0] * device_count(axis_name), jnp.float32)
+    batch_mean = global_mean(batch, axis_name, axis=0)
+    batch_var = global_mean((batch - batch_mean) ** 2, axis_name, axis=0)
     count = state.count + batch_count
     weight_a = state.count / count
     weight_b = batch_count / count

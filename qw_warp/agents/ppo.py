@@ -4,6 +4,19 @@ Read :func:`make_train_iteration` top to bottom: rollout of ``T`` steps (``lax.s
 observation statistics, GAE (Eq. 8), then ``num_epochs x num_minibatches`` gradient steps on Eq. 11
 (nested ``lax.scan`` over shuffled minibatches) with rsl_rl's KL-adaptive learning rate.
 
+Minibatches are stratified by world (:func:`stratified_minibatches`): in every epoch each world
+shuffles its own ``T`` steps and hands ``T / num_minibatches`` of them to each minibatch, so every
+minibatch holds the same number of samples of every world.
+
+Several devices: with ``axis_name`` the iteration runs under ``jax.shard_map``, each device holding
+an equal share of the worlds (``qw_warp.distributed``). It then computes what one device holding all
+worlds computes, up to float rounding: a world's action noise and minibatch order come from keys folded
+with its *global* index (``collectives.world_keys``), so a global minibatch is the union of the
+per-device ones and, all being equally large, ``pmean`` of the per-device gradients is the gradient of
+the global minibatch (clipped by its global norm after the average); advantage normalisation, the
+observation statistics, the KL of the adaptive learning rate and every metric are reduced over all
+devices. Parameters, optimiser state, normalisers and RNG stay identical on every device.
+
 Gradient flow: Eq. 11 is minimised end to end. The estimator output ``[v_hat, z]`` feeds the actor, so
 the surrogate gradient reaches the Estimator Encoder through both ``v_hat`` and ``z``, and the estimator
 loss (Eq. 4) additionally supervises ``v_hat``. The critic shares no parameters with the actor side;
@@ -23,11 +36,22 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from configs.ppo import PPOConfig
+from qw_warp.agents.collectives import (
+    cross_device_max,
+    cross_device_mean,
+    cross_device_sum,
+    device_count,
+    global_mean,
+    world_keys,
+)
 from qw_warp.agents.losses import adaptive_learning_rate, compute_gae, normalize_advantages, ppo_loss
 from qw_warp.agents.networks import ActorCritic, ActorCriticParams, make_actor_critic
 from qw_warp.agents.normalizer import NormalizerState, init_normalizer, update_normalizer
+from qw_warp.errors import ConfigError
 from qw_warp.transition import EnvStep
 
 EnvState = TypeVar("EnvState")
@@ -48,7 +72,7 @@ class TrainState(struct.PyTreeNode):
     privileged_normalizer: NormalizerState
     """Statistics of the critic observation, ``[n_priv]`` features."""
     rng: jax.Array
-    """Key for action sampling and minibatch shuffling."""
+    """Key for action sampling and minibatch shuffling (the same on every device)."""
     learning_rate: jax.Array
     """``[]`` current learning rate (changed by the KL rule when ``lr_schedule == "adaptive"``)."""
     iteration: jax.Array
@@ -58,7 +82,8 @@ class TrainState(struct.PyTreeNode):
     int64 by default; exact as long as the per-iteration ``T * B`` is, accurate to ~1e-7 beyond)."""
     last_step: EnvStep
     """The latest env output: its ``history``, ``privileged`` and ``base_velocity`` are the state the
-    next action is taken from."""
+    next action is taken from. The only per-world field (split over the devices, see
+    :func:`train_state_specs`)."""
 
 
 class Transition(NamedTuple):
@@ -89,7 +114,7 @@ class Transition(NamedTuple):
 
 
 class Minibatch(NamedTuple):
-    """Flattened samples of a rollout, ``[N, ...]`` (or ``[M, N / M, ...]`` once split)."""
+    """Samples of a rollout, ``[T, B, ...]`` (or ``[M, T / M * B, ...]`` once split into minibatches)."""
 
     history: jax.Array
     privileged: jax.Array
@@ -99,6 +124,47 @@ class Minibatch(NamedTuple):
     values: jax.Array
     advantages: jax.Array
     returns: jax.Array
+
+
+def validate_config(config: PPOConfig) -> None:
+    """Raise ``ConfigError`` unless the minibatches split every world's ``T`` steps evenly."""
+    if config.num_minibatches < 1 or config.num_steps % config.num_minibatches:
+        raise ConfigError(
+            f"ppo.num_minibatches={config.num_minibatches} must divide ppo.num_steps={config.num_steps} "
+            "(every minibatch takes num_steps / num_minibatches steps of every world)"
+        )
+
+
+def stratified_minibatches(
+    samples: Minibatch, key: jax.Array, num_minibatches: int, axis_name: str | None = None
+) -> Minibatch:
+    """Split ``[T, B, ...]`` samples into ``num_minibatches`` minibatches ``[M, T / M * B, ...]``.
+
+    World ``w`` (global index) permutes its ``T`` steps with the key ``fold_in(key, w)``; minibatch
+    ``m`` takes steps ``m T / M ... (m + 1) T / M - 1`` of that permutation from every world. So each
+    minibatch sees every world equally often (a stratified sample of the rollout, where rsl_rl shuffles
+    all ``T * B`` samples together), and the minibatch of one device holding all worlds is the union of
+    the minibatches of devices holding a share each.
+
+    Args:
+        samples: rollout samples, leading axes ``[T, B]``.
+        key: the epoch's key (the same on every device).
+        num_minibatches: ``M``, dividing ``T``.
+        axis_name: mesh axis the worlds are split over, or ``None`` for one device.
+    """
+    num_steps, num_worlds = samples.advantages.shape
+    order = jax.vmap(lambda k: jax.random.permutation(k, num_steps))(world_keys(key, num_worlds, axis_name))
+    steps, worlds = order.T, jnp.arange(num_worlds)  # [T, B]: world b's j-th step is steps[j, b]
+
+    def split(x: jax.Array) -> jax.Array:
+        return x[steps, worlds].reshape(num_minibatches, -1, *x.shape[2:])
+
+    return jax.tree.map(split, samples)
+
+
+def train_state_specs(train_state: TrainState, axis_name: str) -> TrainState:
+    """``shard_map`` specs of a ``TrainState``: the learner replicated, ``last_step`` split by world."""
+    return jax.tree.map(lambda _: P(), train_state).replace(last_step=P(axis_name))
 
 
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
@@ -126,7 +192,9 @@ def init_train_state(
 
     Raises:
         ValueError: if ``first_step``'s shapes disagree with the sizes given.
+        ConfigError: if ``config.num_minibatches`` does not divide ``config.num_steps``.
     """
+    validate_config(config)
     n_envs = first_step.obs.shape[0]
     expected = {
         "history": (n_envs, history_len, n_obs),
@@ -138,11 +206,6 @@ def init_train_state(
             raise ValueError(
                 f"first_step.{name} has shape {getattr(first_step, name).shape}, expected {shape}"
             )
-    if (n_envs * config.num_steps) % config.num_minibatches:
-        raise ValueError(
-            f"num_minibatches={config.num_minibatches} must divide num_steps * num_envs = "
-            f"{config.num_steps} * {n_envs}"
-        )
     networks = make_actor_critic(config, n_actions)
     params_rng, rng = jax.random.split(rng)
     params = networks.init(params_rng, history_len, n_obs, n_priv)
@@ -174,6 +237,7 @@ def _mean_metrics(stacked: Metrics) -> Metrics:
 def make_train_iteration(
     env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
     config: PPOConfig,
+    axis_name: str | None = None,
 ) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
     """Build ``train_iteration(train_state, env_state) -> (train_state, env_state, metrics)``.
 
@@ -182,18 +246,25 @@ def make_train_iteration(
     not set it; functions used outside it (e.g. evaluation with ``policy_mean``) run at the caller's
     precision.
 
-    Metrics (scalars unless noted): ``reward`` (mean per step), ``reward_terms`` ``[n_terms]``,
-    ``info`` and ``info_max`` ``[n_info]`` (rollout means and maxima per column: a flag such as the
-    Warp env's overflow bits, raised in one world-step, survives only the maximum), ``episodes`` /
-    ``falls`` / ``timeouts`` (counts of episode ends), ``value`` and ``return`` (means), the loss
-    metrics of :func:`ppo_loss` averaged over all minibatch updates, ``learning_rate`` (after the
-    update), ``action_std`` (mean over dims).
+    Metrics (scalars unless noted, over the worlds of every device): ``reward`` (mean per step),
+    ``reward_terms`` ``[n_terms]``, ``info`` and ``info_max`` ``[n_info]`` (rollout means and maxima
+    per column: a flag such as the Warp env's overflow bits, raised in one world-step, survives only
+    the maximum), ``episodes`` / ``falls`` / ``timeouts`` (counts of episode ends), ``value`` and
+    ``return`` (means), the loss metrics of :func:`ppo_loss` averaged over all minibatch updates,
+    ``learning_rate`` (after the update), ``action_std`` (mean over dims).
 
     Args:
         env_step_fn: ``(env_state, actions [B, A]) -> (env_state, EnvStep)``, pure (for the Warp env the
-            state is a placeholder and the step has side effects on the simulator, in scan order).
+            state is a placeholder and the step has side effects on the simulator, in scan order). Every
+            leaf of ``env_state`` is per world (leading axis ``B``), so that it can be split over devices.
         config: PPO hyperparameters.
+        axis_name: the mesh axis the worlds are split over when the function runs under
+            ``jax.shard_map`` (``B`` is then this device's share); ``None`` for one device.
+
+    Raises:
+        ConfigError: if ``config.num_minibatches`` does not divide ``config.num_steps``.
     """
+    validate_config(config)
 
     def rollout(
         train_state: TrainState, env_state: EnvState, rng: jax.Array
@@ -206,7 +277,10 @@ def make_train_iteration(
         ) -> tuple[tuple[EnvState, EnvStep], Transition]:
             env_state, last = carry
             policy = networks.policy(params, train_state.obs_normalizer, last.history)
-            noise = jax.random.normal(key, policy.action_mean.shape)
+            num_worlds, num_actions = policy.action_mean.shape
+            noise = jax.vmap(lambda k: jax.random.normal(k, (num_actions,)))(
+                world_keys(key, num_worlds, axis_name)
+            )
             actions = policy.action_mean + jnp.exp(policy.action_log_std) * noise
             values = networks.value(params, train_state.privileged_normalizer, last.privileged)
             env_state, step = env_step_fn(env_state, actions)
@@ -237,10 +311,11 @@ def make_train_iteration(
             return train_state.obs_normalizer, train_state.privileged_normalizer
         obs = transitions.history[:, :, -1]
         return (
-            update_normalizer(train_state.obs_normalizer, obs.reshape(-1, obs.shape[-1])),
+            update_normalizer(train_state.obs_normalizer, obs.reshape(-1, obs.shape[-1]), axis_name),
             update_normalizer(
                 train_state.privileged_normalizer,
                 transitions.privileged.reshape(-1, transitions.privileged.shape[-1]),
+                axis_name,
             ),
         )
 
@@ -276,13 +351,13 @@ def make_train_iteration(
         """``num_epochs`` passes of ``num_minibatches`` shuffled gradient steps each."""
         optimizer = make_optimizer(config)
         old_log_std = train_state.networks.action_log_std(train_state.params)
-        n_samples = samples.advantages.shape[0]
 
         def gradient_step(
             carry: tuple[ActorCriticParams, optax.OptState, jax.Array], batch: Minibatch
         ) -> tuple[tuple[ActorCriticParams, optax.OptState, jax.Array], Metrics]:
             params, opt_state, learning_rate = carry
             grads, metrics = jax.grad(minibatch_loss, has_aux=True)(params, train_state, old_log_std, batch)
+            grads, metrics = cross_device_mean((grads, metrics), axis_name)
             if config.lr_schedule == "adaptive":
                 learning_rate = adaptive_learning_rate(learning_rate, metrics["kl"], config.desired_kl)
             opt_state = _set_learning_rate(opt_state, learning_rate)
@@ -292,10 +367,7 @@ def make_train_iteration(
         def epoch(
             carry: tuple[ActorCriticParams, optax.OptState, jax.Array], key: jax.Array
         ) -> tuple[tuple[ActorCriticParams, optax.OptState, jax.Array], Metrics]:
-            permutation = jax.random.permutation(key, n_samples)
-            minibatches = jax.tree.map(
-                lambda x: x[permutation].reshape(config.num_minibatches, -1, *x.shape[1:]), samples
-            )
+            minibatches = stratified_minibatches(samples, key, config.num_minibatches, axis_name)
             return jax.lax.scan(gradient_step, carry, minibatches)
 
         carry = (train_state.params, train_state.opt_state, train_state.learning_rate)
@@ -329,22 +401,19 @@ def make_train_iteration(
             )
 
             # Epochs x minibatches of gradient steps on Eq. 11.
-            samples = jax.tree.map(
-                lambda x: x.reshape(-1, *x.shape[2:]),
-                Minibatch(
-                    history=transitions.history,
-                    privileged=transitions.privileged,
-                    base_velocity=transitions.base_velocity,
-                    actions=transitions.actions,
-                    action_mean=transitions.action_mean,
-                    values=transitions.values,
-                    advantages=normalize_advantages(advantages),
-                    returns=returns,
-                ),
+            samples = Minibatch(
+                history=transitions.history,
+                privileged=transitions.privileged,
+                base_velocity=transitions.base_velocity,
+                actions=transitions.actions,
+                action_mean=transitions.action_mean,
+                values=transitions.values,
+                advantages=normalize_advantages(advantages, axis_name),
+                returns=returns,
             )
             params, opt_state, learning_rate, loss_metrics = update(train_state, samples, update_rng)
 
-            n_samples = transitions.reward.size
+            n_samples = transitions.reward.size * device_count(axis_name)
             new_state = train_state.replace(
                 params=params,
                 opt_state=opt_state,
@@ -356,20 +425,51 @@ def make_train_iteration(
                 env_steps=train_state.env_steps + n_samples,
                 last_step=last_step,
             )
-            metrics = {
-                **loss_metrics,
-                "reward": jnp.mean(transitions.reward),
-                "reward_terms": jnp.mean(transitions.reward_terms, axis=(0, 1)),
-                "info": jnp.mean(transitions.info, axis=(0, 1)),
-                "info_max": jnp.max(transitions.info, axis=(0, 1)),
+            episode_ends = {
                 "episodes": jnp.sum(transitions.done),
                 "falls": jnp.sum(transitions.done * (1.0 - transitions.timeout)),
                 "timeouts": jnp.sum(transitions.timeout),
-                "value": jnp.mean(transitions.values),
-                "return": jnp.mean(returns),
+            }
+            metrics = {
+                **loss_metrics,
+                **cross_device_sum(episode_ends, axis_name),
+                "reward": global_mean(transitions.reward, axis_name),
+                "reward_terms": global_mean(transitions.reward_terms, axis_name, axis=(0, 1)),
+                "info": global_mean(transitions.info, axis_name, axis=(0, 1)),
+                "info_max": cross_device_max(jnp.max(transitions.info, axis=(0, 1)), axis_name),
+                "value": global_mean(transitions.values, axis_name),
+                "return": global_mean(returns, axis_name),
                 "learning_rate": learning_rate,
                 "action_std": jnp.mean(jnp.exp(train_state.networks.action_log_std(params))),
             }
             return new_state, env_state, metrics
 
     return train_iteration
+
+
+def make_sharded_train_iteration(
+    env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
+    config: PPOConfig,
+    mesh: Mesh,
+) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
+    """:func:`make_train_iteration` under ``jax.shard_map`` over the 1-D ``mesh``, to be ``jit``-ed.
+
+    Takes and returns global arrays: the learner replicated, ``last_step`` and every leaf of
+    ``env_state`` split by world over the mesh's devices (:func:`train_state_specs`); the metrics
+    come back replicated. ``env_step_fn`` sees this device's worlds only.
+    """
+    (axis_name,) = mesh.axis_names
+    iteration = make_train_iteration(env_step_fn, config, axis_name)
+
+    def sharded_iteration(
+        train_state: TrainState, env_state: EnvState
+    ) -> tuple[TrainState, EnvState, Metrics]:
+        specs = train_state_specs(train_state, axis_name)
+        return jax.shard_map(
+            iteration,
+            mesh=mesh,
+            in_specs=(specs, P(axis_name)),
+            out_specs=(specs, P(axis_name), P()),
+        )(train_state, env_state)
+
+    return sharded_iteration
