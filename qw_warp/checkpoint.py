@@ -30,12 +30,27 @@ MANIFEST = "checksums.json"
 
 
 class Checkpointer:
-    """Save and restore the run's checkpoints under ``directory`` (``RUN_DIR/checkpoints``)."""
+    """Save and restore the run's checkpoints under ``directory`` (``RUN_DIR/checkpoints``).
+
+    Only the process that creates it touches the files (in a run over several processes that is
+    process 0, with the data of all of them: ``qw_warp.distributed``), so orbax synchronises with no
+    other process.
+    """
 
     def __init__(self, directory: pathlib.Path, keep: int = 2):
         self.directory = pathlib.Path(directory).absolute()
-        options = ocp.CheckpointManagerOptions(max_to_keep=max(1, keep), create=True)
-        handlers = {"state": ocp.StandardCheckpointHandler(), "metadata": ocp.JsonCheckpointHandler()}
+        this_process = jax.process_index()
+        # Only this process takes part: no barrier waits for the others.
+        multiprocessing = ocp.options.MultiprocessingOptions(
+            primary_host=this_process, active_processes={this_process}
+        )
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=max(1, keep), create=True, multiprocessing_options=multiprocessing
+        )
+        handlers = {
+            "state": ocp.StandardCheckpointHandler(multiprocessing_options=multiprocessing),
+            "metadata": ocp.JsonCheckpointHandler(multiprocessing_options=multiprocessing),
+        }
         self.manager = ocp.CheckpointManager(self.directory, options=options, item_handlers=handlers)
 
     def latest_iteration(self) -> int | None:
@@ -92,7 +107,8 @@ class Checkpointer:
 
         Without a target orbax restores every array onto the device it was saved from, so a
         checkpoint written on ``cuda:0`` could not be read on a laptop's CPU (the export, the
-        evaluation) or on a machine whose GPU is numbered differently.
+        evaluation) or on a machine whose GPU is numbered differently. (The trainer saves host arrays,
+        gathered from every process, which record no device; they too come back on this device.)
         """
         saved = self.manager.item_metadata(step)["state"]
         device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])

@@ -8,7 +8,7 @@ from typing import TypeVar
 
 import tyro
 
-from qw_warp.errors import ConfigError, QwWarpError
+from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
 
 Args = TypeVar("Args")
 
@@ -40,5 +40,5 @@ def run(
             raise ConfigError(f"unknown option(s) {' '.join(unknown)}; see --help for the fields")
         main(args)
     except QwWarpError as err:
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+        print(error_line(err), file=sys.stderr)
+        raise SystemExit(EXIT_STATUS) from None

@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+EXIT_STATUS = 2
+"""Exit status of a script stopped by a ``QwWarpError``."""
+
+
+def error_line(err: QwWarpError) -> str:
+    """The one line a script prints for ``err`` (on stderr, then exits with :data:`EXIT_STATUS`)."""
+    return f"error: {err}"
+
 
 class QwWarpError(Exception):
     """Base of every error whose message tells the user what to change."""
@@ -25,3 +33,7 @@ class SimulationError(QwWarpError):
 
 class CheckpointError(QwWarpError):
     """A checkpoint is missing, truncated, corrupt or from a different configuration."""
+
+
+class DistributedError(QwWarpError):
+    """A process of a run over several devices could not join the others, or one of them failed."""

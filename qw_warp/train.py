@@ -10,6 +10,9 @@ Run folder layout (``RUN_DIR``)::
     sessions.jsonl   one line per invocation: date, device, iterations, training, compile and wall time
     policy.onnx      the deployed policy (at the end, or by scripts/export_onnx.py)
     policy.json      what the robot-side runner needs beside it
+
+In a run over several processes (``qw_warp.distributed``) process 0 alone writes this folder, and its
+checkpoints hold the state of every world of every process.
 """
 
 from __future__ import annotations
@@ -30,10 +33,23 @@ from tqdm import tqdm
 from configs.serialize import from_dict, to_dict
 from configs.train import TrainConfig
 from qw_warp.agents.networks import make_actor_critic
-from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteration
+from qw_warp.agents.ppo import TrainState, init_train_state, make_sharded_train_iteration, train_state_specs
 from qw_warp.checkpoint import Checkpointer
 from qw_warp.curriculum import next_k_level, upper_k_tracking
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata
+from qw_warp.distributed import (
+    AXIS,
+    agree,
+    agree_float,
+    broadcast_from_main,
+    device_mesh,
+    gather,
+    gather_worlds,
+    host_replicated,
+    is_main,
+    local_worlds,
+    to_global,
+)
+from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, resolve_device
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
 from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
 from qw_warp.files import write_atomically
@@ -202,14 +218,80 @@ def export_run(
     return onnx_path, json_path, error
 
 
+class _RunLog:
+    """TensorBoard, ``metrics.jsonl``, the progress bar and the log lines of one invocation.
+
+    Only process 0 of a run keeps them; on the other processes (``active=False``) every method does
+    nothing.
+    """
+
+    def __init__(self, run_dir: pathlib.Path, start: int, total: int, progress: bool, active: bool):
+        self.active = active
+        if not active:
+            return
+        self.writer = tensorboardX.SummaryWriter(str(run_dir / TENSORBOARD_DIR))
+        metrics_path = run_dir / METRICS_FILE
+        truncate_metrics(metrics_path, start)
+        self.metrics_log = metrics_path.open("a")
+        self.bar = tqdm(total=total, initial=start, unit="it", disable=not progress, dynamic_ncols=True)
+
+    def iteration(self, done: int, step: int, train_s: float, scalars: dict[str, float], status: str) -> None:
+        """Log one finished iteration (``done`` counts it) at ``step`` env steps."""
+        if not self.active:
+            return
+        for name, value in scalars.items():
+            if np.isfinite(value):
+                self.writer.add_scalar(name, value, step)
+        finite = {k: float(v) if np.isfinite(v) else None for k, v in scalars.items()}
+        line = {"iteration": done, "env_steps": step, "time/train_s": train_s, **finite}
+        self.metrics_log.write(json.dumps(line) + "\n")
+        self.metrics_log.flush()
+        self.bar.set_postfix_str(status, refresh=False)
+        self.bar.update()
+
+    def write(self, line: str) -> None:
+        """A line above the progress bar."""
+        if self.active:
+            tqdm.write(line)
+
+    def close(self) -> None:
+        if self.active:
+            self.bar.close()
+            self.writer.close()
+            self.metrics_log.close()
+
+
 class Trainer:
-    """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint."""
+    """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint.
+
+    In a run over several processes (``qw_warp.distributed``, initialised before) every process builds
+    one: it simulates worlds ``world_offset ... world_offset + num_envs / num_processes - 1`` and the
+    PPO iteration runs under ``shard_map`` over the processes' devices. With one process the mesh has
+    one device and nothing else changes. Process 0 alone writes the run folder, with every world's state
+    in its checkpoints.
+    """
 
     def __init__(self, config: TrainConfig, run_dir: pathlib.Path, resume: bool = False):
         self.started = time.perf_counter()
         self.config, self.run_dir, self.resume = config, run_dir, resume
-        self.env = QuietWalkEnv(config.env, num_envs=config.num_envs, device=config.device, seed=config.seed)
-        self.checkpointer = Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints)
+        resolve_device(config.device)  # picks JAX's platform before process_count() starts it
+        processes = jax.process_count()
+        if config.num_envs % processes:
+            raise ConfigError(f"--num-envs {config.num_envs} must be a multiple of the {processes} processes")
+        self.local_envs = config.num_envs // processes
+        self.world_offset = jax.process_index() * self.local_envs
+        self.is_main = is_main()
+        self.mesh = device_mesh()
+        self.env = QuietWalkEnv(
+            config.env,
+            num_envs=self.local_envs,
+            device=config.device,
+            seed=config.seed,
+            world_offset=self.world_offset,
+        )
+        self.checkpointer = (
+            Checkpointer(run_dir / CHECKPOINT_DIR, keep=config.keep_checkpoints) if self.is_main else None
+        )
         self.train_seconds = 0.0
         """Training time of the earlier invocations of this run (from the checkpoint)."""
         self.k_level = 0.0 if config.env.noise_penalty.k_curriculum else 1.0
@@ -217,8 +299,11 @@ class Trainer:
         self.env.set_k_level(self.k_level)  # before the first reset samples K
         self.train_state, self.env_state = self._initial_state()
         self.env.set_k_level(self.k_level)
+        self.saved_iteration = int(host_replicated(self.train_state.iteration)) if resume else None
+        """Iteration of the newest checkpoint of this run, if any."""
 
     def _initial_state(self) -> tuple[TrainState, tuple[()]]:
+        """The learner as global arrays (``last_step`` split by world) and the env state."""
         env, config = self.env, self.config
         env_state, first = env.env_reset()
         train_state = init_train_state(
@@ -230,139 +315,151 @@ class Trainer:
             env.num_actions,
             first,
         )
-        if not self.resume:
-            return train_state, env_state
-        train_state, simulator, metadata = self.checkpointer.restore(train_state, env.simulator_state())
-        saved = from_dict(TrainConfig, metadata["config"], where="checkpoint config")
-        saved_fields, fields = _comparable(saved), _comparable(config)
-        if saved_fields != fields:
-            diff = [k for k in fields if saved_fields.get(k) != fields[k]]
-            raise CheckpointError(
-                f"checkpoint was written with a different config (fields: {', '.join(diff)})"
-            )
-        env.load_simulator_state(simulator)
-        self.train_seconds = float(metadata.get("train_s", 0.0))
-        self.k_level = float(metadata.get("k_level", 1.0))
-        return train_state, env_state
+        if self.resume:
+            train_state = self._restore(train_state)
+        return to_global(train_state, train_state_specs(train_state, AXIS), self.mesh), env_state
 
-    def _metadata(self, train_state: TrainState, train_s: float) -> dict[str, Any]:
-        return {
-            "iteration": int(train_state.iteration),
-            "env_steps": int(train_state.env_steps),
-            "train_s": train_s,
-            "k_level": self.k_level,
-            "config": to_dict(self.config),
-        }
+    def _restore(self, train_state: TrainState) -> TrainState:
+        """Process 0 reads the newest checkpoint and sends it to all; each process loads its worlds."""
+        template = (
+            train_state.replace(last_step=gather_worlds(jax.device_get(train_state.last_step))),
+            self._simulator_state(),
+        )
+
+        def load() -> tuple[TrainState, dict[str, np.ndarray]]:
+            train, simulator, metadata = self.checkpointer.restore(*template)
+            saved = from_dict(TrainConfig, metadata["config"], where="checkpoint config")
+            saved_fields, fields = _comparable(saved), _comparable(self.config)
+            if saved_fields != fields:
+                diff = [k for k in fields if saved_fields.get(k) != fields[k]]
+                raise CheckpointError(
+                    f"checkpoint was written with a different config (fields: {', '.join(diff)})"
+                )
+            self.train_seconds = float(metadata.get("train_s", 0.0))
+            self.k_level = float(metadata.get("k_level", 1.0))
+            return train, simulator
+
+        train, simulator = broadcast_from_main(load, template)
+        self.k_level = agree_float(self.k_level)  # process 0's, from the checkpoint
+        self.env.load_simulator_state(simulator, first_world=self.world_offset)
+        return train.replace(last_step=local_worlds(train.last_step, self.world_offset, self.local_envs))
+
+    def _simulator_state(self) -> dict[str, np.ndarray]:
+        """The simulator state of every world of the run, in global order (every process calls it)."""
+        state = self.env.simulator_state()
+        shared = {name: state.pop(name) for name in QuietWalkEnv.SHARED_STATE}
+        return {**gather_worlds(state), **shared}
+
+    def _save(self, train_state: TrainState, train_s: float) -> None:
+        """Write a checkpoint of every world from process 0 (every process calls it)."""
+        train_state, simulator = gather(train_state), self._simulator_state()
+        if self.is_main:
+            metadata = {
+                "iteration": int(train_state.iteration),
+                "env_steps": int(train_state.env_steps),
+                "train_s": train_s,
+                "k_level": self.k_level,
+                "config": to_dict(self.config),
+            }
+            self.checkpointer.save(train_state, simulator, metadata)
+        self.saved_iteration = int(train_state.iteration)
 
     def run(self, progress: bool = True) -> TrainResult:
         config, env = self.config, self.env
         total = config.total_iterations()
         train_state, env_state = self.train_state, self.env_state
-        start = int(train_state.iteration)
+        start = int(host_replicated(train_state.iteration))
         if start >= total:
             raise ConfigError(f"the run is at iteration {start} already; ask for more with --iterations")
 
         t0 = time.perf_counter()
         iteration = (
-            jax.jit(make_train_iteration(env.env_step, config.ppo)).lower(train_state, env_state).compile()
+            jax.jit(make_sharded_train_iteration(env.env_step, config.ppo, self.mesh))
+            .lower(train_state, env_state)
+            .compile()
         )
         compile_s = time.perf_counter() - t0
         samples = config.num_envs * config.ppo.num_steps
-        writer = tensorboardX.SummaryWriter(str(self.run_dir / TENSORBOARD_DIR))
-        metrics_path = self.run_dir / METRICS_FILE
-        truncate_metrics(metrics_path, start)
-        metrics_log = metrics_path.open("a")
+        log = _RunLog(self.run_dir, start, total, progress, active=self.is_main)
         time_limit_s = math.inf if config.max_minutes is None else 60.0 * config.max_minutes
-        bar = tqdm(
-            range(start, total),
-            initial=start,
-            total=total,
-            unit="it",
-            disable=not progress,
-            dynamic_ncols=True,
-        )
         last: dict[str, float] = {}
         iteration_s: list[float] = []
         try:
-            for it in bar:
+            for it in range(start, total):
                 t0 = time.perf_counter()
                 new_state, env_state, metrics = iteration(train_state, env_state)
-                metrics = jax.device_get(metrics)
+                metrics = host_replicated(metrics)
                 elapsed = time.perf_counter() - t0
                 env.check_overflow(np.asarray(metrics["info_max"])[None])
                 if not np.isfinite(float(metrics["loss"])):
                     raise SimulationError(
                         f"the PPO loss became non-finite at iteration {it + 1}; the last checkpoint "
-                        f"({self.checkpointer.latest_iteration()}) is intact: lower ppo.learning-rate, resume"
+                        f"({self.saved_iteration}) is intact: lower ppo.learning-rate, resume"
                     )
                 train_state = new_state
                 iteration_s.append(elapsed)
                 last = summarize(metrics, samples, env.control_dt)
                 last["perf/env_steps_per_s"] = samples / elapsed
                 last["command/k_level"] = self.k_level
-                self.k_level = next_k_level(
-                    self.k_level,
-                    last["command/tracking_vx_upper_k"],
-                    last["episode/falls"],
-                    last["episode/count"],
-                    config.env.noise_penalty,
+                # The metrics are reduced over every process, so each takes the same decision;
+                # process 0's is used all the same, so that the processes' K ranges cannot part.
+                k_level = agree_float(
+                    next_k_level(
+                        self.k_level,
+                        last["command/tracking_vx_upper_k"],
+                        last["episode/falls"],
+                        last["episode/count"],
+                        config.env.noise_penalty,
+                    )
                 )
-                if self.k_level != last["command/k_level"]:
+                if k_level != self.k_level:
+                    self.k_level = k_level
                     env.set_k_level(self.k_level)
-                step = int(train_state.env_steps)
-                for name, value in last.items():
-                    if np.isfinite(value):
-                        writer.add_scalar(name, value, step)
                 invocation_s = sum(iteration_s)
                 train_s = self.train_seconds + invocation_s
-                scalars = {k: float(v) if np.isfinite(v) else None for k, v in last.items()}
-                line = {"iteration": it + 1, "env_steps": step, "time/train_s": train_s, **scalars}
-                metrics_log.write(json.dumps(line))
-                metrics_log.write("\n")
-                metrics_log.flush()
                 touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
                 status = (
                     f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
                     f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
                     f"K {last['command/k_mean']:.2f} (level {last['command/k_level']:.2f})"
                 )
-                bar.set_postfix_str(status, refresh=False)
                 done = it + 1
+                log.iteration(done, int(host_replicated(train_state.env_steps)), train_s, last, status)
                 if done % config.log_every == 0 or done == total:
                     terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
-                    tqdm.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
-                out_of_time = invocation_s >= time_limit_s
+                    log.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
+                # Process 0's clock decides, so that every process stops after the same iteration.
+                out_of_time = config.max_minutes is not None and agree(invocation_s >= time_limit_s)
                 if done % config.checkpoint_every == 0 or done == total or out_of_time:
-                    self.checkpointer.save(
-                        train_state, env.simulator_state(), self._metadata(train_state, train_s)
-                    )
+                    self._save(train_state, train_s)
                 if out_of_time:
-                    tqdm.write(f"stopping at iteration {done}: --max-minutes {config.max_minutes} reached")
+                    log.write(f"stopping at iteration {done}: --max-minutes {config.max_minutes} reached")
                     break
         finally:
-            bar.close()
-            writer.close()
-            metrics_log.close()
+            log.close()
+        end = host_replicated((train_state.iteration, train_state.env_steps))
         train_s = sum(iteration_s)
-        session = {
-            "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "device": jax.devices()[0].device_kind,
-            "num_envs": config.num_envs,
-            "start_iteration": start,
-            "end_iteration": int(train_state.iteration),
-            "env_steps": int(train_state.env_steps),
-            "compile_s": round(compile_s, 2),
-            "train_s": round(train_s, 2),
-            "wall_s": round(time.perf_counter() - self.started, 2),
-        }
-        sessions_path = self.run_dir / SESSIONS_FILE
-        _write_jsonl(sessions_path, [*read_jsonl(sessions_path), session])
-        if config.export:
-            export_run(self.run_dir, env)
+        if self.is_main:
+            session = {
+                "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                "device": jax.devices()[0].device_kind,
+                "num_processes": jax.process_count(),
+                "num_envs": config.num_envs,
+                "start_iteration": start,
+                "end_iteration": int(end[0]),
+                "env_steps": int(end[1]),
+                "compile_s": round(compile_s, 2),
+                "train_s": round(train_s, 2),
+                "wall_s": round(time.perf_counter() - self.started, 2),
+            }
+            sessions_path = self.run_dir / SESSIONS_FILE
+            _write_jsonl(sessions_path, [*read_jsonl(sessions_path), session])
+            if config.export:
+                export_run(self.run_dir, env)
         return TrainResult(
             run_dir=self.run_dir,
-            iteration=int(train_state.iteration),
-            env_steps=int(train_state.env_steps),
+            iteration=int(end[0]),
+            env_steps=int(end[1]),
             compile_s=compile_s,
             train_s=train_s,
             steps_per_s=samples * len(iteration_s) / train_s if train_s else math.nan,

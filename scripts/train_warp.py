@@ -5,12 +5,20 @@
     python scripts/train_warp.py --config baseline --ppo.learning-rate 5e-4 --env.rewards.foot-slip -0.5
     python scripts/train_warp.py --resume --out runs/quiet --iterations 2000   # continue a run
     python scripts/train_warp.py --max-minutes 10 --out runs/quiet       # stop (and export) after 10 min
+    python scripts/train_warp.py --num-gpus 2 --num-envs 8192           # 4096 worlds on each of 2 GPUs
 
 Every field of ``configs.train.TrainConfig`` (and the nested ``--env.*`` and ``--ppo.*``) is a flag;
 ``--config`` picks the variant the env starts from. The resolved config is saved as
 ``RUN_DIR/config.json``. With ``--resume`` the run continues from its newest checkpoint with the saved
 config; only the run length (``--iterations``/``--timesteps``/``--max-minutes``) and logging flags
 may change.
+
+Several GPUs (``qw_warp.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
+host, each simulating ``num_envs / N`` worlds, and averages the PPO gradients over them; the run
+equals the one-GPU run with the same ``--num-envs`` and ``--seed`` up to float rounding, and writes one
+run folder. Over several hosts, every host runs the same command with ``--coordinator HOST:PORT``
+(process 0's host), ``--num-processes`` (all GPUs of the run) and ``--process-id`` (the id of this
+host's first GPU: 0, N, 2N, ...).
 """
 
 from __future__ import annotations
@@ -20,15 +28,19 @@ import datetime
 import os
 import pathlib
 import sys
+from collections.abc import Sequence
 
 from configs.train import TrainConfig
 from configs.variants import VARIANTS
 from qw_warp.agents.ppo import validate_config
 from qw_warp.cli import run
+from qw_warp.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
 from qw_warp.errors import ConfigError
 from qw_warp.train import CONFIG_FILE, RUN_LENGTH_FIELDS, Trainer, load_config, save_config
 
 DEVICES = ("cuda", "cpu")
+CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out")
+"""Flags the launcher sets itself for each worker it starts."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +51,15 @@ class TrainArgs(TrainConfig):
     """Continue the run in --out from its newest checkpoint."""
     progress: bool = True
     """Show the progress bar (a line with the per-term rewards is printed every --log-every either way)."""
+    num_gpus: int = 1
+    """GPUs of this host to train on, one worker process each; --num-envs is split evenly over all GPUs
+    of the run. With --device cpu: CPU worker processes (for testing)."""
+    num_processes: int | None = None
+    """GPUs (processes) of the whole run over several hosts (default: --num-gpus, one host)."""
+    process_id: int = 0
+    """Over several hosts: the process id of this host's first GPU (0 on the coordinator's host)."""
+    coordinator: str | None = None
+    """Over several hosts: HOST:PORT of process 0, the same on every host (one host: chosen itself)."""
 
 
 def _flag_value(argv: list[str], name: str) -> str | None:
@@ -55,6 +76,19 @@ def _flag_value(argv: list[str], name: str) -> str | None:
 def _given(argv: list[str], field: str) -> bool:
     flag = "--" + field.replace("_", "-")
     return any(token == flag or token.startswith(flag + "=") for token in argv)
+
+
+def _without_flags(argv: list[str], names: Sequence[str]) -> list[str]:
+    """``argv`` less every ``--name VALUE`` and ``--name=VALUE`` of ``names``."""
+    kept, skip = [], False
+    for token in argv:
+        if skip:
+            skip = False
+        elif token in {f"--{name}" for name in names}:
+            skip = True
+        elif not any(token.startswith(f"--{name}=") for name in names):
+            kept.append(token)
+    return kept
 
 
 def default_args(argv: list[str]) -> TrainArgs:
@@ -78,8 +112,21 @@ def _check_writable(path: pathlib.Path) -> None:
         raise ConfigError(f"--out {path}: {parent} is not writable")
 
 
-def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path]:
-    """The run's config and folder, with every check done before anything is written."""
+def cluster_of(args: TrainArgs) -> Cluster:
+    return Cluster(
+        num_local=args.num_gpus,
+        num_processes=args.num_gpus if args.num_processes is None else args.num_processes,
+        first_process=args.process_id,
+        coordinator=args.coordinator,
+    )
+
+
+def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path, Cluster]:
+    """The run's config, folder and processes, with every check done before anything is written.
+
+    The folder is checked only on the host of process 0, which alone writes it.
+    """
+    cluster = cluster_of(args)
     config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
     if args.resume:
         if args.out is None:
@@ -91,11 +138,13 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
     else:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = pathlib.Path(args.out or f"runs/{config.config}-{stamp}")
-        if (run_dir / CONFIG_FILE).exists():
+        if cluster.writes and (run_dir / CONFIG_FILE).exists():
             raise ConfigError(f"--out {run_dir} already holds a run; pass --resume or choose another folder")
-    _check_writable(run_dir)
+    if cluster.writes:
+        _check_writable(run_dir)
     if config.num_envs < 1:
         raise ConfigError(f"--num-envs must be >= 1, got {config.num_envs}")
+    cluster.validate(config.num_envs)
     if config.total_iterations() < 1:
         raise ConfigError("--iterations (or --timesteps) must ask for at least one iteration")
     if config.max_minutes is not None and not config.max_minutes > 0:
@@ -103,17 +152,43 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
     if config.checkpoint_every < 1 or config.log_every < 1:
         raise ConfigError("--checkpoint-every and --log-every must be >= 1")
     validate_config(config.ppo)
-    return config, run_dir
+    return config, run_dir, cluster
+
+
+def launch_workers(cluster: Cluster, config: TrainConfig, run_dir: pathlib.Path, argv: list[str]) -> None:
+    """Start this host's ``--num-gpus`` workers: this script again, one process (and GPU) each."""
+    coordinator = cluster.coordinator or f"localhost:{free_port()}"
+    common = [sys.executable, str(pathlib.Path(__file__).resolve()), *_without_flags(argv, CLUSTER_FLAGS)]
+    commands = [
+        [
+            *common,
+            *("--out", str(run_dir), "--num-gpus", "1", "--coordinator", coordinator),
+            *("--num-processes", str(cluster.num_processes), "--process-id", str(cluster.first_process + i)),
+        ]
+        for i in range(cluster.num_local)
+    ]
+    launch(commands, worker_devices(cluster.num_local, config.device))
 
 
 def main(args: TrainArgs, argv: list[str]) -> None:
-    config, run_dir = resolve(args, argv)
-    # Checks the device, builds the model and, with --resume, restores the checkpoint.
-    trainer = Trainer(config, run_dir, resume=args.resume)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_config(run_dir, config)
-    print(f"run folder: {run_dir}  ({config.config}, {config.num_envs} envs on {config.device})")
-    result = trainer.run(progress=args.progress)
+    config, run_dir, cluster = resolve(args, argv)
+    if cluster.num_local > 1:
+        launch_workers(cluster, config, run_dir, argv)
+        return
+    with fail_fast(cluster):
+        initialize(cluster, config.device)
+        # Checks the device, builds the model and, with --resume, restores the checkpoint.
+        trainer = Trainer(config, run_dir, resume=args.resume)
+        if trainer.is_main:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            save_config(run_dir, config)
+            where = (
+                config.device if cluster.num_processes == 1 else f"{cluster.num_processes} x {config.device}"
+            )
+            print(f"run folder: {run_dir}  ({config.config}, {config.num_envs} envs on {where})")
+        result = trainer.run(progress=args.progress)
+    if not trainer.is_main:
+        return
     print(
         f"done: iteration {result.iteration}, {result.env_steps:,} env steps, "
         f"{result.steps_per_s:,.0f} env steps/s "

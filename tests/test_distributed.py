@@ -3,16 +3,26 @@
 The PPO test runs in a subprocess with two host devices (``--xla_force_host_platform_device_count``
 must be set before JAX starts); the CLI tests run ``scripts/train_warp.py --num-gpus 2`` as two CPU
 processes talking through gloo.
+
+What "equal" means: one iteration on two devices computes what one device computes, except for the
+rounding of sums split in two (about 1e-7 relative in the rollout statistics). Twenty Adam steps per
+iteration magnify that in parameters whose gradient nearly cancels (Adam divides by its magnitude),
+and a later rollout from slightly different parameters drifts through the contact dynamics; the CLI
+test therefore compares each parameter tensor to 1e-3 of its largest entry after two short iterations,
+and the first rollout's statistics to 1e-5.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import subprocess
 import sys
 
 import numpy as np
+import pytest
+from test_train_cli import OPEN_GATE, TRAIN, _params, error_line, run
 
 HERE = pathlib.Path(__file__).resolve().parent
 
@@ -137,6 +147,89 @@ def test_env_split_into_two_with_world_offsets_equals_one_env() -> None:
             assert all(np.array_equal(part[name], value) for part in parts), name
         else:
             np.testing.assert_array_equal(value, np.concatenate([part[name] for part in parts]), err_msg=name)
+
+
+SMALL = [
+    "--device", "cpu", "--num-envs", "8", "--ppo.num-steps", "8", "--checkpoint-every", "1",
+    "--no-progress", "--no-export",
+]  # fmt: skip
+
+
+def _assert_close_params(run_a: pathlib.Path, run_b: pathlib.Path, step: int) -> None:
+    a, b = _params(run_a, step), _params(run_b, step)
+    assert a.keys() == b.keys()
+    for name in a:
+        scale = np.max(np.abs(a[name]))
+        assert np.max(np.abs(a[name] - b[name])) <= 1e-3 * scale, (step, name)
+
+
+def _metrics(run_dir: pathlib.Path) -> list[dict[str, float]]:
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_two_processes_train_like_one_and_resume_across_process_counts(tmp_path: pathlib.Path) -> None:
+    # One process for an iteration, then resumed on two (the checkpoint holds every world) ...
+    one = tmp_path / "one"
+    result = run(TRAIN, *SMALL, *OPEN_GATE, "--iterations", "1", "--out", one, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    resume = ["--resume", "--iterations", "2", "--no-progress", "--num-gpus", "2", "--out", one]
+    result = run(TRAIN, *resume, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "8 envs on 2 x cpu" in result.stdout and "done: iteration 2, 128 env steps" in result.stdout
+    # ... against two CPU processes of 4 worlds each from the start.
+    two = tmp_path / "two"
+    result = run(
+        TRAIN, *SMALL, *OPEN_GATE, "--num-gpus", "2", "--iterations", "2", "--out", two, cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+
+    # One run folder written by process 0 alone: a checkpoint per iteration, one metrics line each.
+    assert sorted(p.name for p in (two / "checkpoints").iterdir() if p.name.isdigit()) == ["1", "2"]
+    assert len(list((two / "tb").glob("events.out.tfevents.*"))) == 1
+    sessions = [json.loads(line) for line in (one / "sessions.jsonl").read_text().splitlines()]
+    assert [s["num_processes"] for s in sessions] == [1, 2]
+    logged = {run_dir.name: _metrics(run_dir) for run_dir in (one, two)}
+    for lines in logged.values():
+        assert [line["iteration"] for line in lines] == [1, 2]
+        assert [line["env_steps"] for line in lines] == [64, 128]
+    # The first rollout on one process and on two: the same statistics, the same update.
+    for name, value in logged["one"][0].items():
+        if name.startswith(("reward/", "learner/", "episode/", "command/")) and value is not None:
+            np.testing.assert_allclose(logged["two"][0][name], value, rtol=1e-5, atol=1e-7, err_msg=name)
+    _assert_close_params(one, two, step=1)
+    _assert_close_params(one, two, step=2)
+    # The K curriculum (its gate open) rose after each iteration; process 0 saved the level, and the
+    # run resumed on two processes went on from it.
+    for run_dir in (one, two):
+        assert [line["command/k_level"] for line in logged[run_dir.name]] == pytest.approx([0.0, 0.02])
+        saved = json.loads((run_dir / "checkpoints" / "2" / "metadata" / "metadata").read_text())
+        assert saved["k_level"] == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--num-envs", "7"], "--num-envs 7 must be a multiple of the number of processes (2)"),
+        (["--num-processes", "4"], "needs --coordinator HOST:PORT"),
+        (["--coordinator", "nowhere"], "is not HOST:PORT"),
+    ],
+)
+def test_invalid_cluster_is_one_line_and_writes_nothing(
+    tmp_path: pathlib.Path, args: list[str], message: str
+) -> None:
+    out = tmp_path / "run"
+    result = run(
+        TRAIN, "--device", "cpu", "--num-envs", "8", "--num-gpus", "2", "--out", out, *args, cwd=tmp_path
+    )
+    assert message in error_line(result)
+    assert not out.exists()
+
+
+def test_a_failing_worker_stops_the_run_with_one_line(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "run"
+    result = run(TRAIN, *SMALL, "--device", "cuda", "--num-gpus", "2", "--out", out, cwd=tmp_path)
+    assert "--device cuda was requested" in error_line(result)
+    assert not out.exists()
 
 
 if __name__ == "__main__":

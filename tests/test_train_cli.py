@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import base64
 import json
 import pathlib
 import subprocess
@@ -72,14 +74,15 @@ def test_unwritable_output_folder(tmp_path: pathlib.Path) -> None:
     assert blocker.read_text() == "not a folder"
 
 
-def _params(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
+def _params(run_dir: pathlib.Path, step: int | None = None) -> dict[str, np.ndarray]:
+    """The policy parameters of checkpoint ``step`` (default: the newest) of a run."""
     from configs.ppo import PPOConfig  # noqa: F401  (import check: the package is installed)
     from qw_warp.agents.networks import make_actor_critic
     from qw_warp.checkpoint import Checkpointer
     from qw_warp.train import load_config
 
     config = load_config(run_dir)
-    policy = Checkpointer(run_dir / "checkpoints").restore_policy(make_actor_critic(config.ppo, 12))
+    policy = Checkpointer(run_dir / "checkpoints").restore_policy(make_actor_critic(config.ppo, 12), step)
     import jax
 
     leaves = jax.tree_util.tree_flatten_with_path(policy.params)[0]
@@ -87,17 +90,28 @@ def _params(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def _pretend_saved_on_cuda(step_dir: pathlib.Path) -> None:
-    """Rewrite the checkpoint's recorded device to ``cuda:0`` (and its manifest to match)."""
+    """Mark the checkpoint's arrays as device arrays saved from ``cuda:0`` (and its manifest to match).
+
+    The trainer now saves host arrays, which record no device; this is how the checkpoints of the
+    one-process trainer before it (device arrays) look when written on a GPU.
+    """
     from qw_warp.checkpoint import MANIFEST, _checksums
 
-    sharding_file = step_dir / "state" / "_sharding"
-    shardings = json.loads(sharding_file.read_text())
-    assert shardings and all("cpu:0" in value for value in shardings.values())
-    on_cuda = {
-        key: json.dumps({"sharding_type": "SingleDeviceSharding", "device_str": "cuda:0"})
-        for key in shardings
-    }
-    sharding_file.write_text(json.dumps(on_cuda))
+    metadata_file = step_dir / "state" / "_METADATA"
+    metadata = json.loads(metadata_file.read_text())
+    arrays = [
+        key
+        for key, leaf in metadata["tree_metadata"].items()
+        if leaf["value_metadata"]["value_type"] == "np.ndarray"
+    ]
+    assert arrays
+    for key in arrays:
+        metadata["tree_metadata"][key]["value_metadata"]["value_type"] = "jax.Array"
+    metadata_file.write_text(json.dumps(metadata))
+    on_cuda = json.dumps({"sharding_type": "SingleDeviceSharding", "device_str": "cuda:0"})
+    paths = [".".join(map(str, ast.literal_eval(key))) for key in arrays]  # key: "('train', 'params', ...)"
+    shardings = {base64.b64encode(path.encode()).decode(): on_cuda for path in paths}
+    (step_dir / "state" / "_sharding").write_text(json.dumps(shardings))
     (step_dir / MANIFEST).write_text(json.dumps(_checksums(step_dir)))
 
 
@@ -127,7 +141,7 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     again = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
     assert "already holds a run" in error_line(again)
 
-    # As if written on a GPU: orbax records the saving device; resume and export here on the CPU.
+    # As if written on a GPU as device arrays (orbax records their device): resume and export on the CPU.
     _pretend_saved_on_cuda(run_dir / "checkpoints" / "2")
 
     # Resume: continues at iteration 2 with the same counters, and equals an uninterrupted run.
