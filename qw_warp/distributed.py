@@ -278,8 +278,9 @@ def launch(commands: Sequence[Sequence[str]], environments: Sequence[dict[str, s
     """Run one worker per command and wait for all; the first worker is process 0 of this host.
 
     Worker 0 prints to this terminal (progress, its own ``error:`` line); the others write to log
-    files. When one fails, the others are stopped and the run fails with one line naming it, unless
-    worker 0 reported its own error within :data:`REPORT_GRACE_S` (then its line is the one shown).
+    files in a temporary folder. When one fails, the others are stopped and the run fails with one
+    line naming it and the folder, unless worker 0 reported its own error within
+    :data:`REPORT_GRACE_S` (then its line is the one shown, and the folder is removed as on success).
 
     Raises:
         DistributedError: a worker failed (the message names it, its exit status and last log line).
@@ -309,8 +310,9 @@ def launch(commands: Sequence[Sequence[str]], environments: Sequence[dict[str, s
                     time.sleep(0.2)
         finally:
             _stop(processes)
+    if codes is None or processes[0].returncode == EXIT_STATUS:
+        shutil.rmtree(log_dir, ignore_errors=True)  # kept only when the error line points to them
     if codes is None:
-        shutil.rmtree(log_dir, ignore_errors=True)
         return
     if processes[0].returncode == EXIT_STATUS:  # worker 0 printed its own `error:` line
         raise SystemExit(EXIT_STATUS)
