@@ -21,9 +21,19 @@ import tempfile
 from typing import Literal
 
 import tyro
-from bench_env import write_results
+from bench_env import Column, table_header, table_row, write_results
 
 TRAIN = pathlib.Path(__file__).resolve().parent / "train_warp.py"
+
+COLUMNS: tuple[Column, ...] = (
+    ("GPUs", "num_gpus", 1, "d"),
+    ("envs", "num_envs", 1, "d"),
+    ("train k steps/s", "train_steps_per_s", 1e-3, ".1f"),
+    ("speed-up", "speedup", 1, ".2f"),
+    ("efficiency %", "efficiency", 100, ".1f"),
+    ("iter s", "iteration_s", 1, ".3f"),
+    ("compile s", "compile_s", 1, ".1f"),
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,24 +82,22 @@ def measure(args: ScalingArgs, num_gpus: int, run_dir: pathlib.Path) -> dict[str
 
 
 def main(args: ScalingArgs) -> list[dict[str, float]]:
-    rows = []
+    """Measure every GPU count; print and save each row as soon as it is measured."""
+    rows: list[dict[str, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.num_gpus:
-            rows.append(measure(args, n, pathlib.Path(tmp) / f"gpus{n}"))
-    per_gpu = rows[0]["train_steps_per_s"] / rows[0]["num_gpus"]  # of the first (smallest) count
-    for row in rows:
-        row["speedup"] = row["train_steps_per_s"] / rows[0]["train_steps_per_s"]
-        row["efficiency"] = row["train_steps_per_s"] / (per_gpu * row["num_gpus"])
-    print(f"device: {rows[0]['device']}, {args.config}, {args.envs_per_gpu} worlds per GPU")
-    print(" GPUs |   envs | train k steps/s | speed-up | efficiency | iter s | compile s")
-    for r in rows:
-        print(
-            f"{r['num_gpus']:>5} | {r['num_envs']:>6} | {r['train_steps_per_s'] / 1e3:>15.1f} | "
-            f"{r['speedup']:>8.2f} | {r['efficiency']:>10.1%} | {r['iteration_s']:>6.3f} | "
-            f"{r['compile_s']:>9.1f}"
-        )
-    if args.out:
-        write_results(args.out, args, rows)
+            row = measure(args, n, pathlib.Path(tmp) / f"gpus{n}")
+            if not rows:
+                print(f"device: {row['device']}, {args.config}, {args.envs_per_gpu} worlds per GPU")
+                print(table_header(COLUMNS), flush=True)
+            first = rows[0] if rows else row  # the smallest count: the baseline of the speed-up
+            row["speedup"] = row["train_steps_per_s"] / first["train_steps_per_s"]
+            per_gpu = first["train_steps_per_s"] / first["num_gpus"]
+            row["efficiency"] = row["train_steps_per_s"] / (per_gpu * row["num_gpus"])
+            rows.append(row)
+            print(table_row(COLUMNS, row), flush=True)
+            if args.out:
+                write_results(args.out, args, rows)
     return rows
 
 

@@ -38,3 +38,17 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
         assert row["num_envs"] == 4
         assert all(value > 0 for key, value in row.items() if key.endswith("_per_s"))
         assert "env k/s" in result.stdout
+
+
+def test_bench_scaling_writes_one_row_per_process_count(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "scaling.json"
+    command = [sys.executable, str(ROOT / "scripts" / "bench_scaling.py"), "--device", "cpu"]
+    command += ["--num-gpus", "1", "2", "--envs-per-gpu", "2", "--iterations", "2", "--out", str(out)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    one, two = json.loads(out.read_text())["rows"]
+    assert (one["num_envs"], two["num_envs"]) == (2, 4)
+    assert one["speedup"] == one["efficiency"] == 1.0
+    assert abs(two["speedup"] - two["train_steps_per_s"] / one["train_steps_per_s"]) < 1e-12
+    assert abs(two["efficiency"] - two["speedup"] / 2) < 1e-12
+    assert "efficiency %" in result.stdout
