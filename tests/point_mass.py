@@ -21,6 +21,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from configs.ppo import PPOConfig
+from qw_warp.agents.ppo import TrainState, init_train_state
 from qw_warp.transition import EnvStep
 
 N_OBS = 4
@@ -134,3 +136,10 @@ def step(state: PointMassState, actions: jax.Array) -> tuple[PointMassState, Env
         info=jnp.stack([jnp.linalg.norm(error, axis=-1), jnp.linalg.norm(actions, axis=-1)], axis=-1),
     )
     return new_state, env_step
+
+
+def fresh_learner(config: PPOConfig, num_envs: int) -> tuple[TrainState, PointMassState]:
+    """A fresh learner (key 1) and a point-mass batch of ``num_envs`` worlds (key 0)."""
+    env_state, first = reset(jax.random.PRNGKey(0), num_envs)
+    state = init_train_state(jax.random.PRNGKey(1), config, N_OBS, HISTORY_LEN, N_PRIV, N_ACTIONS, first)
+    return state, env_state

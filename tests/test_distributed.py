@@ -52,7 +52,7 @@ def compare_two_shards_with_one() -> None:
     import point_mass
 
     from configs.ppo import PPOConfig
-    from qw_warp.agents.ppo import init_train_state, make_sharded_train_iteration, make_train_iteration
+    from qw_warp.agents.ppo import make_sharded_train_iteration, make_train_iteration
 
     assert len(jax.devices()) == 2, jax.devices()
     config = PPOConfig(
@@ -65,16 +65,7 @@ def compare_two_shards_with_one() -> None:
         critic_hidden=(32, 32),
         matmul_precision="highest",
     )
-    env_state, first = point_mass.reset(jax.random.PRNGKey(0), 16)
-    state = init_train_state(
-        jax.random.PRNGKey(1),
-        config,
-        point_mass.N_OBS,
-        point_mass.HISTORY_LEN,
-        point_mass.N_PRIV,
-        point_mass.N_ACTIONS,
-        first,
-    )
+    state, env_state = point_mass.fresh_learner(config, 16)
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("worlds",))
     one = jax.jit(make_train_iteration(point_mass.step, config))
     two = jax.jit(make_sharded_train_iteration(point_mass.step, config, mesh))

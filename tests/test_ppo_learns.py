@@ -10,25 +10,10 @@ import numpy as np
 import point_mass
 
 from configs.ppo import PPOConfig
-from qw_warp.agents.ppo import TrainState, init_train_state, make_train_iteration
+from qw_warp.agents.ppo import make_train_iteration
 
 NUM_ENVS = 64
 ITERATIONS = 60
-
-
-def fresh_learner(config: PPOConfig) -> tuple[TrainState, point_mass.PointMassState]:
-    """A fresh learner and point-mass batch of ``NUM_ENVS`` worlds."""
-    env_state, first = point_mass.reset(jax.random.PRNGKey(0), NUM_ENVS)
-    state = init_train_state(
-        jax.random.PRNGKey(1),
-        config,
-        point_mass.N_OBS,
-        point_mass.HISTORY_LEN,
-        point_mass.N_PRIV,
-        point_mass.N_ACTIONS,
-        first,
-    )
-    return state, env_state
 
 
 def test_ppo_improves_tracking_reward_on_point_mass() -> None:
@@ -44,7 +29,7 @@ def test_ppo_improves_tracking_reward_on_point_mass() -> None:
         init_action_std=0.5,
         entropy_coef=0.0,
     )
-    state, env_state = fresh_learner(config)
+    state, env_state = point_mass.fresh_learner(config, NUM_ENVS)
     iteration = jax.jit(make_train_iteration(point_mass.step, config))
     rewards, estimator = [], []
     start = time.perf_counter()
@@ -81,7 +66,7 @@ def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
         spike = (state.time == 3)[:, None] & (jnp.arange(out.info.shape[0]) == 2)[:, None]
         return state, out._replace(info=jnp.where(spike, 1000.0, out.info))
 
-    state, env_state = fresh_learner(config)
+    state, env_state = point_mass.fresh_learner(config, NUM_ENVS)
     env_state = env_state._replace(time=jnp.zeros_like(env_state.time))
     _, _, metrics = jax.jit(make_train_iteration(step_with_spike, config))(state, env_state)
     np.testing.assert_array_equal(np.asarray(metrics["info_max"]), [1000.0, 1000.0])
