@@ -44,8 +44,10 @@ class Checkpointer:
         multiprocessing = ocp.options.MultiprocessingOptions(
             primary_host=this_process, active_processes={this_process}
         )
+        # Created here: orbax refuses create=True together with active_processes (some versions).
+        self.directory.mkdir(parents=True, exist_ok=True)
         options = ocp.CheckpointManagerOptions(
-            max_to_keep=max(1, keep), create=True, multiprocessing_options=multiprocessing
+            max_to_keep=max(1, keep), create=False, multiprocessing_options=multiprocessing
         )
         handlers = {
             "state": ocp.StandardCheckpointHandler(multiprocessing_options=multiprocessing),
