@@ -49,8 +49,16 @@ class BenchArgs:
     """Write the results as JSON to this file."""
 
 
-def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str, float], np.ndarray]:
-    """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step."""
+def measure_env(
+    args: BenchArgs, num_envs: int
+) -> tuple[QuietWalkEnv, dict[str, np.ndarray], dict[str, float], np.ndarray]:
+    """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step.
+
+    Every timed rollout starts from the state after the first (untimed, graph-capturing) one, which is
+    returned so that the Warp-only and raw-physics windows start from it too: all three columns step
+    the same states with the same actions (on the GPU the solver's iteration count, and so its cost,
+    depends on the state).
+    """
     env_config = get_env_config(args.config)
     t0 = time.perf_counter()
     env = QuietWalkEnv(env_config, num_envs=num_envs, device=args.device, seed=0)
@@ -73,12 +81,16 @@ def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str,
     t0 = time.perf_counter()
     compiled(actions).block_until_ready()  # first call: CUDA graph capture
     first_rollout_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    start = env.simulator_state()
+    env_time = 0.0
     for _ in range(args.repeats):
+        env.load_simulator_state(start)
+        t0 = time.perf_counter()
         compiled(actions).block_until_ready()
-    env_time = time.perf_counter() - t0
+        env_time += time.perf_counter() - t0
     return (
         env,
+        start,
         {
             "num_envs": num_envs,
             "env_steps_per_s": num_envs * args.rollout_steps * args.repeats / env_time,
@@ -92,24 +104,25 @@ def measure_env(args: BenchArgs, num_envs: int) -> tuple[QuietWalkEnv, dict[str,
 
 
 def time_control_windows(
-    env: QuietWalkEnv, actions: np.ndarray, repeats: int, control_step: Callable[[wp.array], None]
+    env: QuietWalkEnv,
+    start: dict[str, np.ndarray],
+    actions: np.ndarray,
+    repeats: int,
+    control_step: Callable[[wp.array], None],
 ) -> float:
     """Seconds of ``repeats`` windows of ``control_step(action)`` over ``actions [T, B, 12]``, on Warp alone.
 
-    Every window starts from the env's state after its rollout (``qpos``, ``qvel``, warm start, ``ctrl``,
-    time restored), so each one sees the states the env step saw. On CUDA the part of the step after
-    writing the action is captured once as a graph and replayed, as ``mujoco_warp``'s own benchmarks do.
+    Every window starts from ``start`` (:meth:`QuietWalkEnv.simulator_state`, the state the env's timed
+    rollouts started from), so each one sees the states the env step saw. On CUDA the part of the step
+    after writing the action is captured once as a graph and replayed, as ``mujoco_warp``'s own
+    benchmarks do.
     """
-    d = env.d
     with wp.ScopedDevice(env.device):
-        start = {name: getattr(d, name).numpy() for name in env.SIMULATOR_STATE_DATA}
         targets = [wp.array(a, dtype=float) for a in actions.astype(np.float32)]
         staged = wp.zeros_like(targets[0])
 
         def restore() -> None:
-            for name, value in start.items():
-                getattr(d, name).assign(value)
-            wp.synchronize_device()
+            env.load_simulator_state(start)
 
         restore()
         control_step(staged)
@@ -133,7 +146,9 @@ def time_control_windows(
         return elapsed
 
 
-def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
+def measure_raw_physics(
+    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+) -> float:
     """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
 
     The physics limit of the same work: the env's own ``Data`` is stepped with the same actions
@@ -146,11 +161,13 @@ def measure_raw_physics(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray)
         for _ in range(env.config.sim.substeps):
             mjw.step(env.m, env.d)
 
-    elapsed = time_control_windows(env, actions, args.repeats, physics)
+    elapsed = time_control_windows(env, start, actions, args.repeats, physics)
     return env.num_envs * len(actions) * args.repeats * env.config.sim.substeps / elapsed
 
 
-def measure_warp_step(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -> float:
+def measure_warp_step(
+    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+) -> float:
     """Env steps/s of the full control step launched from Warp without JAX (a CUDA graph on GPU).
 
     The same kernels as ``QuietWalkEnv.step`` with the same actions, outside ``wp.jax_callable``: its gap
@@ -163,7 +180,7 @@ def measure_warp_step(args: BenchArgs, env: QuietWalkEnv, actions: np.ndarray) -
     def control_step(action: wp.array) -> None:
         env._control_step(action, *outputs)
 
-    elapsed = time_control_windows(env, actions, args.repeats, control_step)
+    elapsed = time_control_windows(env, start, actions, args.repeats, control_step)
     return env.num_envs * len(actions) * args.repeats / elapsed
 
 
@@ -218,9 +235,9 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     print(f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}")
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
-        env, row, actions = measure_env(args, n)
-        row["warp_env_steps_per_s"] = measure_warp_step(args, env, actions)
-        physics_steps_per_s = measure_raw_physics(args, env, actions)
+        env, start, row, actions = measure_env(args, n)
+        row["warp_env_steps_per_s"] = measure_warp_step(args, env, start, actions)
+        physics_steps_per_s = measure_raw_physics(args, env, start, actions)
         row["raw_physics_steps_per_s"] = physics_steps_per_s
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]

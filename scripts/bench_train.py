@@ -70,7 +70,7 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         bench = BenchArgs(device=args.device, num_envs=(n,), rollout_steps=ppo.num_steps, config=args.config)
-        env, env_row, _ = measure_env(bench, n)
+        env, _, env_row, _ = measure_env(bench, n)
         del env
         for graph_mode in args.graph_modes:
             env_config = get_env_config(args.config)
