@@ -120,11 +120,7 @@ def time_control_windows(
     with wp.ScopedDevice(env.device):
         targets = [wp.array(a, dtype=float) for a in actions.astype(np.float32)]
         staged = wp.zeros_like(targets[0])
-
-        def restore() -> None:
-            env.load_simulator_state(start)
-
-        restore()
+        env.load_simulator_state(start)
         control_step(staged)
         graph = None
         if env.device.is_cuda:
@@ -133,7 +129,7 @@ def time_control_windows(
             graph = capture.graph
         elapsed = 0.0
         for _ in range(repeats):
-            restore()
+            env.load_simulator_state(start)
             t0 = time.perf_counter()
             for target in targets:
                 wp.copy(staged, target)
