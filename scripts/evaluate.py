@@ -84,7 +84,11 @@ def fmt_spread(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> 
 
 
 def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
-    """The issue's targets at vx = 0.4 m/s as ``(target, measured, met)``, for the policies present."""
+    """The issue's targets at vx = 0.4 m/s as ``(target, measured, met)``, for the policies present.
+
+    ``met`` is a Python ``bool`` (the summaries hold numpy scalars, whose comparisons give ``np.bool_``,
+    which ``json`` cannot write).
+    """
     main, checks = results["vx_0.4"], []
     for name, s in main.items():
         checks.append(
@@ -141,7 +145,7 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
                 mean_td["quiet K=0"] < mean_td["baseline"],
             )
         )
-    return checks
+    return [(target, measured, bool(met)) for target, measured, met in checks]
 
 
 def markdown_table(title: str, header: list[str], rows: list[list[str]], note: str = "") -> list[str]:

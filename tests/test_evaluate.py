@@ -184,14 +184,18 @@ def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: p
 
 def _summary(touchdown: float, vx: float, falls: int = 0, peak: float = math.nan) -> dict:
     foot = {
-        "touchdown_velocity": {"mean": touchdown, "std": 0.0, "count": 0 if math.isnan(touchdown) else 9},
+        "touchdown_velocity": {
+            "mean": np.float64(touchdown),
+            "std": 0.0,
+            "count": 0 if math.isnan(touchdown) else 9,
+        },
         "impact_force": {"mean": peak, "max": peak},
     }
-    return {
+    return {  # numpy scalars, as qw_warp.evaluate.summarize returns them
         "left": foot,
         "right": foot,
-        "tracking": {"actual_vx": vx, "ratio": vx / 0.4},
-        "falls": falls,
+        "tracking": {"actual_vx": np.float64(vx), "ratio": np.float64(vx / 0.4)},
+        "falls": np.int64(falls),
         "worlds": 4,
     }
 
@@ -213,6 +217,7 @@ def test_targets_are_checked_against_the_issue_thresholds() -> None:
         "k_sweep": {"0": {"touchdown": 0.4}, "0.5": {"touchdown": 0.3}, "1": {"touchdown": 0.2}},
     }
     met = {target: ok for target, _, ok in module.check_targets(results)}
+    assert all(type(ok) is bool for ok in met.values())
     assert met["baseline walks: tracks >= 90 % of 0.4 m/s, no falls"]
     assert not met["quiet K=0 walks: tracks >= 90 % of 0.4 m/s, no falls"]  # 75 % and a fall
     assert met["quiet K=1 touchdown velocity <= 0.25 m/s, both feet"]
