@@ -4,7 +4,9 @@ For each world count it measures, in the same process and on the same model:
   * raw physics: ``substeps`` x ``mujoco_warp.step`` per iteration (a CUDA graph on GPU), reported as
     physics steps/s and as the env steps/s it would allow (the physics limit);
   * the full environment step (``QuietWalkEnv.step``: PD, 4 substeps with the foot-corner, contact and
-    joint kernels, rewards, masked reset, observations) in a jitted ``lax.scan`` rollout;
+    joint kernels, rewards, masked reset, observations) in a jitted ``lax.scan`` rollout, as PPO runs
+    it; the same step jitted alone and called from a Python loop, and in a fully unrolled scan;
+  * the same control step launched from Warp without JAX (our kernels' cost against the raw physics);
   * compile times separately: the first env reset (Warp kernel compilation or cache load) and the
     JAX/XLA compilation of the rollout.
 
@@ -55,9 +57,9 @@ def measure_env(
     """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step.
 
     Every timed rollout starts from the state after the first (untimed, graph-capturing) one, which is
-    returned so that the Warp-only and raw-physics windows start from it too: all three columns step
-    the same states with the same actions (on the GPU the solver's iteration count, and so its cost,
-    depends on the state).
+    returned so that the other columns' windows start from it too: all columns step the same states
+    with the same actions (on the GPU the solver's iteration count, and so its cost, depends on the
+    state).
     """
     env_config = get_env_config(args.config)
     t0 = time.perf_counter()
@@ -68,26 +70,14 @@ def measure_env(
     first_reset_s = time.perf_counter() - t0
 
     actions = 0.3 * jax.random.normal(jax.random.PRNGKey(0), (args.rollout_steps, num_envs, env.num_actions))
-
-    def rollout(actions: jax.Array) -> jax.Array:
-        def body(total: jax.Array, action: jax.Array) -> tuple[jax.Array, None]:
-            return total + env.step(action).reward.sum(), None
-
-        return jax.lax.scan(body, jnp.zeros(()), actions)[0]
-
     t0 = time.perf_counter()
-    compiled = jax.jit(rollout).lower(actions).compile()
+    compiled = jax.jit(scan_rollout(env, unroll=1)).lower(actions).compile()
     jax_compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     compiled(actions).block_until_ready()  # first call: CUDA graph capture
     first_rollout_s = time.perf_counter() - t0
     start = env.simulator_state()
-    env_time = 0.0
-    for _ in range(args.repeats):
-        env.load_simulator_state(start)
-        t0 = time.perf_counter()
-        compiled(actions).block_until_ready()
-        env_time += time.perf_counter() - t0
+    env_time = time_jax_windows(env, start, args.repeats, lambda: compiled(actions))
     return (
         env,
         start,
@@ -101,6 +91,62 @@ def measure_env(
         },
         np.asarray(actions),
     )
+
+
+def scan_rollout(env: QuietWalkEnv, unroll: int) -> Callable[[jax.Array], jax.Array]:
+    """``actions [T, B, 12] -> summed reward``: the env step in a ``lax.scan`` unrolled ``unroll`` times."""
+
+    def rollout(actions: jax.Array) -> jax.Array:
+        def body(total: jax.Array, action: jax.Array) -> tuple[jax.Array, None]:
+            return total + env.step(action).reward.sum(), None
+
+        return jax.lax.scan(body, jnp.zeros(()), actions, unroll=unroll)[0]
+
+    return rollout
+
+
+def time_jax_windows(
+    env: QuietWalkEnv, start: dict[str, np.ndarray], repeats: int, window: Callable[[], jax.Array]
+) -> float:
+    """Seconds of ``repeats`` calls of ``window`` (one rollout of JAX calls), each started from ``start``."""
+    elapsed = 0.0
+    for _ in range(repeats):
+        env.load_simulator_state(start)
+        t0 = time.perf_counter()
+        window().block_until_ready()
+        elapsed += time.perf_counter() - t0
+    return elapsed
+
+
+def measure_env_variants(
+    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+) -> dict[str, float]:
+    """Env steps/s of the same JAX env step driven two other ways, to locate the JAX-interface cost.
+
+    * ``loop``: one jitted step called from a Python loop, no ``lax.scan``: if it beats the scan,
+      XLA's while loop (which can wait on the host for its predicate every iteration, leaving the GPU
+      idle while the next graph is launched) is the cost;
+    * ``unrolled``: the scan fully unrolled (``unroll = T``, one callable call site, so one captured
+      graph, per step), the fix that would follow from it.
+    """
+    steps = args.rollout_steps * args.repeats * env.num_envs
+    device_actions = jnp.asarray(actions)
+    per_step = [device_actions[t] for t in range(len(actions))]
+    step = jax.jit(lambda action: env.step(action).reward.sum())
+
+    def loop() -> jax.Array:
+        totals = [step(action) for action in per_step]
+        return totals[-1]
+
+    unrolled = jax.jit(scan_rollout(env, unroll=len(actions))).lower(device_actions).compile()
+    for warm_up in (loop, lambda: unrolled(device_actions)):  # compile and capture the graphs
+        env.load_simulator_state(start)
+        warm_up().block_until_ready()
+    return {
+        "env_loop_steps_per_s": steps / time_jax_windows(env, start, args.repeats, loop),
+        "env_unrolled_steps_per_s": steps
+        / time_jax_windows(env, start, args.repeats, lambda: unrolled(device_actions)),
+    }
 
 
 def time_control_windows(
@@ -197,6 +243,8 @@ COLUMNS: tuple[Column, ...] = (
     ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
     ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
     ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+    ("loop k/s", "env_loop_steps_per_s", 1e-3, ".1f"),
+    ("unroll k/s", "env_unrolled_steps_per_s", 1e-3, ".1f"),
     ("warp k/s", "warp_env_steps_per_s", 1e-3, ".1f"),
     ("warp/raw", "warp_fraction_of_physics", 100, ".1f"),
     ("env/raw", "fraction_of_physics", 100, ".1f"),
@@ -232,6 +280,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         env, start, row, actions = measure_env(args, n)
+        row.update(measure_env_variants(args, env, start, actions))
         row["warp_env_steps_per_s"] = measure_warp_step(args, env, start, actions)
         physics_steps_per_s = measure_raw_physics(args, env, start, actions)
         row["raw_physics_steps_per_s"] = physics_steps_per_s
@@ -245,7 +294,8 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         del env
     print(
         "env/raw in %: the full JAX-driven env step against bare mujoco_warp.step of the same worlds, same"
-        " run; warp: the same control step launched from Warp without JAX"
+        " run; loop: one jitted env step per Python call (no lax.scan); unroll: the scan unrolled;"
+        " warp: the same control step launched from Warp without JAX"
     )
     return rows
 
