@@ -31,7 +31,7 @@ from qw_warp.evaluate import (
     touchdown_velocities,
 )
 from qw_warp.files import write_atomically
-from qw_warp.metrics import FEET
+from qw_warp.metrics import FEET, evaluation_label
 from qw_warp.policy import ShippedPolicy, load_policy
 
 K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -62,7 +62,7 @@ def results_mean(values: np.ndarray) -> float:
 
 
 def label(policy: ShippedPolicy, k: float | None) -> str:
-    return policy.variant if k is None else f"{policy.variant} K={k:g}"
+    return policy.variant if k is None else evaluation_label(policy.metadata, k)
 
 
 def settings_for(policy: ShippedPolicy) -> list[float | None]:

@@ -1,10 +1,12 @@
 """Copy a trained run's policy into a shippable folder with a model card.
 
-    python scripts/ship_policy.py runs/quiet policies/quiet --report docs/results/report.json
+    python scripts/ship_policy.py runs/quiet policies/quiet --report docs/results/report.json \
+        --sim2sim docs/results/sim2sim_quiet_k1.json
 
 DEST gets ``policy.onnx``, ``policy.json`` (as exported) and ``MODEL_CARD.md``: what the policy is,
 how it was trained (variant, reward changes, iterations, env steps, training time and the cards
-from ``sessions.jsonl``) and, with ``--report``, its evaluation at vx = 0.4 m/s.
+from ``sessions.jsonl``), with ``--report`` its evaluation at vx = 0.4 m/s and the targets it meets or
+misses, and with ``--sim2sim`` its runs in plain C MuJoCo.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ class ShipArgs:
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
     """report.json of scripts/evaluate.py to quote in the card."""
+    sim2sim: tuple[pathlib.Path, ...] = ()
+    """Summaries of scripts/play_mujoco.py (``--out``, with ``--report`` for the check) to quote."""
 
 
 def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
@@ -68,7 +72,60 @@ def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
     return [*lines, ""]
 
 
-def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
+def _targets(report: dict[str, Any], variant: str) -> list[str]:
+    """The report's targets that concern ``variant`` (its own rows; for ``quiet`` also the K sweep's),
+    with a one-line verdict, so that a card never presents a policy as better than it measured."""
+    rows = [
+        (target, measured, met)
+        for target, measured, met in report.get("targets", [])
+        if target.startswith(f"{variant} ") or (variant == "quiet" and "K sweep" in target)
+    ]
+    if not rows:
+        return []
+    missed = sum(not met for _, _, met in rows)
+    verdict = f"misses {missed} of the {len(rows)} targets below" if missed else "meets every target below"
+    return [
+        "## Targets (issue 4)",
+        "",
+        f"This policy {verdict}.",
+        "",
+        "| Target | Measured | Met |",
+        "| --- | --- | --- |",
+        *(f"| {target} | {measured} | {'yes' if met else '**no**'} |" for target, measured, met in rows),
+        "",
+    ]
+
+
+def _sim2sim(summaries: list[dict[str, Any]]) -> list[str]:
+    """The sim-to-sim runs in plain C MuJoCo, each against the Warp evaluation when it was compared."""
+    if not summaries:
+        return []
+    lines = [
+        "## Sim-to-sim (plain C MuJoCo, `scripts/play_mujoco.py`)",
+        "",
+        "| vx (m/s) | K | simulated s | fell | actual vx (m/s) | touchdown L (m/s) | touchdown R (m/s) "
+        "| vs Warp L | vs Warp R | check |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for s in summaries:
+        td = [s[f]["touchdown_velocity_mean"] for f in FEET]
+        compared = s.get("vs_warp")
+        if compared is None:
+            vs, check = ["-", "-"], "-"
+        else:
+            vs = [f"{100 * compared['relative_touchdown_velocity'][f]:+.0f} %" for f in FEET]
+            check = "passed" if compared["passed"] else "**failed**"
+        lines.append(
+            f"| {s['command']['vx']:g} | {s['command']['k']:g} | {s['seconds']:.1f} | "
+            f"{'**yes**' if s['fell'] else 'no'} | {s['actual_vx']:.3f} | {td[0]:.3f} | {td[1]:.3f} | "
+            f"{vs[0]} | {vs[1]} | {check} |"
+        )
+    return [*lines, "", "Check: touchdown velocity within 25 % of the Warp evaluation per foot, no fall.", ""]
+
+
+def model_card(
+    run_dir: pathlib.Path, report: dict[str, Any] | None, sim2sim: list[dict[str, Any]] | None = None
+) -> str:
     config = load_config(run_dir)
     metadata = json.loads((run_dir / "policy.json").read_text())
     metrics, sessions = read_jsonl(run_dir / METRICS_FILE), read_jsonl(run_dir / SESSIONS_FILE)
@@ -120,8 +177,16 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         "",
     ]
     if report is not None:
-        lines += _evaluation(report, config.config)
+        lines += _evaluation(report, config.config) + _targets(report, config.config)
+    lines += _sim2sim(sim2sim or [])
     return "\n".join(lines)
+
+
+def _read_json(path: pathlib.Path, flag: str) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{flag} {path}: {err}") from None
 
 
 def main(args: ShipArgs) -> None:
@@ -130,13 +195,12 @@ def main(args: ShipArgs) -> None:
             raise ConfigError(
                 f"{args.run_dir / name} not found: export the run first (scripts/export_onnx.py)"
             )
-    report = None
-    if args.report is not None:
-        try:
-            report = json.loads(args.report.read_text())
-        except (FileNotFoundError, json.JSONDecodeError) as err:
-            raise ConfigError(f"--report {args.report}: {err}") from None
-    card = model_card(args.run_dir, report)
+    report = None if args.report is None else _read_json(args.report, "--report")
+    sim2sim = [_read_json(path, "--sim2sim") for path in args.sim2sim]
+    for path, summary in zip(args.sim2sim, sim2sim, strict=True):
+        if "command" not in summary:
+            raise ConfigError(f"--sim2sim {path}: not a summary of scripts/play_mujoco.py --out")
+    card = model_card(args.run_dir, report, sim2sim)
     args.dest.mkdir(parents=True, exist_ok=True)
     for name in ("policy.onnx", "policy.json"):
         tmp = args.dest / f".{name}.tmp"

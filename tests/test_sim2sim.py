@@ -71,3 +71,48 @@ def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
         pytest.skip(str(err))
     frames = Image.open(video)
     assert frames.n_frames == 10 and frames.size == (480, 360)
+
+
+def _summary(left: float, right: float, fell: bool = False) -> dict:
+    foot = lambda td: {"touchdown_velocity_mean": td}  # noqa: E731
+    return {"fell": fell, "left": foot(left), "right": foot(right)}
+
+
+def test_sim2sim_check_is_within_25_percent_per_foot_and_no_fall() -> None:
+    from qw_warp.metrics import compare_with_evaluation, evaluation_label
+
+    warp = {side: {"touchdown_velocity": {"mean": 0.5}} for side in ("left", "right")}
+    close = compare_with_evaluation(_summary(0.6, 0.4), warp)  # +20 %, -20 %
+    assert close["passed"] and close["relative_touchdown_velocity"]["left"] == pytest.approx(0.2)
+    assert not compare_with_evaluation(_summary(0.64, 0.5), warp)["passed"]  # +28 % on the left
+    assert not compare_with_evaluation(_summary(0.5, 0.5, fell=True), warp)["passed"]
+    assert not compare_with_evaluation(_summary(float("nan"), 0.5), warp)["passed"]  # no touchdown
+    uniform = {"training": {"config": "quiet"}, "env_config": {"noise_penalty": {"k_mode": "uniform"}}}
+    fixed = {"training": {"config": "ablation"}, "env_config": {"noise_penalty": {"k_mode": "fixed"}}}
+    assert evaluation_label(uniform, 1.0) == "quiet K=1" and evaluation_label(uniform, 0.25) == "quiet K=0.25"
+    assert evaluation_label(fixed, 1.0) == "ablation"
+
+
+def test_play_mujoco_report_errors_are_one_line(tmp_path) -> None:
+    import json
+    import pathlib
+    import subprocess
+    import sys
+
+    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
+    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
+    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
+    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
+    write_policy(tmp_path, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+    report = tmp_path / "report.json"
+    report.write_text(json.dumps({"vx_0.4": {"baseline": {}}}))
+    play = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
+    for flags, message in (
+        (["--report", str(report)], "has no 'quiet K=1' (it has: baseline)"),
+        (["--report", str(report), "--vx", "0.3"], "not --vx 0.3"),
+        (["--report", str(tmp_path / "missing.json")], "missing.json"),
+    ):
+        command = [sys.executable, str(play), str(tmp_path), "--seconds", "0.1", *flags]
+        result = subprocess.run(command, capture_output=True, text=True)
+        assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+        assert "Traceback" not in result.stderr
