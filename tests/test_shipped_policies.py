@@ -1,0 +1,41 @@
+"""The policies shipped in ``policies/`` still load with this code, build the observation their ONNX
+file takes, and act in a short C MuJoCo walk without falling (what a user runs before a robot)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import jax.numpy as jnp
+import numpy as np
+import onnxruntime
+import pytest
+
+from qw_warp.policy import load_policy
+from qw_warp.sim2sim import run_sim2sim
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SHIPPED = sorted(path.parent for path in (ROOT / "policies").glob("*/policy.onnx"))
+
+
+def test_every_variant_is_shipped() -> None:
+    assert [folder.name for folder in SHIPPED] == ["ablation", "baseline", "quiet"]
+
+
+@pytest.mark.parametrize("folder", SHIPPED, ids=[folder.name for folder in SHIPPED])
+def test_shipped_policy_loads_and_matches_its_onnx(folder: pathlib.Path) -> None:
+    policy = load_policy(folder)
+    assert policy.variant == folder.name
+    config = policy.env_config  # raises if the observation layout no longer matches the ONNX input
+    assert config.gait.clock == (policy.num_obs == 49)
+    shape = (3, policy.history_length, policy.num_obs)
+    history = np.random.default_rng(0).normal(size=shape).astype(np.float32)
+    session = onnxruntime.InferenceSession(str(folder / "policy.onnx"), providers=["CPUExecutionProvider"])
+    expected, _velocity_estimate = session.run(None, {"history": history})
+    np.testing.assert_allclose(np.asarray(policy.actions(jnp.asarray(history))), expected, atol=1e-4)
+
+
+def test_shipped_quiet_policy_walks_in_c_mujoco() -> None:
+    result = run_sim2sim(ROOT / "policies" / "quiet", vx=0.4, k=1.0, seconds=4.0, warmup_s=1.0).summary()
+    assert not result["fell"]
+    assert result["actual_vx"] > 0.3  # 0.43 m/s over 22 s (docs/RESULTS.md)
+    assert all(result[side]["touchdowns"] >= 2 for side in ("left", "right"))
