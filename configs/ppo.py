@@ -64,8 +64,9 @@ class PPOConfig:
     an action the reward barely sees has nothing to oppose ``+c_e * entropy``, and its noise slams the
     ankle against its limits in every training step."""
 
-    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"max_action_std": None}
-    """Files written before the cap existed trained uncapped."""
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"max_action_std": None, "normalize_commands": True}
+    """Files written before these fields existed trained uncapped, with running statistics on the
+    commands."""
 
     latent_dim: int = 16
     """Size of the estimator's dynamic latent ``z_t``."""
@@ -82,6 +83,16 @@ class PPOConfig:
     normalize_observations: bool = True
     """Normalise policy and privileged observations with running mean/variance (frozen within an
     iteration, updated from each rollout)."""
+
+    normalize_commands: bool = False
+    """Normalise the command part of the observations (vx, vy, yaw rate, base height, K, already scaled
+    by ``ObservationConfig.command_scale`` to about [-2, 2]) with the running statistics too. Off: the
+    commands enter the networks as they are (the trainer pins their statistics to mean 0, variance 1).
+    Why: the K curriculum changes K's distribution through the run, and running statistics, dominated
+    by the early iterations, move the meaning of every K value with it. In the first H100 run of the
+    curriculum (docs/RESULTS.md), K was 0 for 300 of 772 iterations. At the end, its statistics (mean
+    0.16, std 0.24) turned K = 1 into a +3.3 sigma input that the policy had seen for fewer than 100
+    iterations. Known command ranges need no running statistics (legged_gym scales them by hand)."""
 
     normalizer_epsilon: float = 1e-2
     """Added to the running standard deviation before dividing (as rsl_rl's EmpiricalNormalization)."""

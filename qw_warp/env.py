@@ -286,6 +286,16 @@ class QuietWalkEnv:
     def num_obs(self) -> int:
         return terms_size(self.observation_terms)
 
+    def command_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[num_obs]`` and ``[num_privileged]`` bools marking the command c_cmd (Eq. 3) in the policy
+        observation and in the privileged one (whose first part is the noise-free policy observation)."""
+        command = term_slices(self.observation_terms)["command"]
+        policy = np.zeros(self.num_obs, dtype=bool)
+        policy[command] = True
+        privileged = np.zeros(self.num_privileged, dtype=bool)
+        privileged[: self.num_obs] = policy
+        return policy, privileged
+
     @property
     def num_privileged(self) -> int:
         return terms_size(privileged_terms(self.config.gait.clock))

@@ -33,7 +33,13 @@ from tqdm import tqdm
 from configs.serialize import from_dict, to_dict
 from configs.train import TrainConfig
 from qw_warp.agents.networks import make_actor_critic
-from qw_warp.agents.ppo import TrainState, init_train_state, make_sharded_train_iteration, train_state_specs
+from qw_warp.agents.ppo import (
+    PinnedFeatures,
+    TrainState,
+    init_train_state,
+    make_sharded_train_iteration,
+    train_state_specs,
+)
 from qw_warp.checkpoint import Checkpointer
 from qw_warp.curriculum import next_k_level, upper_k_tracking
 from qw_warp.distributed import (
@@ -372,9 +378,10 @@ class Trainer:
         if start >= total:
             raise ConfigError(f"the run is at iteration {start} already; ask for more with --iterations")
 
+        pinned = None if config.ppo.normalize_commands else PinnedFeatures(*env.command_masks())
         t0 = time.perf_counter()
         iteration = (
-            jax.jit(make_sharded_train_iteration(env.env_step, config.ppo, self.mesh))
+            jax.jit(make_sharded_train_iteration(env.env_step, config.ppo, self.mesh, pinned))
             .lower(train_state, env_state)
             .compile()
         )

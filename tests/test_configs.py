@@ -20,12 +20,13 @@ def test_a_file_from_before_a_field_existed_means_what_it_meant_then() -> None:
     saved = to_dict(TrainConfig())
     penalty = saved["env"]["noise_penalty"]
     del saved["env"]["gait"], penalty["k_curriculum"], penalty["touchdown_min_air_s"]
-    del saved["ppo"]["max_action_std"]
+    del saved["ppo"]["max_action_std"], saved["ppo"]["normalize_commands"]
     old = from_dict(TrainConfig, saved)
     assert old.env.gait.clock is False  # no clock: its policy observes 47 values
     assert old.env.noise_penalty.k_curriculum is False
     assert old.env.noise_penalty.touchdown_min_air_s == 0.0  # every contact onset was a touchdown
     assert old.ppo.max_action_std is None
+    assert old.ppo.normalize_commands is True  # running statistics on the commands, as it trained
     # A missing field without a legacy value takes today's default.
     del saved["env"]["sim"]["njmax"]
     assert from_dict(TrainConfig, saved).env.sim.njmax == EnvConfig().sim.njmax

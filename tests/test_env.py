@@ -324,6 +324,16 @@ def test_commands_stay_in_range_and_k_changes_only_at_reset() -> None:
     assert k.min() < 0.2 and k.max() > 0.8  # spread over U[0, 1]
 
 
+def test_command_masks_mark_the_scaled_command_in_both_observations() -> None:
+    env = make_env()
+    first = env.reset()
+    policy, privileged = env.command_masks()
+    assert policy.sum() == privileged.sum() == 5 and policy.shape == (env.num_obs,)
+    scaled = env.command.numpy() * np.asarray(env.config.observations.command_scale)
+    np.testing.assert_allclose(np.asarray(first.history)[:, -1][:, policy], scaled, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(first.privileged)[:, privileged], scaled, rtol=1e-6)
+
+
 def test_k_level_scales_the_sampled_range_at_the_next_resets() -> None:
     env = make_env(num_envs=64)
     env.set_k_level(0.5)

@@ -46,3 +46,20 @@ def test_normalize_matches_numpy_and_broadcasts_over_history(clip: float | None)
         expected = np.clip(expected, -clip, clip)
         assert np.abs(y).max() == pytest.approx(clip)
     np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_pinned_features_keep_unit_statistics_and_the_others_are_unchanged() -> None:
+    batch = jnp.asarray(
+        np.random.default_rng(2).normal([3.0, 0.2, -4.0], [2.0, 0.1, 5.0], (40, 3)), jnp.float32
+    )
+    pinned = np.array([False, True, False])
+    free = update_normalizer(init_normalizer(3), batch)
+    state = update_normalizer(
+        update_normalizer(init_normalizer(3), batch, pinned=pinned), batch, pinned=pinned
+    )
+    twice = update_normalizer(free, batch)
+    np.testing.assert_allclose(np.asarray(state.mean)[[0, 2]], np.asarray(twice.mean)[[0, 2]], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(state.var)[[0, 2]], np.asarray(twice.var)[[0, 2]], rtol=1e-5)
+    assert float(state.mean[1]) == 0.0 and float(state.var[1]) == 1.0
+    x = jnp.asarray([[0.0, 0.7, 0.0]])
+    assert float(normalize(state, x, epsilon=0.01, clip=5.0)[0, 1]) == pytest.approx(0.7 / 1.01)

@@ -10,7 +10,7 @@ import numpy as np
 import point_mass
 
 from configs.ppo import PPOConfig
-from qw_warp.agents.ppo import make_train_iteration
+from qw_warp.agents.ppo import PinnedFeatures, make_train_iteration
 
 NUM_ENVS = 64
 ITERATIONS = 60
@@ -71,3 +71,32 @@ def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
     _, _, metrics = jax.jit(make_train_iteration(step_with_spike, config))(state, env_state)
     np.testing.assert_array_equal(np.asarray(metrics["info_max"]), [1000.0, 1000.0])
     assert np.all(np.asarray(metrics["info"]) < 1000.0 / (NUM_ENVS * config.num_steps) + 10.0)
+
+
+def test_pinned_command_features_bypass_the_running_normalisers() -> None:
+    """The trainer pins the commands (``PPOConfig.normalize_commands`` off): their statistics stay at
+    mean 0 and variance 1 while every other feature's follow the rollouts."""
+    config = PPOConfig(
+        num_steps=8,
+        num_minibatches=2,
+        num_epochs=1,
+        latent_dim=2,
+        encoder_hidden=(8,),
+        actor_hidden=(8,),
+        critic_hidden=(8,),
+    )
+    policy = np.array([False, False, True, True])  # point mass: [v + noise, c], c the command
+    privileged = np.array([False, False, True, True, False])
+    state, env_state = point_mass.fresh_learner(config, 16)
+    pinned = PinnedFeatures(policy, privileged)
+    iteration = jax.jit(make_train_iteration(point_mass.step, config, pinned_features=pinned))
+    for _ in range(2):
+        state, env_state, _ = iteration(state, env_state)
+    for normalizer, mask in ((state.obs_normalizer, policy), (state.privileged_normalizer, privileged)):
+        mean, var = np.asarray(normalizer.mean), np.asarray(normalizer.var)
+        np.testing.assert_array_equal(mean[mask], 0.0)
+        np.testing.assert_array_equal(var[mask], 1.0)
+        assert np.all(var[~mask] != 1.0)  # the others moved to the data's statistics
+    free_state, free_env = point_mass.fresh_learner(config, 16)
+    free_state, _, _ = jax.jit(make_train_iteration(point_mass.step, config))(free_state, free_env)
+    assert np.all(np.asarray(free_state.obs_normalizer.var)[policy] != 1.0)  # without pinning they move too

@@ -136,6 +136,12 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     history = np.zeros((3, metadata["history_length"], sum(t["size"] for t in metadata["observation_terms"])))
     actions, velocity = session.run(None, {"history": history.astype(np.float32)})
     assert actions.shape == (3, 12) and velocity.shape == (3, 3)
+    # The commands (the last 5 values) bypass the running normaliser (PPOConfig.normalize_commands).
+    from qw_warp.policy import load_policy
+
+    weights = load_policy(run_dir).weights
+    np.testing.assert_array_equal(weights["normalizer.mean"][-5:], 0.0)
+    assert np.all(weights["normalizer.mean"][:-5] != 0.0)
 
     # A fresh run must not overwrite it.
     again = run(TRAIN, *SMALL, "--iterations", "2", "--out", run_dir, cwd=tmp_path)

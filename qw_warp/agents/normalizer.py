@@ -6,6 +6,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from qw_warp.agents.collectives import device_count, global_mean
 
@@ -35,7 +36,10 @@ def init_normalizer(size: int) -> NormalizerState:
 
 
 def update_normalizer(
-    state: NormalizerState, batch: jax.Array, axis_name: str | None = None
+    state: NormalizerState,
+    batch: jax.Array,
+    axis_name: str | None = None,
+    pinned: np.ndarray | None = None,
 ) -> NormalizerState:
     """Merge a batch into the statistics with Chan et al.'s parallel update.
 
@@ -50,6 +54,8 @@ def update_normalizer(
         state: statistics so far.
         batch: ``[N, D]`` new samples (of this device).
         axis_name: mesh axis of the devices, or ``None`` for one device.
+        pinned: ``[D]`` bools, features that keep mean 0 and variance 1 whatever the data (so
+            :func:`normalize` passes them through, divided by ``1 + epsilon``); ``None``: none.
 
     Returns:
         The statistics of all samples.
@@ -63,6 +69,9 @@ def update_normalizer(
     delta = batch_mean - state.mean
     mean = state.mean + delta * weight_b
     var = weight_a * state.var + weight_b * batch_var + delta**2 * weight_a * weight_b
+    if pinned is not None:
+        mean = jnp.where(pinned, 0.0, mean)
+        var = jnp.where(pinned, 1.0, var)
     return NormalizerState(mean, var, count)
 
 

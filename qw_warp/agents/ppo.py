@@ -34,6 +34,7 @@ from typing import NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 from jax.sharding import Mesh
@@ -230,6 +231,15 @@ def _set_learning_rate(
     return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": learning_rate})
 
 
+class PinnedFeatures(NamedTuple):
+    """``[D]`` bool masks of the features that bypass the running normalisers (``None``: none)."""
+
+    policy: np.ndarray | None
+    """Over the policy observation (the last axis of the history)."""
+    privileged: np.ndarray | None
+    """Over the privileged observation."""
+
+
 def _mean_metrics(stacked: Metrics) -> Metrics:
     return {name: jnp.mean(value) for name, value in stacked.items()}
 
@@ -238,6 +248,7 @@ def make_train_iteration(
     env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
     config: PPOConfig,
     axis_name: str | None = None,
+    pinned_features: PinnedFeatures | None = None,
 ) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
     """Build ``train_iteration(train_state, env_state) -> (train_state, env_state, metrics)``.
 
@@ -260,11 +271,15 @@ def make_train_iteration(
         config: PPO hyperparameters.
         axis_name: the mesh axis the worlds are split over when the function runs under
             ``jax.shard_map`` (``B`` is then this device's share); ``None`` for one device.
+        pinned_features: features of the policy and privileged observations that bypass the running
+            normalisers (their statistics stay at mean 0, variance 1); ``None``: every feature is
+            normalised.
 
     Raises:
         ConfigError: if ``config.num_minibatches`` does not divide ``config.num_steps``.
     """
     validate_config(config)
+    pinned = pinned_features or PinnedFeatures(None, None)
 
     def rollout(
         train_state: TrainState, env_state: EnvState, rng: jax.Array
@@ -311,11 +326,14 @@ def make_train_iteration(
             return train_state.obs_normalizer, train_state.privileged_normalizer
         obs = transitions.history[:, :, -1]
         return (
-            update_normalizer(train_state.obs_normalizer, obs.reshape(-1, obs.shape[-1]), axis_name),
+            update_normalizer(
+                train_state.obs_normalizer, obs.reshape(-1, obs.shape[-1]), axis_name, pinned.policy
+            ),
             update_normalizer(
                 train_state.privileged_normalizer,
                 transitions.privileged.reshape(-1, transitions.privileged.shape[-1]),
                 axis_name,
+                pinned.privileged,
             ),
         )
 
@@ -451,6 +469,7 @@ def make_sharded_train_iteration(
     env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
     config: PPOConfig,
     mesh: Mesh,
+    pinned_features: PinnedFeatures | None = None,
 ) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
     """:func:`make_train_iteration` under ``jax.shard_map`` over the 1-D ``mesh``, to be ``jit``-ed.
 
@@ -459,7 +478,7 @@ def make_sharded_train_iteration(
     come back replicated. ``env_step_fn`` sees this device's worlds only.
     """
     (axis_name,) = mesh.axis_names
-    iteration = make_train_iteration(env_step_fn, config, axis_name)
+    iteration = make_train_iteration(env_step_fn, config, axis_name, pinned_features)
 
     def sharded_iteration(
         train_state: TrainState, env_state: EnvState
