@@ -13,6 +13,14 @@ class PPOConfig:
     num_steps: int = 24
     """``T``: control steps per world collected in one rollout before each update."""
 
+    rollout_unroll: int = 1
+    """``unroll`` of the rollout's ``lax.scan`` over the ``num_steps`` control steps (1: a loop;
+    ``num_steps``: straight-line code, one env call site, and so one captured CUDA graph, per step).
+    Why it is a knob:
+    on an H100 the JAX-driven env step ran at half the speed of the same step launched from Warp
+    (docs/BENCHMARKS.md). ``scripts/bench_env.py``'s ``unroll`` column and ``scripts/bench_train.py
+    --rollout-unrolls`` measure whether XLA's while loop is the cause."""
+
     num_epochs: int = 5
     """Passes over the rollout per iteration."""
 

@@ -100,3 +100,33 @@ def test_pinned_command_features_bypass_the_running_normalisers() -> None:
     free_state, free_env = point_mass.fresh_learner(config, 16)
     free_state, _, _ = jax.jit(make_train_iteration(point_mass.step, config))(free_state, free_env)
     assert np.all(np.asarray(free_state.obs_normalizer.var)[policy] != 1.0)  # without pinning they move too
+
+
+def test_unrolled_rollout_trains_like_the_loop() -> None:
+    import dataclasses
+
+    import pytest
+
+    from qw_warp.errors import ConfigError
+
+    config = PPOConfig(
+        num_steps=8,
+        num_minibatches=2,
+        num_epochs=1,
+        latent_dim=2,
+        encoder_hidden=(8,),
+        actor_hidden=(8,),
+        critic_hidden=(8,),
+    )
+    results = []
+    for unroll in (1, 8):
+        state, env_state = point_mass.fresh_learner(config, 16)
+        unrolled = dataclasses.replace(config, rollout_unroll=unroll)
+        state, _, metrics = jax.jit(make_train_iteration(point_mass.step, unrolled))(state, env_state)
+        results.append((jax.tree_util.tree_leaves(state.params), float(metrics["reward"])))
+    (loop_params, loop_reward), (unrolled_params, unrolled_reward) = results
+    assert unrolled_reward == pytest.approx(loop_reward, rel=1e-5)
+    for a, b in zip(loop_params, unrolled_params, strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    with pytest.raises(ConfigError, match="rollout_unroll"):
+        make_train_iteration(point_mass.step, dataclasses.replace(config, rollout_unroll=0))

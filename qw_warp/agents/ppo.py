@@ -128,7 +128,10 @@ class Minibatch(NamedTuple):
 
 
 def validate_config(config: PPOConfig) -> None:
-    """Raise ``ConfigError`` unless the minibatches split every world's ``T`` steps evenly."""
+    """Raise ``ConfigError`` unless the minibatches split every world's ``T`` steps evenly and the
+    rollout's unroll is at least 1."""
+    if config.rollout_unroll < 1:
+        raise ConfigError(f"ppo.rollout_unroll must be >= 1, got {config.rollout_unroll}")
     if config.num_minibatches < 1 or config.num_steps % config.num_minibatches:
         raise ConfigError(
             f"ppo.num_minibatches={config.num_minibatches} must divide ppo.num_steps={config.num_steps} "
@@ -315,7 +318,9 @@ def make_train_iteration(
             return (env_state, step), transition
 
         keys = jax.random.split(rng, config.num_steps)
-        (env_state, last_step), transitions = jax.lax.scan(env_step, (env_state, train_state.last_step), keys)
+        (env_state, last_step), transitions = jax.lax.scan(
+            env_step, (env_state, train_state.last_step), keys, unroll=config.rollout_unroll
+        )
         return env_state, last_step, transitions
 
     def update_normalizers(
