@@ -14,6 +14,16 @@ from qw_warp.agents.ppo import PinnedFeatures, make_train_iteration
 
 NUM_ENVS = 64
 ITERATIONS = 60
+SMALL = PPOConfig(
+    num_steps=8,
+    num_minibatches=2,
+    num_epochs=1,
+    latent_dim=2,
+    encoder_hidden=(8,),
+    actor_hidden=(8,),
+    critic_hidden=(8,),
+)
+"""A learner small enough for tests of the iteration's plumbing rather than of learning."""
 
 
 def test_ppo_improves_tracking_reward_on_point_mass() -> None:
@@ -51,15 +61,7 @@ def test_ppo_improves_tracking_reward_on_point_mass() -> None:
 
 def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
     """The trainer checks MuJoCo Warp's overflow bits on ``info_max``: one world-step must suffice."""
-    config = PPOConfig(
-        num_steps=8,
-        num_minibatches=2,
-        num_epochs=1,
-        latent_dim=2,
-        encoder_hidden=(8,),
-        actor_hidden=(8,),
-        critic_hidden=(8,),
-    )
+    config = SMALL
 
     def step_with_spike(state: point_mass.PointMassState, actions: jax.Array):
         state, out = point_mass.step(state, actions)
@@ -76,15 +78,7 @@ def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
 def test_pinned_command_features_bypass_the_running_normalisers() -> None:
     """The trainer pins the commands (``PPOConfig.normalize_commands`` off): their statistics stay at
     mean 0 and variance 1 while every other feature's follow the rollouts."""
-    config = PPOConfig(
-        num_steps=8,
-        num_minibatches=2,
-        num_epochs=1,
-        latent_dim=2,
-        encoder_hidden=(8,),
-        actor_hidden=(8,),
-        critic_hidden=(8,),
-    )
+    config = SMALL
     policy = np.array([False, False, True, True])  # point mass: [v + noise, c], c the command
     privileged = np.array([False, False, True, True, False])
     state, env_state = point_mass.fresh_learner(config, 16)
@@ -109,15 +103,7 @@ def test_unrolled_rollout_trains_like_the_loop() -> None:
 
     from qw_warp.errors import ConfigError
 
-    config = PPOConfig(
-        num_steps=8,
-        num_minibatches=2,
-        num_epochs=1,
-        latent_dim=2,
-        encoder_hidden=(8,),
-        actor_hidden=(8,),
-        critic_hidden=(8,),
-    )
+    config = SMALL
     results = []
     for unroll in (1, 8):
         state, env_state = point_mass.fresh_learner(config, 16)

@@ -17,6 +17,15 @@ from qw_warp.export import policy_to_onnx, write_policy
 from qw_warp.sim2sim import PolicyRunner, run_sim2sim
 
 
+def write_untrained_policy(folder) -> None:
+    """A small untrained ``quiet`` policy for the test env, exported into ``folder``."""
+    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
+    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
+    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
+    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
+    write_policy(folder, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+
+
 @pytest.mark.parametrize("gait_clock", [False, True])
 def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: bool) -> None:
     config = quiet_test_config(gait=GaitConfig(clock=gait_clock, period_s=0.7))
@@ -59,11 +68,7 @@ def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
 
     if os.environ.get("MUJOCO_GL") is None:
         pytest.skip("set MUJOCO_GL=egl (or osmesa) to test offscreen rendering")
-    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
-    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
-    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
-    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
-    write_policy(tmp_path, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+    write_untrained_policy(tmp_path)
     video = tmp_path / "walk.gif"
     try:
         run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=0.4, warmup_s=0.0, video=video)
@@ -99,11 +104,7 @@ def test_play_mujoco_report_errors_are_one_line(tmp_path) -> None:
     import subprocess
     import sys
 
-    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
-    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
-    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
-    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
-    write_policy(tmp_path, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+    write_untrained_policy(tmp_path)
     report = tmp_path / "report.json"
     report.write_text(json.dumps({"vx_0.4": {"baseline": {}}}))
     play = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
