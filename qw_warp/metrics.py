@@ -26,10 +26,16 @@ SIM2SIM_TOLERANCE = 0.25
 foot, for the sim-to-sim check to pass (issue 4: "within 25 % of the Warp evaluation, no falls")."""
 
 
+def policy_variant(metadata: dict[str, Any]) -> str:
+    """The variant (``quiet``, ``baseline``, ``ablation``) a policy was trained as, from its
+    ``policy.json`` contents (files without a training record are ``quiet``)."""
+    return metadata.get("training", {}).get("config", "quiet")
+
+
 def evaluation_label(metadata: dict[str, Any], k: float) -> str:
     """The name ``scripts/evaluate.py`` gives a policy (``policy.json`` contents) walking at ``k``:
     ``"quiet K=1"`` for a policy trained on a K range, the bare variant for one trained at a fixed K."""
-    variant = metadata.get("training", {}).get("config", "quiet")
+    variant = policy_variant(metadata)
     uniform = metadata["env_config"]["noise_penalty"]["k_mode"] == "uniform"
     return f"{variant} K={k:g}" if uniform else variant
 

@@ -24,6 +24,7 @@ from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
 from qw_warp.export import METADATA_FILE, ONNX_FILE
 from qw_warp.kernels.observations import observation_terms, terms_size
+from qw_warp.metrics import policy_variant
 
 
 def _layers(weights: dict[str, np.ndarray], prefix: str) -> list[tuple[jax.Array, jax.Array]]:
@@ -73,7 +74,7 @@ class ShippedPolicy:
 
     @property
     def variant(self) -> str:
-        return self.metadata.get("training", {}).get("config", "quiet")
+        return policy_variant(self.metadata)
 
     def actions(self, history: jax.Array) -> jax.Array:
         """``[B, H, n_obs]`` raw history -> ``[B, 12]`` actions, as ``policy.onnx`` computes them."""

@@ -26,7 +26,7 @@ import tyro
 
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import read_json, write_atomically
 from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, compare_with_evaluation, evaluation_label
 from qw_warp.sim2sim import run_sim2sim
 
@@ -55,11 +55,7 @@ def evaluation_entry(report_path: pathlib.Path, name: str, vx: float) -> dict:
     """The report's vx = 0.4 m/s entry named ``name``, or a ConfigError saying what is missing."""
     if abs(vx - 0.4) > 1e-9:
         raise ConfigError(f"--report compares at the report's vx = 0.4 m/s, not --vx {vx}")
-    try:
-        report = json.loads(report_path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError) as err:
-        raise ConfigError(f"--report {report_path}: {err}") from None
-    entries = report.get("vx_0.4", {})
+    entries = read_json(report_path, "--report").get("vx_0.4", {})
     if name not in entries:
         raise ConfigError(f"--report {report_path} has no '{name}' (it has: {', '.join(entries) or 'none'})")
     return entries[name]
@@ -69,10 +65,7 @@ def main(args: PlayArgs) -> None:
     folder = args.policy.parent if args.policy.suffix == ".onnx" else args.policy
     evaluation = None
     if args.report is not None:
-        metadata_file = folder / "policy.json"
-        if not metadata_file.is_file():
-            raise ConfigError(f"{metadata_file} not found")
-        name = evaluation_label(json.loads(metadata_file.read_text()), args.k)
+        name = evaluation_label(read_json(folder / "policy.json", "policy metadata"), args.k)
         evaluation = evaluation_entry(args.report, name, args.vx)
     result = run_sim2sim(folder, args.vx, args.k, args.seconds, args.warmup_s, video=args.video).summary()
     result["command"] = {"vx": args.vx, "k": args.k}

@@ -12,7 +12,6 @@ misses, and with ``--sim2sim`` its runs in plain C MuJoCo.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 import shutil
@@ -22,7 +21,7 @@ import tyro
 
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import read_json, write_atomically
 from qw_warp.metrics import FEET
 from qw_warp.train import METRICS_FILE, SESSIONS_FILE, load_config, read_jsonl
 
@@ -127,7 +126,7 @@ def model_card(
     run_dir: pathlib.Path, report: dict[str, Any] | None, sim2sim: list[dict[str, Any]] | None = None
 ) -> str:
     config = load_config(run_dir)
-    metadata = json.loads((run_dir / "policy.json").read_text())
+    metadata = read_json(run_dir / "policy.json", "policy metadata")
     metrics, sessions = read_jsonl(run_dir / METRICS_FILE), read_jsonl(run_dir / SESSIONS_FILE)
     training = metadata["training"]
     train_min = metrics[-1]["time/train_s"] / 60 if metrics else math.nan
@@ -182,21 +181,14 @@ def model_card(
     return "\n".join(lines)
 
 
-def _read_json(path: pathlib.Path, flag: str) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{flag} {path}: {err}") from None
-
-
 def main(args: ShipArgs) -> None:
     for name in ("policy.onnx", "policy.json", "config.json"):
         if not (args.run_dir / name).is_file():
             raise ConfigError(
                 f"{args.run_dir / name} not found: export the run first (scripts/export_onnx.py)"
             )
-    report = None if args.report is None else _read_json(args.report, "--report")
-    sim2sim = [_read_json(path, "--sim2sim") for path in args.sim2sim]
+    report = None if args.report is None else read_json(args.report, "--report")
+    sim2sim = [read_json(path, "--sim2sim") for path in args.sim2sim]
     for path, summary in zip(args.sim2sim, sim2sim, strict=True):
         if "command" not in summary:
             raise ConfigError(f"--sim2sim {path}: not a summary of scripts/play_mujoco.py --out")

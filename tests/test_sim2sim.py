@@ -117,3 +117,9 @@ def test_play_mujoco_report_errors_are_one_line(tmp_path) -> None:
         result = subprocess.run(command, capture_output=True, text=True)
         assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
         assert "Traceback" not in result.stderr
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "policy.json").write_text("{not json")
+    command = [sys.executable, str(play), str(broken), "--report", str(report)]
+    result = subprocess.run(command, capture_output=True, text=True)
+    assert result.returncode == 2 and "policy metadata" in result.stderr and "Traceback" not in result.stderr
