@@ -237,6 +237,16 @@ class GaitConfig:
     command, so a zero velocity command asks for stepping in place (as in unitree_rl_gym). On by
     default for all three variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the
     paper's observation and rewards.
+
+    ``k_relief`` lets the quietness command loosen the clock: both gait terms are multiplied by
+    ``1 - k_relief * K``, so at K = 1 (with the default 0.5) the clock pays half as much. Not in the
+    paper. Why: the first shipped ``quiet`` policy (docs/RESULTS.md) landed *harder* at K = 1 than at
+    K = 0. The clock's reference descends 7 cm in 0.18 s (up to 0.6 m/s, all of it below ``h_max``),
+    so a foot that follows it pays the noise penalty on the way down, and one that descends slower to
+    land softly loses ``feet_phase``. With the relief, a softer, slower landing costs less of the
+    clock's reward exactly where the command asks for it. The baseline (K = 0) is unaffected;
+    the ablation (K fixed at 1) gets the same relief as ``quiet`` at K = 1. Files written before the
+    field existed had no relief (``LEGACY_DEFAULTS``).
     """
 
     clock: bool = True
@@ -244,6 +254,9 @@ class GaitConfig:
     stance_fraction: float = 0.55
     swing_height: float = 0.07
     height_sigma: float = 0.002
+    k_relief: float = 0.5
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_relief": 0.0}
 
 
 @dataclass(frozen=True)
@@ -276,7 +289,10 @@ class NoisePenaltyConfig:
             to walk at K < 0.5 and to stand still at K >= 0.5, where standing is free of the penalty,
             before it could walk at all; the curriculum lets the gait exist before quietness is asked
             of it. The level is saved with every checkpoint; evaluation always uses the full range.
-        k_curriculum_step: level increase per iteration that passes the gate.
+        k_curriculum_step: level increase per iteration that passes the gate. 0.05: with 0.02 the
+            first shipped ``quiet`` run (docs/RESULTS.md) passed the gate in about one iteration of
+            eight and reached the full range only at iteration 700 of 772, so high K was barely
+            trained; 0.05 needs 20 passes instead of 50.
         k_curriculum_tracking: vx-tracking score the upper-K worlds need for the level to rise. 0.65 is
             exp(-0.33^2 / 0.25), a robot within about 0.33 m/s of its commands, well above one that
             stands (about 0.54). The first H200 run's tracking over all worlds reached only 0.69 after
@@ -294,7 +310,7 @@ class NoisePenaltyConfig:
     contact_force_threshold: float = 1.0
     touchdown_min_air_s: float = 0.01
     k_curriculum: bool = True
-    k_curriculum_step: float = 0.02
+    k_curriculum_step: float = 0.05
     k_curriculum_tracking: float = 0.65
     k_curriculum_fall_rate: float = 0.1
 

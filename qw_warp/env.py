@@ -153,6 +153,8 @@ class QuietWalkEnv:
             raise ConfigError(
                 f"noise_penalty.k_curriculum_step must lie in (0, 1], got {pen.k_curriculum_step}"
             )
+        if not 0.0 <= config.gait.k_relief <= 1.0:
+            raise ConfigError(f"gait.k_relief must lie in [0, 1], got {config.gait.k_relief}")
         with wp.ScopedDevice(self.device):
             self._build_buffers()
         self._step_callable = wp.jax_callable(
@@ -514,6 +516,7 @@ class QuietWalkEnv:
                 cfg.gait.stance_fraction,
                 cfg.gait.swing_height,
                 cfg.gait.height_sigma,
+                cfg.gait.k_relief,
                 d.qpos,
                 d.qvel,
                 d.actuator_force,

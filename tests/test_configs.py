@@ -27,6 +27,9 @@ def test_a_file_from_before_a_field_existed_means_what_it_meant_then() -> None:
     assert old.env.noise_penalty.touchdown_min_air_s == 0.0  # every contact onset was a touchdown
     assert old.ppo.max_action_std is None
     assert old.ppo.normalize_commands is True  # running statistics on the commands, as it trained
+    with_clock = to_dict(TrainConfig())
+    del with_clock["env"]["gait"]["k_relief"]
+    assert from_dict(TrainConfig, with_clock).env.gait.k_relief == 0.0  # the clock paid at every K
     # A missing field without a legacy value takes today's default.
     del saved["env"]["sim"]["njmax"]
     assert from_dict(TrainConfig, saved).env.sim.njmax == EnvConfig().sim.njmax

@@ -137,7 +137,10 @@ def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple
     stance = phases < gait.stance_fraction
     contact = state["in_contact"][w] == 1
     error = state["foot_height"][w] - swing_target(phases, gait)
-    return float(np.sum(contact == stance)), float(np.exp(-np.sum(error**2) / gait.height_sigma))
+    relief = 1.0 - gait.k_relief * state["command"][w, 4]
+    return float(np.sum(contact == stance)) * relief, float(
+        np.exp(-np.sum(error**2) / gait.height_sigma)
+    ) * relief
 
 
 REWARD_INPUTS = ("qpos", "qvel", "actuator_force")
@@ -348,6 +351,8 @@ def test_k_level_scales_the_sampled_range_at_the_next_resets() -> None:
     assert np.all(env.command.numpy()[:, 4] == 0.0)
     with pytest.raises(ConfigError, match="K level"):
         env.set_k_level(1.5)
+    with pytest.raises(ConfigError, match="gait.k_relief must lie in"):
+        make_env(gait=GaitConfig(k_relief=1.5))
 
     fixed = dataclasses.replace(get_env_config("ablation"), randomization=quiet_test_config().randomization)
     ablation = QuietWalkEnv(fixed, num_envs=NUM_ENVS, device="cpu")

@@ -97,6 +97,7 @@ def compute_rewards(
     stance_fraction: float,
     swing_height: float,
     phase_height_sigma: float,
+    gait_k_relief: float,
     # Data in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
@@ -210,9 +211,10 @@ def compute_rewards(
         terms_out[worldid, 12] = deviation
         terms_out[worldid, 13] = noise
         terms_out[worldid, 14] = fell
-        terms_out[worldid, 15] = gait_contact
+        relief = 1.0 - gait_k_relief * k
+        terms_out[worldid, 15] = gait_contact * relief
         if gait_clock != 0:
-            terms_out[worldid, 16] = wp.exp(-phase_error / phase_height_sigma)
+            terms_out[worldid, 16] = wp.exp(-phase_error / phase_height_sigma) * relief
     else:
         nan = 1.0
 
