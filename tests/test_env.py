@@ -138,9 +138,8 @@ def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple
     contact = state["in_contact"][w] == 1
     error = state["foot_height"][w] - swing_target(phases, gait)
     relief = 1.0 - gait.k_relief * state["command"][w, 4]
-    return float(np.sum(contact == stance)) * relief, float(
-        np.exp(-np.sum(error**2) / gait.height_sigma)
-    ) * relief
+    contact_term, phase_term = np.sum(contact == stance), np.exp(-np.sum(error**2) / gait.height_sigma)
+    return float(contact_term * relief), float(phase_term * relief)
 
 
 REWARD_INPUTS = ("qpos", "qvel", "actuator_force")
