@@ -13,13 +13,14 @@ class PPOConfig:
     num_steps: int = 24
     """``T``: control steps per world collected in one rollout before each update."""
 
-    rollout_unroll: int = 1
-    """``unroll`` of the rollout's ``lax.scan`` over the ``num_steps`` control steps (1: a loop;
-    ``num_steps``: straight-line code, one env call site, and so one captured CUDA graph, per step).
-    Why it is a knob:
-    on an H100 the JAX-driven env step ran at half the speed of the same step launched from Warp
-    (docs/BENCHMARKS.md). ``scripts/bench_env.py``'s ``unroll`` column and ``scripts/bench_train.py
-    --rollout-unrolls`` measure whether XLA's while loop is the cause."""
+    rollout: Literal["host_loop", "scan"] = "host_loop"
+    """How the ``num_steps`` control steps of a rollout are driven. ``host_loop``: one jitted call per
+    step (policy and env step) from a Python loop, then one jitted update; ``scan``: the whole
+    iteration, rollout and update, in one jitted ``lax.scan`` program. Both compute the same iteration
+    (``tests/test_ppo_learns.py``). Why ``host_loop`` is the default: on an H200 (docs/BENCHMARKS.md,
+    2026-12-16) the same JAX-driven env step ran at 514 k env steps/s, 89 % of the raw physics, from
+    a Python loop and at 248 k (43 %) inside ``lax.scan``; fully unrolling the scan did not help (242 k),
+    so the cost is in calling the Warp callable from inside one XLA program, not in XLA's while loop."""
 
     num_epochs: int = 5
     """Passes over the rollout per iteration."""
@@ -75,6 +76,9 @@ class PPOConfig:
     LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"max_action_std": None, "normalize_commands": True}
     """Files written before these fields existed trained uncapped, with running statistics on the
     commands."""
+    RETIRED_FIELDS: ClassVar[frozenset[str]] = frozenset({"rollout_unroll"})
+    """Fields of earlier versions that changed only the speed of a run, not what it computes; a saved
+    config that has them still loads, and they are ignored."""
 
     latent_dim: int = 16
     """Size of the estimator's dynamic latent ``z_t``."""

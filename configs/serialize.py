@@ -48,7 +48,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     A field missing from ``data`` takes its default, unless ``cls.LEGACY_DEFAULTS`` names it: then it
     takes the value that reproduces what files written before the field existed meant (a run saved
     before the gait clock existed had none, so its policy observes 47 values, not the 49 of today's
-    default).
+    default). A key that ``cls.RETIRED_FIELDS`` names is dropped.
 
     Raises:
         ConfigError: on a key that ``cls`` does not have (a config from another version), or a value
@@ -58,6 +58,7 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
         raise ConfigError(f"{where}: expected an object, got {data!r}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
+    data = {k: v for k, v in data.items() if k not in getattr(cls, "RETIRED_FIELDS", frozenset())}
     unknown = sorted(set(data) - names)
     if unknown:
         raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}")

@@ -36,8 +36,8 @@ from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.ppo import (
     PinnedFeatures,
     TrainState,
+    compile_train_iteration,
     init_train_state,
-    make_sharded_train_iteration,
     train_state_specs,
 )
 from qw_warp.checkpoint import Checkpointer
@@ -380,10 +380,8 @@ class Trainer:
 
         pinned = None if config.ppo.normalize_commands else PinnedFeatures(*env.command_masks())
         t0 = time.perf_counter()
-        iteration = (
-            jax.jit(make_sharded_train_iteration(env.env_step, config.ppo, self.mesh, pinned))
-            .lower(train_state, env_state)
-            .compile()
+        iteration = compile_train_iteration(
+            env.env_step, config.ppo, self.mesh, train_state, env_state, pinned
         )
         compile_s = time.perf_counter() - t0
         samples = config.num_envs * config.ppo.num_steps

@@ -4,8 +4,8 @@ For each world count it measures, in the same process and on the same model:
   * raw physics: ``substeps`` x ``mujoco_warp.step`` per iteration (a CUDA graph on GPU), reported as
     physics steps/s and as the env steps/s it would allow (the physics limit);
   * the full environment step (``QuietWalkEnv.step``: PD, 4 substeps with the foot-corner, contact and
-    joint kernels, rewards, masked reset, observations) in a jitted ``lax.scan`` rollout, as PPO runs
-    it; the same step jitted alone and called from a Python loop, and in a fully unrolled scan;
+    joint kernels, rewards, masked reset, observations) in a jitted ``lax.scan`` rollout, and the same
+    step jitted alone and called from a Python loop (the two ``PPOConfig.rollout`` modes);
   * the same control step launched from Warp without JAX (our kernels' cost against the raw physics);
   * compile times separately: the first env reset (Warp kernel compilation or cache load) and the
     JAX/XLA compilation of the rollout.
@@ -71,7 +71,7 @@ def measure_env(
 
     actions = 0.3 * jax.random.normal(jax.random.PRNGKey(0), (args.rollout_steps, num_envs, env.num_actions))
     t0 = time.perf_counter()
-    compiled = jax.jit(scan_rollout(env, unroll=1)).lower(actions).compile()
+    compiled = jax.jit(scan_rollout(env)).lower(actions).compile()
     jax_compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     compiled(actions).block_until_ready()  # first call: CUDA graph capture
@@ -93,14 +93,14 @@ def measure_env(
     )
 
 
-def scan_rollout(env: QuietWalkEnv, unroll: int) -> Callable[[jax.Array], jax.Array]:
-    """``actions [T, B, 12] -> summed reward``: the env step in a ``lax.scan`` unrolled ``unroll`` times."""
+def scan_rollout(env: QuietWalkEnv) -> Callable[[jax.Array], jax.Array]:
+    """``actions [T, B, 12] -> summed reward``: the env step in a ``lax.scan``."""
 
     def rollout(actions: jax.Array) -> jax.Array:
         def body(total: jax.Array, action: jax.Array) -> tuple[jax.Array, None]:
             return total + env.step(action).reward.sum(), None
 
-        return jax.lax.scan(body, jnp.zeros(()), actions, unroll=unroll)[0]
+        return jax.lax.scan(body, jnp.zeros(()), actions)[0]
 
     return rollout
 
@@ -118,16 +118,15 @@ def time_jax_windows(
     return elapsed
 
 
-def measure_env_variants(
+def measure_env_loop(
     args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
 ) -> dict[str, float]:
-    """Env steps/s of the same JAX env step driven two other ways, to locate the JAX-interface cost.
+    """Env steps/s of the same JAX env step called from a Python loop, one jitted call per step, as
+    ``PPOConfig.rollout = "host_loop"`` drives it in training.
 
-    * ``loop``: one jitted step called from a Python loop, no ``lax.scan``: if it beats the scan,
-      XLA's while loop (which can wait on the host for its predicate every iteration, leaving the GPU
-      idle while the next graph is launched) is the cost;
-    * ``unrolled``: the scan fully unrolled (``unroll = T``, one callable call site, so one captured
-      graph, per step), the fix that would follow from it.
+    On an H200 (docs/BENCHMARKS.md, 2026-12-16) this ran at twice the speed of the ``lax.scan``, and a
+    fully unrolled scan no faster than the rolled one: the cost lies in calling the Warp callable from
+    inside one XLA program, not in XLA's while loop.
     """
     steps = args.rollout_steps * args.repeats * env.num_envs
     device_actions = jnp.asarray(actions)
@@ -138,15 +137,9 @@ def measure_env_variants(
         totals = [step(action) for action in per_step]
         return totals[-1]
 
-    unrolled = jax.jit(scan_rollout(env, unroll=len(actions))).lower(device_actions).compile()
-    for warm_up in (loop, lambda: unrolled(device_actions)):  # compile and capture the graphs
-        env.load_simulator_state(start)
-        warm_up().block_until_ready()
-    return {
-        "env_loop_steps_per_s": steps / time_jax_windows(env, start, args.repeats, loop),
-        "env_unrolled_steps_per_s": steps
-        / time_jax_windows(env, start, args.repeats, lambda: unrolled(device_actions)),
-    }
+    env.load_simulator_state(start)
+    loop().block_until_ready()  # compile and capture the graph
+    return {"env_loop_steps_per_s": steps / time_jax_windows(env, start, args.repeats, loop)}
 
 
 def time_control_windows(
@@ -244,7 +237,6 @@ COLUMNS: tuple[Column, ...] = (
     ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
     ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
     ("loop k/s", "env_loop_steps_per_s", 1e-3, ".1f"),
-    ("unroll k/s", "env_unrolled_steps_per_s", 1e-3, ".1f"),
     ("warp k/s", "warp_env_steps_per_s", 1e-3, ".1f"),
     ("warp/raw", "warp_fraction_of_physics", 100, ".1f"),
     ("env/raw", "fraction_of_physics", 100, ".1f"),
@@ -280,7 +272,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         env, start, row, actions = measure_env(args, n)
-        row.update(measure_env_variants(args, env, start, actions))
+        row.update(measure_env_loop(args, env, start, actions))
         row["warp_env_steps_per_s"] = measure_warp_step(args, env, start, actions)
         physics_steps_per_s = measure_raw_physics(args, env, start, actions)
         row["raw_physics_steps_per_s"] = physics_steps_per_s
@@ -294,7 +286,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         del env
     print(
         "env/raw in %: the full JAX-driven env step against bare mujoco_warp.step of the same worlds, same"
-        " run; loop: one jitted env step per Python call (no lax.scan); unroll: the scan unrolled;"
+        " run; loop: one jitted env step per Python call (no lax.scan);"
         " warp: the same control step launched from Warp without JAX"
     )
     return rows

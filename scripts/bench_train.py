@@ -42,8 +42,8 @@ class TrainBenchArgs:
     graph_modes: tuple[Literal["warp", "warp_staged", "warp_staged_ex"], ...] = ("warp_staged",)
     """``env.sim.graph_mode`` values to compare (one training run each, same process); the env-only
     column always uses the config's mode (``warp_staged`` by default)."""
-    rollout_unrolls: tuple[int, ...] = (1,)
-    """``ppo.rollout_unroll`` values to compare (one training run each, for every graph mode)."""
+    rollouts: tuple[Literal["host_loop", "scan"], ...] = ("host_loop", "scan")
+    """``ppo.rollout`` modes to compare (one training run each, for every graph mode)."""
     out: str | None = None
     """Write the results as JSON to this file."""
 
@@ -51,7 +51,7 @@ class TrainBenchArgs:
 COLUMNS: tuple[Column, ...] = (
     ("  envs", "num_envs", 1, "d"),
     ("graph mode    ", "graph_mode", 1, "s"),
-    ("unroll", "rollout_unroll", 1, "d"),
+    ("rollout  ", "rollout", 1, "s"),
     ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
     ("train k/s", "train_steps_per_s", 1e-3, ".1f"),
     ("train/env %", "fraction_of_env", 100, ".1f"),
@@ -76,7 +76,7 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
         bench = BenchArgs(device=args.device, num_envs=(n,), rollout_steps=ppo.num_steps, config=args.config)
         env, _, env_row, _ = measure_env(bench, n)
         del env
-        for graph_mode, unroll in itertools.product(args.graph_modes, args.rollout_unrolls):
+        for graph_mode, rollout in itertools.product(args.graph_modes, args.rollouts):
             env_config = get_env_config(args.config)
             env_config = dataclasses.replace(
                 env_config, sim=dataclasses.replace(env_config.sim, graph_mode=graph_mode)
@@ -89,7 +89,7 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
                 checkpoint_every=10**9,
                 export=False,
                 env=env_config,
-                ppo=dataclasses.replace(ppo, rollout_unroll=unroll),
+                ppo=dataclasses.replace(ppo, rollout=rollout),
             )
             with tempfile.TemporaryDirectory() as run_dir:
                 result = Trainer(config, pathlib.Path(run_dir)).run(progress=False)
@@ -100,7 +100,7 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
                 {
                     "num_envs": n,
                     "graph_mode": graph_mode,
-                    "rollout_unroll": unroll,
+                    "rollout": rollout,
                     "env_steps_per_s": env_row["env_steps_per_s"],
                     "train_steps_per_s": train_steps_per_s,
                     "fraction_of_env": train_steps_per_s / env_row["env_steps_per_s"],

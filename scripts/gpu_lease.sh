@@ -9,9 +9,7 @@
 # DEVICE=cpu NUM_ENVS=8 runs the same steps on the CPU (a dry run of the packing and resuming);
 # VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
 # (default 150) is the time kept for start-up, compilation, the staggered starts, export and packing;
-# BENCH_ENVS (default "8192 1024 4096 16384") are bench_env's world counts. With bench or bench_env,
-# new runs use the rollout's fully unrolled scan (--ppo.rollout-unroll=24) when bench_env measured it
-# at least 5 % faster than the rolled one at its first world count.
+# BENCH_ENVS (default "8192 1024 4096 16384") are bench_env's world counts.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}
@@ -35,14 +33,6 @@ if [ "$bench" = bench ] || [ "$bench" = bench_env ]; then
   # shellcheck disable=SC2086  # BENCH_ENVS is a list of world counts
   timeout 200 python scripts/bench_env.py --device "$device" --num-envs ${BENCH_ENVS:-8192 1024 4096 16384} \
     --repeats 3 --out "$out/logs/bench_env.json" 2>&1 | grep --line-buffered -v '^Module ' | tee "$out/logs/bench_env.log"
-  unroll=$(python - "$out/logs/bench_env.json" <<'EOS' 2>/dev/null
-import json, sys
-row = json.load(open(sys.argv[1]))["rows"][0]
-print(24 if row["env_unrolled_steps_per_s"] >= 1.05 * row["env_steps_per_s"] else 1)
-EOS
-  )
-  echo "rollout unroll for new runs: ${unroll:-1} (from bench_env)"
-  [ "${unroll:-1}" = 24 ] && flags+=(--ppo.rollout-unroll=24)
 fi
 if [ "$bench" = bench ]; then
   timeout 150 python scripts/bench_train.py --device "$device" --num-envs 8192 4096 --iterations 4 \

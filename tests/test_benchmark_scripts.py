@@ -34,12 +34,15 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
             timeout=600,
         )
         assert result.returncode == 0, result.stderr[-3000:]
-        (row,) = json.loads(out.read_text())["rows"]
-        assert row["num_envs"] == 4
-        assert all(value > 0 for key, value in row.items() if key.endswith("_per_s"))
+        rows = json.loads(out.read_text())["rows"]
+        for row in rows:
+            assert row["num_envs"] == 4
+            assert all(value > 0 for key, value in row.items() if key.endswith("_per_s"))
         assert "env k/s" in result.stdout
-        if script == "bench_env.py":  # the JAX-interface columns: Python loop, unrolled scan, Warp alone
-            assert {"env_loop_steps_per_s", "env_unrolled_steps_per_s", "warp_env_steps_per_s"} <= row.keys()
+        if script == "bench_env.py":  # the JAX-interface columns: the Python loop, Warp alone
+            assert {"env_loop_steps_per_s", "warp_env_steps_per_s"} <= rows[0].keys()
+        else:  # one training run per rollout mode
+            assert [row["rollout"] for row in rows] == ["host_loop", "scan"]
 
 
 def test_bench_scaling_writes_one_row_per_process_count(tmp_path: pathlib.Path) -> None:

@@ -24,6 +24,8 @@ import numpy as np
 import pytest
 from test_train_cli import OPEN_GATE, TRAIN, _params, error_line, run
 
+from configs.env import NoisePenaltyConfig
+
 HERE = pathlib.Path(__file__).resolve().parent
 
 
@@ -52,7 +54,7 @@ def compare_two_shards_with_one() -> None:
     import point_mass
 
     from configs.ppo import PPOConfig
-    from qw_warp.agents.ppo import make_sharded_train_iteration, make_train_iteration
+    from qw_warp.agents.ppo import HostLoopIteration, make_sharded_train_iteration, make_train_iteration
 
     assert len(jax.devices()) == 2, jax.devices()
     config = PPOConfig(
@@ -69,21 +71,22 @@ def compare_two_shards_with_one() -> None:
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("worlds",))
     one = jax.jit(make_train_iteration(point_mass.step, config))
     two = jax.jit(make_sharded_train_iteration(point_mass.step, config, mesh))
+    two_host_loop = HostLoopIteration(point_mass.step, config, mesh)
     results = []
-    for iteration in (one, two):
+    for iteration in (one, two, two_host_loop):
         train, env, metrics = state, env_state, []
         for _ in range(2):
             train, env, step_metrics = iteration(train, env)
             metrics.append(step_metrics)
         results.append(jax.device_get((train, env, metrics)))
     flat_1 = jax.tree_util.tree_flatten_with_path(results[0])[0]
-    flat_2 = jax.tree.leaves(results[1])
-    for (path, a), b in zip(flat_1, flat_2, strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=jax.tree_util.keystr(path))
+    for sharded in results[1:]:
+        for (path, a), b in zip(flat_1, jax.tree.leaves(sharded), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=jax.tree_util.keystr(path))
     train_2, _, metrics_2 = results[1]
     assert sum(float(m["episodes"]) for m in metrics_2) > 0  # resets drew from the per-world streams
     assert int(train_2.iteration) == 2 and float(train_2.env_steps) == 2 * 16 * config.num_steps
-    print("two shards equal one")
+    print("two shards equal one, scan and host loop")
 
 
 def test_ppo_on_two_devices_equals_one_device() -> None:
@@ -192,9 +195,10 @@ def test_two_processes_train_like_one_and_resume_across_process_counts(tmp_path:
     # The K curriculum (its gate open) rose after each iteration; process 0 saved the level, and the
     # run resumed on two processes went on from it.
     for run_dir in (one, two):
-        assert [line["command/k_level"] for line in logged[run_dir.name]] == pytest.approx([0.0, 0.02])
+        step = NoisePenaltyConfig().k_curriculum_step
+        assert [line["command/k_level"] for line in logged[run_dir.name]] == pytest.approx([0.0, step])
         saved = json.loads((run_dir / "checkpoints" / "2" / "metadata" / "metadata").read_text())
-        assert saved["k_level"] == pytest.approx(0.04)
+        assert saved["k_level"] == pytest.approx(2 * step)
 
 
 @pytest.mark.parametrize(

@@ -96,23 +96,31 @@ def test_pinned_command_features_bypass_the_running_normalisers() -> None:
     assert np.all(np.asarray(free_state.obs_normalizer.var)[policy] != 1.0)  # without pinning they move too
 
 
-def test_unrolled_rollout_trains_like_the_loop() -> None:
+def test_host_loop_trains_like_the_scan() -> None:
+    """``PPOConfig.rollout``: a step per jitted call from Python computes the scan's iteration."""
     import dataclasses
 
     import pytest
 
+    from qw_warp.agents.ppo import compile_train_iteration
     from qw_warp.errors import ConfigError
 
-    config = SMALL
+    mesh = jax.sharding.Mesh(np.array(jax.devices()[:1]), ("worlds",))
     results = []
-    for unroll in (1, 8):
+    for rollout in ("scan", "host_loop"):
+        config = dataclasses.replace(SMALL, rollout=rollout)
         state, env_state = point_mass.fresh_learner(config, 16)
-        unrolled = dataclasses.replace(config, rollout_unroll=unroll)
-        state, _, metrics = jax.jit(make_train_iteration(point_mass.step, unrolled))(state, env_state)
-        results.append((jax.tree_util.tree_leaves(state.params), float(metrics["reward"])))
-    (loop_params, loop_reward), (unrolled_params, unrolled_reward) = results
-    assert unrolled_reward == pytest.approx(loop_reward, rel=1e-5)
-    for a, b in zip(loop_params, unrolled_params, strict=True):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
-    with pytest.raises(ConfigError, match="rollout_unroll"):
-        make_train_iteration(point_mass.step, dataclasses.replace(config, rollout_unroll=0))
+        iteration = compile_train_iteration(point_mass.step, config, mesh, state, env_state)
+        metrics = []
+        for _ in range(2):
+            state, env_state, step_metrics = iteration(state, env_state)
+            metrics.append(step_metrics)
+        results.append(jax.device_get((state, env_state, metrics)))
+    scan, host_loop = (jax.tree_util.tree_flatten_with_path(result)[0] for result in results)
+    for (path, a), (_, b) in zip(scan, host_loop, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=jax.tree_util.keystr(path))
+    assert int(results[1][0].iteration) == 2
+    with pytest.raises(ConfigError, match="ppo.rollout must be"):
+        compile_train_iteration(
+            point_mass.step, dataclasses.replace(SMALL, rollout="python"), mesh, state, env_state
+        )

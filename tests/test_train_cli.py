@@ -209,3 +209,18 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
     (session,) = [json.loads(line) for line in (run_dir / "sessions.jsonl").read_text().splitlines()]
     assert session["start_iteration"] == 0 and session["end_iteration"] == 1 and session["device"]
     assert session["wall_s"] > session["compile_s"] + session["train_s"]
+
+
+def test_host_loop_and_scan_rollouts_train_the_same_policy(tmp_path: pathlib.Path) -> None:
+    """``--ppo.rollout``: on the Warp env (side effects, resets, the K curriculum) both rollouts take
+    the same steps and make the same update."""
+    runs = {}
+    for rollout in ("host_loop", "scan"):
+        runs[rollout] = tmp_path / rollout
+        args = ("--ppo.rollout", rollout, "--iterations", "2", "--no-export", "--out", runs[rollout])
+        result = run(TRAIN, *SMALL, *OPEN_GATE, *args, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-3000:]
+    host_loop, scan = _params(runs["host_loop"]), _params(runs["scan"])
+    assert host_loop.keys() == scan.keys()
+    for name, value in host_loop.items():
+        np.testing.assert_allclose(value, scan[name], rtol=1e-5, atol=1e-6, err_msg=name)

@@ -129,9 +129,9 @@ class Minibatch(NamedTuple):
 
 def validate_config(config: PPOConfig) -> None:
     """Raise ``ConfigError`` unless the minibatches split every world's ``T`` steps evenly and the
-    rollout's unroll is at least 1."""
-    if config.rollout_unroll < 1:
-        raise ConfigError(f"ppo.rollout_unroll must be >= 1, got {config.rollout_unroll}")
+    rollout is a known one."""
+    if config.rollout not in ("host_loop", "scan"):
+        raise ConfigError(f"ppo.rollout must be host_loop or scan, got {config.rollout!r}")
     if config.num_minibatches < 1 or config.num_steps % config.num_minibatches:
         raise ConfigError(
             f"ppo.num_minibatches={config.num_minibatches} must divide ppo.num_steps={config.num_steps} "
@@ -247,53 +247,48 @@ def _mean_metrics(stacked: Metrics) -> Metrics:
     return {name: jnp.mean(value) for name, value in stacked.items()}
 
 
-def make_train_iteration(
+class IterationParts(NamedTuple):
+    """One PPO iteration in three pure pieces, for the two ways a rollout can be driven
+    (``PPOConfig.rollout``): :func:`make_train_iteration` composes them with ``lax.scan`` into one
+    program; :func:`make_host_loop_iteration` jits each and calls ``act`` from a Python loop."""
+
+    split_rng: Callable[[jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
+    """``train_state.rng -> (next rng, step keys [T], update key)``."""
+    act: Callable[[TrainState, EnvState, EnvStep, jax.Array], tuple[EnvState, EnvStep, Transition]]
+    """``(train_state, env_state, last step, step key) -> (env_state, step, transition)``: one control
+    step of every world."""
+    learn: Callable[[TrainState, EnvStep, Transition, jax.Array, jax.Array], tuple[TrainState, Metrics]]
+    """``(train_state, last step, transitions [T, B, ...], next rng, update key) -> (train_state,
+    metrics)``: statistics, GAE, the gradient steps and the metrics."""
+
+
+def make_iteration_parts(
     env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
     config: PPOConfig,
     axis_name: str | None = None,
     pinned_features: PinnedFeatures | None = None,
-) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
-    """Build ``train_iteration(train_state, env_state) -> (train_state, env_state, metrics)``.
+) -> IterationParts:
+    """The three pure pieces of one PPO iteration (see :class:`IterationParts`).
 
-    The returned function is pure and meant to be ``jax.jit``-ed whole (no host synchronisation inside).
-    It traces under ``jax.default_matmul_precision(config.matmul_precision)`` itself, so the caller need
-    not set it; functions used outside it (e.g. evaluation with ``policy_mean``) run at the caller's
-    precision.
+    Each traces under ``jax.default_matmul_precision(config.matmul_precision)`` itself, so the caller
+    need not set it; functions used outside them (e.g. evaluation with ``policy_mean``) run at the
+    caller's precision.
 
-    Metrics (scalars unless noted, over the worlds of every device): ``reward`` (mean per step),
-    ``reward_terms`` ``[n_terms]``, ``info`` and ``info_max`` ``[n_info]`` (rollout means and maxima
-    per column: a flag such as the Warp env's overflow bits, raised in one world-step, survives only
-    the maximum), ``episodes`` / ``falls`` / ``timeouts`` (counts of episode ends), ``value`` and
-    ``return`` (means), the loss metrics of :func:`ppo_loss` averaged over all minibatch updates,
-    ``learning_rate`` (after the update), ``action_std`` (mean over dims).
-
-    Args:
-        env_step_fn: ``(env_state, actions [B, A]) -> (env_state, EnvStep)``, pure (for the Warp env the
-            state is a placeholder and the step has side effects on the simulator, in scan order). Every
-            leaf of ``env_state`` is per world (leading axis ``B``), so that it can be split over devices.
-        config: PPO hyperparameters.
-        axis_name: the mesh axis the worlds are split over when the function runs under
-            ``jax.shard_map`` (``B`` is then this device's share); ``None`` for one device.
-        pinned_features: features of the policy and privileged observations that bypass the running
-            normalisers (their statistics stay at mean 0, variance 1); ``None``: every feature is
-            normalised.
-
-    Raises:
-        ConfigError: if ``config.num_minibatches`` does not divide ``config.num_steps``.
+    Args and errors: as :func:`make_train_iteration`.
     """
     validate_config(config)
     pinned = pinned_features or PinnedFeatures(None, None)
 
-    def rollout(
-        train_state: TrainState, env_state: EnvState, rng: jax.Array
-    ) -> tuple[EnvState, EnvStep, Transition]:
-        """Act ``T`` times with the current policy; transitions come back ``[T, B, ...]``."""
-        networks, params = train_state.networks, train_state.params
+    def split_rng(rng: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        next_rng, rollout_rng, update_rng = jax.random.split(rng, 3)
+        return next_rng, jax.random.split(rollout_rng, config.num_steps), update_rng
 
-        def env_step(
-            carry: tuple[EnvState, EnvStep], key: jax.Array
-        ) -> tuple[tuple[EnvState, EnvStep], Transition]:
-            env_state, last = carry
+    def act(
+        train_state: TrainState, env_state: EnvState, last: EnvStep, key: jax.Array
+    ) -> tuple[EnvState, EnvStep, Transition]:
+        """One control step of all worlds with the current stochastic policy."""
+        with jax.default_matmul_precision(config.matmul_precision):
+            networks, params = train_state.networks, train_state.params
             policy = networks.policy(params, train_state.obs_normalizer, last.history)
             num_worlds, num_actions = policy.action_mean.shape
             noise = jax.vmap(lambda k: jax.random.normal(k, (num_actions,)))(
@@ -315,13 +310,7 @@ def make_train_iteration(
                 reward_terms=step.reward_terms,
                 info=step.info,
             )
-            return (env_state, step), transition
-
-        keys = jax.random.split(rng, config.num_steps)
-        (env_state, last_step), transitions = jax.lax.scan(
-            env_step, (env_state, train_state.last_step), keys, unroll=config.rollout_unroll
-        )
-        return env_state, last_step, transitions
+            return env_state, step, transition
 
     def update_normalizers(
         train_state: TrainState, transitions: Transition
@@ -399,13 +388,15 @@ def make_train_iteration(
         )
         return params, opt_state, learning_rate, _mean_metrics(metrics)
 
-    def train_iteration(train_state: TrainState, env_state: EnvState) -> tuple[TrainState, EnvState, Metrics]:
+    def learn(
+        train_state: TrainState,
+        last_step: EnvStep,
+        transitions: Transition,
+        rng: jax.Array,
+        update_rng: jax.Array,
+    ) -> tuple[TrainState, Metrics]:
+        """Everything after the rollout: statistics, GAE, the update and the metrics."""
         with jax.default_matmul_precision(config.matmul_precision):
-            rng, rollout_rng, update_rng = jax.random.split(train_state.rng, 3)
-
-            # Rollout (T steps, all worlds) with the current stochastic policy.
-            env_state, last_step, transitions = rollout(train_state, env_state, rollout_rng)
-
             # Running statistics of the observations, applied from the next iteration.
             obs_normalizer, privileged_normalizer = update_normalizers(train_state, transitions)
 
@@ -465,7 +456,57 @@ def make_train_iteration(
                 "learning_rate": learning_rate,
                 "action_std": jnp.mean(jnp.exp(train_state.networks.action_log_std(params))),
             }
-            return new_state, env_state, metrics
+            return new_state, metrics
+
+    return IterationParts(split_rng=split_rng, act=act, learn=learn)
+
+
+def make_train_iteration(
+    env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
+    config: PPOConfig,
+    axis_name: str | None = None,
+    pinned_features: PinnedFeatures | None = None,
+) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
+    """Build ``train_iteration(train_state, env_state) -> (train_state, env_state, metrics)``: the
+    ``scan`` rollout, one pure function to be ``jax.jit``-ed whole (no host synchronisation inside).
+
+    Metrics (scalars unless noted, over the worlds of every device): ``reward`` (mean per step),
+    ``reward_terms`` ``[n_terms]``, ``info`` and ``info_max`` ``[n_info]`` (rollout means and maxima
+    per column: a flag such as the Warp env's overflow bits, raised in one world-step, survives only
+    the maximum), ``episodes`` / ``falls`` / ``timeouts`` (counts of episode ends), ``value`` and
+    ``return`` (means), the loss metrics of :func:`ppo_loss` averaged over all minibatch updates,
+    ``learning_rate`` (after the update), ``action_std`` (mean over dims).
+
+    Args:
+        env_step_fn: ``(env_state, actions [B, A]) -> (env_state, EnvStep)``, pure (for the Warp env the
+            state is a placeholder and the step has side effects on the simulator, in scan order). Every
+            leaf of ``env_state`` is per world (leading axis ``B``), so that it can be split over devices.
+        config: PPO hyperparameters.
+        axis_name: the mesh axis the worlds are split over when the function runs under
+            ``jax.shard_map`` (``B`` is then this device's share); ``None`` for one device.
+        pinned_features: features of the policy and privileged observations that bypass the running
+            normalisers (their statistics stay at mean 0, variance 1); ``None``: every feature is
+            normalised.
+
+    Raises:
+        ConfigError: if ``config.num_minibatches`` does not divide ``config.num_steps``.
+    """
+    parts = make_iteration_parts(env_step_fn, config, axis_name, pinned_features)
+
+    def train_iteration(train_state: TrainState, env_state: EnvState) -> tuple[TrainState, EnvState, Metrics]:
+        rng, step_keys, update_rng = parts.split_rng(train_state.rng)
+
+        def body(
+            carry: tuple[EnvState, EnvStep], key: jax.Array
+        ) -> tuple[tuple[EnvState, EnvStep], Transition]:
+            world_state, step, transition = parts.act(train_state, *carry, key)
+            return (world_state, step), transition
+
+        (env_state, last_step), transitions = jax.lax.scan(
+            body, (env_state, train_state.last_step), step_keys
+        )
+        new_state, metrics = parts.learn(train_state, last_step, transitions, rng, update_rng)
+        return new_state, env_state, metrics
 
     return train_iteration
 
@@ -497,3 +538,105 @@ def make_sharded_train_iteration(
         )(train_state, env_state)
 
     return sharded_iteration
+
+
+class HostLoopIteration:
+    """The ``host_loop`` rollout (``PPOConfig.rollout``): the iteration of :func:`make_train_iteration`,
+    with each control step one jitted call from a Python loop, then one jitted update.
+
+    Every piece runs under ``jax.shard_map`` over the 1-D ``mesh`` and takes global arrays, as
+    :func:`make_sharded_train_iteration` does, and the iteration computes what it computes: the same
+    keys, the same steps in the same order, the same update. Call :meth:`compile` once (ahead of time,
+    so that compilation is timed apart from training); calling the object runs one iteration.
+    """
+
+    def __init__(
+        self,
+        env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
+        config: PPOConfig,
+        mesh: Mesh,
+        pinned_features: PinnedFeatures | None = None,
+    ):
+        (axis_name,) = mesh.axis_names
+        parts = make_iteration_parts(env_step_fn, config, axis_name, pinned_features)
+        world = P(axis_name)
+
+        def split_rng(rng: jax.Array) -> tuple[jax.Array, tuple[jax.Array, ...], jax.Array]:
+            next_rng, step_keys, update_rng = parts.split_rng(rng)
+            return next_rng, tuple(step_keys), update_rng  # one array per step: no slicing per call
+
+        def act(
+            train_state: TrainState, env_state: EnvState, last: EnvStep, key: jax.Array
+        ) -> tuple[EnvState, EnvStep, Transition]:
+            specs = train_state_specs(train_state, axis_name)
+            return jax.shard_map(
+                parts.act, mesh=mesh, in_specs=(specs, world, world, P()), out_specs=(world, world, world)
+            )(train_state, env_state, last, key)
+
+        def learn(
+            train_state: TrainState,
+            last_step: EnvStep,
+            transitions: tuple[Transition, ...],
+            rng: jax.Array,
+            update_rng: jax.Array,
+        ) -> tuple[TrainState, Metrics]:
+            def stacked(*args: object) -> tuple[TrainState, Metrics]:
+                state, last, steps, next_rng, key = args
+                return parts.learn(state, last, jax.tree.map(lambda *x: jnp.stack(x), *steps), next_rng, key)
+
+            specs = train_state_specs(train_state, axis_name)
+            return jax.shard_map(
+                stacked, mesh=mesh, in_specs=(specs, world, world, P(), P()), out_specs=(specs, P())
+            )(train_state, last_step, transitions, rng, update_rng)
+
+        self.num_steps = config.num_steps
+        self._split_rng, self._act, self._learn = jax.jit(split_rng), jax.jit(act), jax.jit(learn)
+
+    def compile(self, train_state: TrainState, env_state: EnvState) -> None:
+        """Compile the three pieces for these arguments' shapes and shardings (runs nothing)."""
+        split_rng = self._split_rng.lower(train_state.rng).compile()
+        rng, keys, update_rng = _abstract_outputs(split_rng, self._split_rng.lower(train_state.rng))
+        act_lowered = self._act.lower(train_state, env_state, train_state.last_step, keys[0])
+        act = act_lowered.compile()
+        _, last, transition = _abstract_outputs(act, act_lowered)
+        transitions = (transition,) * self.num_steps
+        learn = self._learn.lower(train_state, last, transitions, rng, update_rng).compile()
+        self._split_rng, self._act, self._learn = split_rng, act, learn
+
+    def __call__(self, train_state: TrainState, env_state: EnvState) -> tuple[TrainState, EnvState, Metrics]:
+        rng, step_keys, update_rng = self._split_rng(train_state.rng)
+        last, transitions = train_state.last_step, []
+        for key in step_keys:
+            env_state, last, transition = self._act(train_state, env_state, last, key)
+            transitions.append(transition)
+        new_state, metrics = self._learn(train_state, last, tuple(transitions), rng, update_rng)
+        return new_state, env_state, metrics
+
+
+def _abstract_outputs(compiled: jax.stages.Compiled, lowered: jax.stages.Lowered) -> object:
+    """A compiled function's outputs as ``ShapeDtypeStruct``s with their shardings (to lower the next
+    piece without running this one)."""
+    return jax.tree.map(
+        lambda info, sharding: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=sharding),
+        lowered.out_info,
+        compiled.output_shardings,
+    )
+
+
+def compile_train_iteration(
+    env_step_fn: Callable[[EnvState, jax.Array], tuple[EnvState, EnvStep]],
+    config: PPOConfig,
+    mesh: Mesh,
+    train_state: TrainState,
+    env_state: EnvState,
+    pinned_features: PinnedFeatures | None = None,
+) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
+    """One PPO iteration over ``mesh`` as ``config.rollout`` drives it, compiled ahead of time for
+    these arguments (global arrays, see :func:`make_sharded_train_iteration`)."""
+    validate_config(config)
+    if config.rollout == "scan":
+        iteration = make_sharded_train_iteration(env_step_fn, config, mesh, pinned_features)
+        return jax.jit(iteration).lower(train_state, env_state).compile()
+    host_loop = HostLoopIteration(env_step_fn, config, mesh, pinned_features)
+    host_loop.compile(train_state, env_state)
+    return host_loop
