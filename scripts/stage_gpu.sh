@@ -3,16 +3,29 @@
 # ../shared/device/stage.sh: the same wheels (that script downloads them into its cache; run it once
 # first), installed here into a Python 3.12 tree, without what a CUDA run never loads (Warp's CPU JIT
 # warp-clang.so, 66 MB, and Warp's tests and examples), packed with xz (warp.so: 285 MB -> 81 MB).
-# The result is .dev/x1 and .dev/x2 (ignored by git; .dev/1..3 of stage.sh stay as a fallback):
+# It adds the project's pure-Python dependencies that the GPU machine lacks (tyro, tensorboardX, tqdm
+# and theirs). The result is .dev/x1 and .dev/x2 (ignored by git; .dev/1..3 of stage.sh stay as a
+# fallback, without those):
 #   run(command="bash .dev/x1/recv.sh", carry=[".dev/x1"])
 #   run(command="bash .dev/x2/recv.sh && export PYTHONPATH=/tmp/site:$PWD MENAGERIE_ROOT=/tmp/menagerie && ...",
 #       carry=[".dev/x2"])
-# Without warp-clang.so Warp has no CPU device on the GPU machine; nothing there needs one.
+# Without warp-clang.so Warp has no CPU device on the GPU machine; nothing there needs one. Run it with
+# the project's virtualenv active (the extras take its versions).
 set -euo pipefail
 top=$(git rev-parse --show-toplevel)
 cd "$top"
 cache=${DEV_WHEEL_CACHE:-$HOME/.cache/qw-device-wheels}
 shared=$top/../shared
+# The project's pure-Python dependencies that the GPU machine lacks (it has jax, flax, optax, orbax,
+# onnx, onnxruntime and matplotlib), at this environment's versions: without them train_warp.py stops
+# at its first import there.
+extras=()
+for name in tyro docstring-parser typeguard tensorboardx tqdm; do
+  extras+=("$name==$(python3 -c "import importlib.metadata as m, sys; print(m.version(sys.argv[1]))" "$name")")
+done
+mkdir -p "$cache"
+python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+  --platform manylinux_2_28_x86_64 -d "$cache" "${extras[@]}"
 # The newest wheel of each package in the cache, as stage.sh picks them (an older version left in the
 # cache would otherwise be installed over it).
 wheels=()
