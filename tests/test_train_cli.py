@@ -13,6 +13,8 @@ import numpy as np
 import onnxruntime
 import pytest
 
+from configs.env import NoisePenaltyConfig
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TRAIN = ROOT / "scripts" / "train_warp.py"
 EXPORT = ROOT / "scripts" / "export_onnx.py"
@@ -158,7 +160,8 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     assert [line["iteration"] for line in logged] == [1, 2, 3]
     assert [line["env_steps"] for line in logged] == [192, 384, 576]
     # The K curriculum, its gate open, rose one step per iteration, over the resume too.
-    assert [line["command/k_level"] for line in logged] == pytest.approx([0.0, 0.02, 0.04])
+    step = NoisePenaltyConfig().k_curriculum_step
+    assert [line["command/k_level"] for line in logged] == pytest.approx([0.0, step, 2 * step])
     times = [line["time/train_s"] for line in logged]
     assert 0 < times[0] < times[1] < times[2]  # cumulative over the two invocations
     shipped = run(ROOT / "scripts" / "ship_policy.py", run_dir, tmp_path / "ship", cwd=tmp_path)

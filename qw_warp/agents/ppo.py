@@ -1,8 +1,11 @@
-"""One PPO training iteration (paper Section 2.2) as a single jit-able function.
+"""One PPO training iteration (paper Section 2.2), as pure jit-able functions.
 
-Read :func:`make_train_iteration` top to bottom: rollout of ``T`` steps (``lax.scan`` over the env),
-observation statistics, GAE (Eq. 8), then ``num_epochs x num_minibatches`` gradient steps on Eq. 11
-(nested ``lax.scan`` over shuffled minibatches) with rsl_rl's KL-adaptive learning rate.
+Read :func:`make_iteration_parts` top to bottom: ``act`` (one control step of every world), then
+``learn``: observation statistics, GAE (Eq. 8), then ``num_epochs x num_minibatches`` gradient steps
+on Eq. 11 (nested ``lax.scan`` over shuffled minibatches) with rsl_rl's KL-adaptive learning rate.
+The ``T`` steps of a rollout are driven either from a Python loop, one jitted ``act`` per step
+(:class:`HostLoopIteration`, the default, twice as fast on the GPU), or by ``lax.scan`` inside one
+jitted function (:func:`make_train_iteration`); both compute the same iteration.
 
 Minibatches are stratified by world (:func:`stratified_minibatches`): in every epoch each world
 shuffles its own ``T`` steps and hands ``T / num_minibatches`` of them to each minibatch, so every
