@@ -235,11 +235,12 @@ COLUMNS: tuple[Column, ...] = (
     ("envs", "num_envs", 1, "d"),
     ("raw phys M/s", "raw_physics_steps_per_s", 1e-6, ".3f"),
     ("raw env k/s", "raw_env_steps_per_s", 1e-3, ".1f"),
-    ("env k/s", "env_steps_per_s", 1e-3, ".1f"),
+    ("scan k/s", "env_steps_per_s", 1e-3, ".1f"),
     ("loop k/s", "env_loop_steps_per_s", 1e-3, ".1f"),
     ("warp k/s", "warp_env_steps_per_s", 1e-3, ".1f"),
+    ("scan/raw", "fraction_of_physics", 100, ".1f"),
+    ("loop/raw", "loop_fraction_of_physics", 100, ".1f"),
     ("warp/raw", "warp_fraction_of_physics", 100, ".1f"),
-    ("env/raw", "fraction_of_physics", 100, ".1f"),
     ("build s", "env_build_s", 1, ".1f"),
     ("1st reset s", "first_reset_s", 1, ".1f"),
     ("jit s", "jax_compile_s", 1, ".1f"),
@@ -278,6 +279,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
         row["raw_physics_steps_per_s"] = physics_steps_per_s
         row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
         row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]
+        row["loop_fraction_of_physics"] = row["env_loop_steps_per_s"] / row["raw_env_steps_per_s"]
         row["warp_fraction_of_physics"] = row["warp_env_steps_per_s"] / row["raw_env_steps_per_s"]
         rows.append(row)
         print(table_row(COLUMNS, row), flush=True)
@@ -285,9 +287,10 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
             write_results(args.out, args, rows)
         del env
     print(
-        "env/raw in %: the full JAX-driven env step against bare mujoco_warp.step of the same worlds, same"
-        " run; loop: one jitted env step per Python call (no lax.scan);"
-        " warp: the same control step launched from Warp without JAX"
+        "x/raw in %: env steps/s against bare mujoco_warp.step of the same worlds, same run. scan: the"
+        " full JAX-driven env step in a jitted lax.scan; loop: the same step, one jitted call per step"
+        " from Python, as training drives it (PPOConfig.rollout host_loop); warp: the same control step"
+        " launched from Warp without JAX"
     )
     return rows
 

@@ -38,10 +38,13 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
         for row in rows:
             assert row["num_envs"] == 4
             assert all(value > 0 for key, value in row.items() if key.endswith("_per_s"))
-        assert "env k/s" in result.stdout
         if script == "bench_env.py":  # the JAX-interface columns: the Python loop, Warp alone
-            assert {"env_loop_steps_per_s", "warp_env_steps_per_s"} <= rows[0].keys()
+            assert "loop/raw" in result.stdout
+            assert {"env_loop_steps_per_s", "loop_fraction_of_physics", "warp_env_steps_per_s"} <= rows[
+                0
+            ].keys()
         else:  # one training run per rollout mode
+            assert "train k/s" in result.stdout
             assert [row["rollout"] for row in rows] == ["host_loop", "scan"]
 
 
