@@ -149,9 +149,10 @@ def _stats(values: np.ndarray) -> dict[str, float]:
 
 
 def summarize(
-    recording: Recording, setting: Setting, warmup_s: float, leg_joints: tuple[str, ...]
+    recording: Recording, setting: Setting, warmup_s: float, leg_joints: tuple[str, ...], h_max: float
 ) -> dict[str, Any]:
-    """The paper's tables for one recording (steady part after ``warmup_s``)."""
+    """The paper's tables for one recording (steady part after ``warmup_s``); ``h_max`` is the noise
+    penalty's height (m) for :func:`noise_cost_by_phase`."""
     start = int(round(warmup_s / recording.control_dt))
     r = dataclasses.replace(
         recording,
@@ -191,6 +192,15 @@ def summarize(
                     r.foot_contact[..., FEET.index(side)] > 0.5, r.column(f"foot_height_{side}"), alive
                 )
             ),
+            "noise_cost": noise_cost_by_phase(
+                r.column(f"v_max_{side}"),
+                r.column(f"h_at_v_max_{side}"),
+                touchdown,
+                r.foot_contact[..., FEET.index(side)] > 0.5,
+                alive,
+                h_max,
+                r.control_dt,
+            ),
         }
     peaks = {}
     for j, joint in enumerate(leg_joints):
@@ -206,6 +216,33 @@ def summarize(
             "velocity_neg": float(vel_min.min()),
         }
     out["joints"] = peaks
+    return out
+
+
+def noise_cost_by_phase(
+    v_max: np.ndarray,
+    h_at_v_max: np.ndarray,
+    touchdown: np.ndarray,
+    contact: np.ndarray,
+    alive: np.ndarray,
+    h_max: float,
+    control_dt: float,
+) -> dict[str, float]:
+    """Where one foot pays Eq. 12's cost ``|v_max|^2 (1 - h/h_max)^2`` (0 at ``h >= h_max``; K and
+    the reward scale left out), over the control steps ``[T, B]`` that are ``alive``.
+
+    Returns ``per_s``, the cost per second of walking, and the shares of it paid in control steps with
+    a ``touchdown``, in ``stance`` (in ``contact`` otherwise) and in ``swing`` (out of contact). Not in
+    the paper. Why: a policy can lower the penalty by softer landings or by stiller feet in stance and
+    swing, and only the first is quieter walking; this says which one a policy is paying for.
+    """
+    weight = np.where(h_at_v_max < h_max, (1.0 - h_at_v_max / h_max) ** 2, 0.0)
+    cost = np.where(alive, v_max**2 * weight, 0.0)
+    total = float(cost.sum())
+    phases = {"touchdown": touchdown, "stance": contact & ~touchdown, "swing": ~contact & ~touchdown}
+    out = {"per_s": total / max(1, int(alive.sum())) / control_dt}
+    for name, mask in phases.items():
+        out[name] = float(cost[mask].sum()) / total if total > 0 else math.nan
     return out
 
 

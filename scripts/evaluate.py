@@ -83,6 +83,12 @@ def fmt_spread(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> 
     return f"{fmt(scale * stats['mean'], digits)} +- {fmt(scale * stats['std'], digits)}"
 
 
+def noise_cost_cells(cost: dict[str, float]) -> tuple[str, str]:
+    """One foot's ``noise_cost_by_phase`` as two cells: cost per second, and the phases' shares in %."""
+    shares = " / ".join(fmt(100.0 * cost[phase], 0) for phase in ("touchdown", "stance", "swing"))
+    return fmt(cost["per_s"], 2), shares
+
+
 def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
     """The issue's targets at vx = 0.4 m/s as ``(target, measured, met)``, for the policies present.
 
@@ -196,6 +202,23 @@ def markdown_report(results: dict[str, Any], args: EvaluateArgs) -> str:
         " those of the capsules' bounding rectangle, up to 1 cm below the rounded capsule ends, so a foot"
         " that only unloads without lifting reads a few millimetres below zero. A shuffle shows many short"
         " swings near or below 0 mm, and its touchdown velocities say little.",
+    )
+    lines += markdown_table(
+        "Where the noise penalty is paid (not in the paper)",
+        [
+            "Method",
+            "cost/s L",
+            "touchdown / stance / swing L (%)",
+            "cost/s R",
+            "touchdown / stance / swing R (%)",
+        ],
+        [
+            [name, *(cell for side in FEET for cell in noise_cost_cells(s[side]["noise_cost"]))]
+            for name, s in main.items()
+        ],
+        note="Eq. 12's cost |v_max|^2 (1 - h/h_max)^2 per second of walking (K and the reward scale left"
+        " out), and the shares of it paid in control steps with a touchdown, in the rest of stance and in"
+        " swing. A policy lowers the penalty by softer landings only through the touchdown share.",
     )
     lines += markdown_table(
         "Table 3: impact contact forces above 330 N (N)",
@@ -365,7 +388,8 @@ def main(args: EvaluateArgs) -> None:
     def evaluate(policy: ShippedPolicy, setting: Setting) -> tuple[dict[str, Any], Recording]:
         recording = record(policy, setting, args.num_envs, seconds, args.device, args.seed)
         leg_joints = tuple(policy.metadata["joint_names"])
-        return summarize(recording, setting, args.warmup_s, leg_joints), recording
+        h_max = policy.env_config.noise_penalty.h_max
+        return summarize(recording, setting, args.warmup_s, leg_joints, h_max), recording
 
     for policy in policies:
         for k in settings_for(policy):

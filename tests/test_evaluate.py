@@ -129,7 +129,12 @@ def test_summary_statistics_match_numpy() -> None:
         control_dt=dt,
     )
     warmup = 0.4  # 20 steps
-    summary = summarize(recording, Setting(vx=0.4, k=1.0), warmup, tuple(EnvConfig().robot.leg_joints))
+    height = rng.uniform(0.0, 0.15, (steps, worlds))  # some above h_max = 0.1: no cost there
+    info[..., col("h_at_v_max_left")] = height
+    contact = rng.random((steps, worlds)) < 0.5
+    recording.foot_contact[..., 0] = contact
+    leg_joints = tuple(EnvConfig().robot.leg_joints)
+    summary = summarize(recording, Setting(vx=0.4, k=1.0), warmup, leg_joints, h_max=0.1)
     steady = slice(20, None)
     td = speed[steady][touch[steady]]
     assert summary["left"]["touchdown_velocity"]["mean"] == pytest.approx(td.mean(), rel=1e-5)
@@ -142,6 +147,19 @@ def test_summary_statistics_match_numpy() -> None:
     assert summary["joints"]["left_ankle_pitch_joint"]["torque_abs"] == 25.0
     assert summary["falls"] == 0
     np.testing.assert_allclose(np.sort(touchdown_velocities(recording, warmup)), np.sort(td), rtol=1e-6)
+    # Eq. 12's cost by gait phase, step by step in plain Python.
+    phase_cost = {"touchdown": 0.0, "stance": 0.0, "swing": 0.0}
+    for t in range(20, steps):
+        for w in range(worlds):
+            h = float(np.float32(height[t, w]))
+            cost = float(np.float32(speed[t, w])) ** 2 * (1 - h / 0.1) ** 2 if h < 0.1 else 0.0
+            phase = "touchdown" if touch[t, w] else "stance" if contact[t, w] else "swing"
+            phase_cost[phase] += cost
+    total = sum(phase_cost.values())
+    noise = summary["left"]["noise_cost"]
+    assert noise["per_s"] == pytest.approx(total / ((steps - 20) * worlds) / dt, rel=1e-5)
+    for phase, cost in phase_cost.items():
+        assert noise[phase] == pytest.approx(cost / total, rel=1e-5)
 
 
 def test_evaluate_script_writes_the_report(policy_dir: pathlib.Path, tmp_path: pathlib.Path) -> None:
