@@ -180,6 +180,7 @@ def summarize(
     out["tracking"]["ratio"] = out["tracking"]["actual_vx"] / setting.vx if setting.vx else math.nan
     for side in FEET:
         touchdown = (r.column(f"touchdown_{side}") > 0) & alive
+        contact = r.foot_contact[..., FEET.index(side)] > 0.5
         force = r.column(f"peak_force_{side}")[alive]
         out[side] = {
             "v_max_mean": float(r.column(f"v_max_{side}")[alive].mean()),
@@ -187,16 +188,12 @@ def summarize(
             "impact_force": _stats(force[force > IMPACT_FORCE_N]),
             "peak_force": float(force.max()) if force.size else math.nan,
             "touchdowns_per_s": float(touchdown.sum() / max(1, alive.sum()) / r.control_dt),
-            "swing_clearance": _stats(
-                swing_clearances(
-                    r.foot_contact[..., FEET.index(side)] > 0.5, r.column(f"foot_height_{side}"), alive
-                )
-            ),
+            "swing_clearance": _stats(swing_clearances(contact, r.column(f"foot_height_{side}"), alive)),
             "noise_cost": noise_cost_by_phase(
                 r.column(f"v_max_{side}"),
                 r.column(f"h_at_v_max_{side}"),
                 touchdown,
-                r.foot_contact[..., FEET.index(side)] > 0.5,
+                contact,
                 alive,
                 h_max,
                 r.control_dt,

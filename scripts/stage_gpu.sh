@@ -21,7 +21,9 @@ shared=$top/../shared
 # at its first import there.
 extras=()
 for name in tyro docstring-parser typeguard tensorboardx tqdm; do
-  extras+=("$name==$(python3 -c "import importlib.metadata as m, sys; print(m.version(sys.argv[1]))" "$name")")
+  version=$(python3 -c "import importlib.metadata as m, sys; print(m.version(sys.argv[1]))" "$name" 2>/dev/null) ||
+    { echo "stage_gpu.sh: $name is not installed here; activate the project's virtualenv first" >&2; exit 1; }
+  extras+=("$name==$version")
 done
 mkdir -p "$cache"
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \

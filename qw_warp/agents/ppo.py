@@ -33,7 +33,7 @@ rollout take effect from the next iteration.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -253,7 +253,7 @@ def _mean_metrics(stacked: Metrics) -> Metrics:
 class IterationParts(NamedTuple):
     """One PPO iteration in three pure pieces, for the two ways a rollout can be driven
     (``PPOConfig.rollout``): :func:`make_train_iteration` composes them with ``lax.scan`` into one
-    program; :func:`make_host_loop_iteration` jits each and calls ``act`` from a Python loop."""
+    program; :class:`HostLoopIteration` jits each and calls ``act`` from a Python loop."""
 
     split_rng: Callable[[jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
     """``train_state.rng -> (next rng, step keys [T], update key)``."""
@@ -583,8 +583,13 @@ class HostLoopIteration:
             rng: jax.Array,
             update_rng: jax.Array,
         ) -> tuple[TrainState, Metrics]:
-            def stacked(*args: object) -> tuple[TrainState, Metrics]:
-                state, last, steps, next_rng, key = args
+            def stacked(
+                state: TrainState,
+                last: EnvStep,
+                steps: tuple[Transition, ...],
+                next_rng: jax.Array,
+                key: jax.Array,
+            ) -> tuple[TrainState, Metrics]:
                 return parts.learn(state, last, jax.tree.map(lambda *x: jnp.stack(x), *steps), next_rng, key)
 
             specs = train_state_specs(train_state, axis_name)
@@ -597,11 +602,10 @@ class HostLoopIteration:
 
     def compile(self, train_state: TrainState, env_state: EnvState) -> None:
         """Compile the three pieces for these arguments' shapes and shardings (runs nothing)."""
-        split_rng = self._split_rng.lower(train_state.rng).compile()
-        rng, keys, update_rng = _abstract_outputs(split_rng, self._split_rng.lower(train_state.rng))
-        act_lowered = self._act.lower(train_state, env_state, train_state.last_step, keys[0])
-        act = act_lowered.compile()
-        _, last, transition = _abstract_outputs(act, act_lowered)
+        split_rng, (rng, keys, update_rng) = _compile(self._split_rng, train_state.rng)
+        act, (_, last, transition) = _compile(
+            self._act, train_state, env_state, train_state.last_step, keys[0]
+        )
         transitions = (transition,) * self.num_steps
         learn = self._learn.lower(train_state, last, transitions, rng, update_rng).compile()
         self._split_rng, self._act, self._learn = split_rng, act, learn
@@ -616,14 +620,17 @@ class HostLoopIteration:
         return new_state, env_state, metrics
 
 
-def _abstract_outputs(compiled: jax.stages.Compiled, lowered: jax.stages.Lowered) -> object:
-    """A compiled function's outputs as ``ShapeDtypeStruct``s with their shardings (to lower the next
-    piece without running this one)."""
-    return jax.tree.map(
+def _compile(function: Callable[..., Any], *args: object) -> tuple[jax.stages.Compiled, Any]:
+    """``function`` (jitted) compiled for ``args``, with its outputs as ``ShapeDtypeStruct``s that
+    carry their shardings (to lower the next piece without running this one)."""
+    lowered = function.lower(*args)
+    compiled = lowered.compile()
+    outputs = jax.tree.map(
         lambda info, sharding: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=sharding),
         lowered.out_info,
         compiled.output_shardings,
     )
+    return compiled, outputs
 
 
 def compile_train_iteration(
@@ -635,8 +642,11 @@ def compile_train_iteration(
     pinned_features: PinnedFeatures | None = None,
 ) -> Callable[[TrainState, EnvState], tuple[TrainState, EnvState, Metrics]]:
     """One PPO iteration over ``mesh`` as ``config.rollout`` drives it, compiled ahead of time for
-    these arguments (global arrays, see :func:`make_sharded_train_iteration`)."""
-    validate_config(config)
+    these arguments (global arrays, see :func:`make_sharded_train_iteration`).
+
+    Raises:
+        ConfigError: as :func:`make_train_iteration`, and on an unknown ``config.rollout``.
+    """
     if config.rollout == "scan":
         iteration = make_sharded_train_iteration(env_step_fn, config, mesh, pinned_features)
         return jax.jit(iteration).lower(train_state, env_state).compile()
