@@ -63,8 +63,18 @@ class PPOConfig:
     estimator_coef: float = 1.0
     """``c_est`` in Eq. 11, weight of the velocity-estimation MSE (Eq. 4)."""
 
-    init_action_std: float = 1.0
-    """Initial standard deviation of the Gaussian policy (state-independent, learned as log-std)."""
+    init_action_std: float = 0.5
+    """Initial standard deviation of the Gaussian policy (state-independent, learned as log-std).
+
+    0.5, not rsl_rl's 1.0. Why: with 1.0 (0.25 rad of PD-target noise at ``action_scale`` 0.25) the
+    exploration noise, not the policy, set what the feet did in training. In the 7-minute ``quiet`` run
+    of 2026-12-16 (H200, 8192 worlds) the std was still 0.95 at iteration 559, the mean
+    fastest-descending corner speed over all training steps was 0.66 m/s, the feet touched down 4.7
+    times per second and vx tracking scored 0.68; Eq. 12 then mostly priced the noise. Started at 0.5,
+    the next run (same recipe otherwise) had at iteration 559 a std of 0.24, 0.24 m/s, 1.4 touchdowns
+    per second and 0.94, and opened the K curriculum fully by iteration 300 instead of reaching 0.75 at
+    559 (docs/BENCHMARKS.md). The entropy bonus is unchanged; the std still falls under the reward
+    (0.18 at iteration 1496)."""
 
     max_action_std: float | None = 1.0
     """Cap on each dimension's standard deviation (``None``: uncapped, as in rsl_rl). Why: in a 16-min
