@@ -10,6 +10,9 @@
 # VARIANTS="quiet" trains a subset of the three, or named recipes (see train_variants.sh); MARGIN_S
 # (default 150) is the time kept for start-up, compilation, the staggered starts, export and packing;
 # BENCH_ENVS (default "8192 1024 4096 16384") are bench_env's world counts.
+# With MARGIN_S under about 90 s the call's timeout can stop train_warp.py after its last checkpoint
+# but before its export (it happened on 2026-12-16); the archive then lacks policy.onnx, and
+# scripts/export_onnx.py RUN_DIR exports it from the checkpoint on any machine.
 set -uo pipefail
 device=${DEVICE:-cuda}
 envs=${NUM_ENVS:-4096}

@@ -161,8 +161,9 @@ def model_card(
         + (f" = {env.noise_penalty.k_fixed}" if env.noise_penalty.k_mode == "fixed" else " in [0, 1]"),
         f"- K curriculum: {'on' if env.noise_penalty.k_curriculum else 'off'}"
         + (f", level {metrics[-1].get('command/k_level', math.nan):.2f} at the end" if metrics else ""),
-        f"- gait clock: {'on, period ' + str(env.gait.period_s) + ' s' if env.gait.clock else 'off'}; "
-        f"action std cap {config.ppo.max_action_std}",
+        f"- gait clock: {'on, period ' + str(env.gait.period_s) + ' s' if env.gait.clock else 'off'}"
+        + (f", K relief {env.gait.k_relief}" if env.gait.clock else "")
+        + f"; action std {config.ppo.init_action_std} at the start, capped at {config.ppo.max_action_std}",
         f"- rewards beyond Table 1: feet air time {env.rewards.feet_air_time} (Table 1: 0.05), action rate "
         f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation}"
         + (
