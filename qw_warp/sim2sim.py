@@ -161,7 +161,12 @@ class VideoWriter:
         images = [Image.fromarray(frame) for frame in self.frames]
         tmp = path.with_name(f".{path.name}.tmp")
         images[0].save(
-            tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / self.fps), loop=0
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / self.fps),
+            loop=0,
         )
         tmp.replace(path)
 
@@ -174,16 +179,27 @@ def run_sim2sim(
     warmup_s: float = 2.0,
     video: pathlib.Path | None = None,
     video_fps: float = 25.0,
+    video_size: tuple[int, int] = (480, 360),
 ) -> Sim2SimResult:
     """Walk the policy in ``folder`` at a constant command ``[vx, 0, 0, mid height, k]``.
 
-    With ``video``, every ``control_rate / video_fps``-th control step is rendered and the walk is
-    written there as an animated GIF.
+    With ``video``, every ``round(control_rate / video_fps)``-th control step is rendered at
+    ``video_size`` (width, height in pixels) and the walk is written there as an animated GIF that
+    plays in real time (at ``control_rate`` divided by that stride, ``video_fps`` when it divides the
+    control rate).
     """
     for name in ("policy.onnx", "policy.json"):
         if not (folder / name).is_file():
             raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
     meta = json.loads((folder / "policy.json").read_text())
+    if video is not None and not 0.0 < video_fps <= meta["control_rate_hz"]:
+        raise ConfigError(
+            f"video fps {video_fps} must lie in (0, {meta['control_rate_hz']}] (the policy's rate)"
+        )
+    if video is not None and min(video_size) < 16:
+        raise ConfigError(
+            f"video size {video_size[0]} x {video_size[1]} is too small (at least 16 x 16 pixels)"
+        )
     env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
     model, layout = build_model(env_config)
     substeps = int(round(meta["pd_rate_hz"] / meta["control_rate_hz"]))
@@ -209,8 +225,14 @@ def run_sim2sim(
     steps = int(round(seconds * meta["control_rate_hz"]))
     warmup = int(round(warmup_s * meta["control_rate_hz"]))
     fell = False
-    writer = VideoWriter(env_config, env_config.robot.base_body, video_fps) if video is not None else None
     frame_every = max(1, int(round(meta["control_rate_hz"] / video_fps)))
+    writer = (
+        VideoWriter(
+            env_config, env_config.robot.base_body, meta["control_rate_hz"] / frame_every, *video_size
+        )
+        if video is not None
+        else None
+    )
     velocity = np.zeros(6)
     force6 = np.zeros(6)
     for step in range(steps):

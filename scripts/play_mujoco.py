@@ -47,6 +47,10 @@ class PlayArgs:
     """Write the summary as JSON here."""
     video: pathlib.Path | None = None
     """Write the walk as an animated GIF here (offscreen rendering with the visual meshes)."""
+    video_fps: float = 25.0
+    """Frames per second of the video (at most the policy's 50 Hz)."""
+    video_size: tuple[int, int] = (480, 360)
+    """Width and height of the video in pixels."""
     report: pathlib.Path | None = None
     """evaluate.py's report.json to compare the touchdown velocities with (needs --vx 0.4)."""
 
@@ -67,7 +71,16 @@ def main(args: PlayArgs) -> None:
     if args.report is not None:
         name = evaluation_label(read_json(folder / "policy.json", "policy metadata"), args.k)
         evaluation = evaluation_entry(args.report, name, args.vx)
-    result = run_sim2sim(folder, args.vx, args.k, args.seconds, args.warmup_s, video=args.video).summary()
+    result = run_sim2sim(
+        folder,
+        args.vx,
+        args.k,
+        args.seconds,
+        args.warmup_s,
+        video=args.video,
+        video_fps=args.video_fps,
+        video_size=args.video_size,
+    ).summary()
     result["command"] = {"vx": args.vx, "k": args.k}
     print(
         f"C MuJoCo, vx {args.vx} m/s, K {args.k}: {result['seconds']:.1f} s, fell: {result['fell']}, "

@@ -75,7 +75,32 @@ def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
     except ConfigError as err:
         pytest.skip(str(err))
     frames = Image.open(video)
-    assert frames.n_frames == 10 and frames.size == (480, 360)
+    assert frames.n_frames == 10 and frames.size == (480, 360) and frames.info["duration"] == 40
+
+    # A smaller, slower video: every 4th control step (12.5 frames/s, 80 ms each) at 240 x 180.
+    run_sim2sim(
+        tmp_path, vx=0.4, k=1.0, seconds=0.4, warmup_s=0.0, video=video, video_fps=12.5, video_size=(240, 180)
+    )
+    frames = Image.open(video)
+    assert frames.n_frames == 5 and frames.size == (240, 180) and frames.info["duration"] == 80
+
+
+def test_video_settings_out_of_range_are_refused_before_anything_runs(tmp_path) -> None:
+    import pytest
+
+    from qw_warp.errors import ConfigError
+
+    write_untrained_policy(tmp_path)
+    for fps, size, message in (
+        (0.0, (480, 360), "fps"),
+        (100.0, (480, 360), "fps"),
+        (25.0, (8, 360), "too small"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            run_sim2sim(
+                tmp_path, vx=0.4, k=1.0, seconds=0.4, video=tmp_path / "w.gif", video_fps=fps, video_size=size
+            )
+    assert not (tmp_path / "w.gif").exists()
 
 
 def _summary(left: float, right: float, fell: bool = False) -> dict:
