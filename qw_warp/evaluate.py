@@ -225,15 +225,17 @@ def noise_cost_by_phase(
     h_max: float,
     control_dt: float,
 ) -> dict[str, float]:
-    """Where one foot pays Eq. 12's cost ``|v_max|^2 (1 - h/h_max)^2`` (0 at ``h >= h_max``; K and
-    the reward scale left out), over the control steps ``[T, B]`` that are ``alive``.
+    """Where one foot pays Eq. 12's cost ``|v_max|^2 (1 - h/h_max)^2`` (0 at ``h >= h_max``, 1 below the
+    ground, as ``qw_warp.kernels.noise_penalty.height_weight``; K and the reward scale left out), over
+    the control steps ``[T, B]`` that are ``alive``.
 
     Returns ``per_s``, the cost per second of walking, and the shares of it paid in control steps with
     a ``touchdown``, in ``stance`` (in ``contact`` otherwise) and in ``swing`` (out of contact). Not in
     the paper. Why: a policy can lower the penalty by softer landings or by stiller feet in stance and
     swing, and only the first is quieter walking; this says which one a policy is paying for.
     """
-    weight = np.where(h_at_v_max < h_max, (1.0 - h_at_v_max / h_max) ** 2, 0.0)
+    height = np.maximum(h_at_v_max, 0.0)  # below the ground counts as on it, as in the kernel (weight <= 1)
+    weight = np.where(height < h_max, (1.0 - height / h_max) ** 2, 0.0)
     cost = np.where(alive, v_max**2 * weight, 0.0)
     total = float(cost.sum())
     phases = {"touchdown": touchdown, "stance": contact & ~touchdown, "swing": ~contact & ~touchdown}

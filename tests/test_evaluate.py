@@ -129,7 +129,7 @@ def test_summary_statistics_match_numpy() -> None:
         control_dt=dt,
     )
     warmup = 0.4  # 20 steps
-    height = rng.uniform(0.0, 0.15, (steps, worlds))  # some above h_max = 0.1: no cost there
+    height = rng.uniform(-0.01, 0.15, (steps, worlds))  # some above h_max = 0.1 (no cost), some below 0
     info[..., col("h_at_v_max_left")] = height
     contact = rng.random((steps, worlds)) < 0.5
     recording.foot_contact[..., 0] = contact
@@ -151,7 +151,7 @@ def test_summary_statistics_match_numpy() -> None:
     phase_cost = {"touchdown": 0.0, "stance": 0.0, "swing": 0.0}
     for t in range(20, steps):
         for w in range(worlds):
-            h = float(np.float32(height[t, w]))
+            h = max(0.0, float(np.float32(height[t, w])))  # the kernel's weight is 1 below the ground
             cost = float(np.float32(speed[t, w])) ** 2 * (1 - h / 0.1) ** 2 if h < 0.1 else 0.0
             phase = "touchdown" if touch[t, w] else "stance" if contact[t, w] else "swing"
             phase_cost[phase] += cost
