@@ -37,8 +37,21 @@ class SimConfig:
         integrator: MuJoCo integrator; implicitfast treats the PD damping implicitly.
         solver: constraint solver.
         cone: friction cone.
-        iterations: solver iterations (mjlab / MuJoCo Warp G1 benchmark value).
-        ls_iterations: line-search iterations.
+        iterations: most solver iterations per physics step (mjlab / MuJoCo Warp G1 benchmark value).
+        ls_iterations: most line-search iterations per solver iteration.
+        tolerance: the solver stops iterating in a world once its improvement, gradient or Newton
+            decrement (inertia-scaled) falls below this (MuJoCo's default 1e-8); MuJoCo Warp stops the
+            batched solve when every world has stopped, so a larger tolerance can save iterations.
+        ls_tolerance: line-search tolerance relative to the solver's (MuJoCo's default 0.01).
+        collisions: which geom pairs can collide (``qw_warp.model``). ``full``: the menagerie file's
+            own contype/conaffinity, every pair of robot bodies that are not parent and child or
+            excluded (469 robot-robot geom pairs), and the floor with every robot geom. ``walking``:
+            the floor with every robot geom (soles, and whatever touches the floor in a fall), left leg
+            with right leg (feet included) and forearms or hands with hips and thighs
+            (``WALKING_COLLISION_GROUPS`` / ``WALKING_COLLISION_PAIRS``, 145 robot-robot pairs), the
+            self-contacts that the ``self_collisions`` reward term needs for walking; pairs that walking
+            never brings into contact are not tested at all. Files written before the field existed
+            simulated ``full``.
         nconmax: contacts allocated per world (overflow is reported as an error, never silent).
         njmax: constraint rows allocated per world. 192 rows overflowed (NEFC) within the first
             iterations of a training run at 8192 worlds on an H200 (flailing robots touching the floor
@@ -61,9 +74,14 @@ class SimConfig:
     cone: Literal["pyramidal", "elliptic"] = "pyramidal"
     iterations: int = 10
     ls_iterations: int = 20
+    tolerance: float = 1e-8
+    ls_tolerance: float = 0.01
     nconmax: int = 64
     njmax: int = 400
     graph_mode: Literal["warp", "warp_staged", "warp_staged_ex"] = "warp_staged"
+    collisions: Literal["walking", "full"] = "walking"
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"collisions": "full"}
 
     @property
     def control_dt(self) -> float:

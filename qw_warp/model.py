@@ -2,23 +2,59 @@
 
 The Unitree G1 comes from ``mujoco_menagerie`` (robot ``unitree_g1``, entry ``g1_mjlab``) as an
 ``MjSpec``; offline, ``MENAGERIE_ROOT`` points the package at a local copy. We then write the
-simulation options, PD gains, effort limits and a ground plane from ``EnvConfig``, and (for training)
-delete the visual meshes so the model compiles without STL files. Joints, bodies and actuators are
-looked up by name, never by index: in ``g1_mjlab.xml`` the actuators are not in joint order.
+simulation options, PD gains, effort limits, a ground plane and the collision set from ``EnvConfig``,
+and (for training) delete the visual meshes so the model compiles without STL files. Joints, bodies,
+actuators and geoms are looked up by name, never by index: in ``g1_mjlab.xml`` the actuators are not in
+joint order.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from fnmatch import fnmatchcase
 
 import mujoco
 import numpy as np
 
 from configs.env import EnvConfig, RobotConfig, SimConfig
-from qw_warp.errors import ModelError
+from qw_warp.errors import ConfigError, ModelError
 
 FLOOR_GEOM = "floor"
+
+WALKING_COLLISION_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("left_upper_leg", ("left_hip_collision", "left_thigh_collision")),
+    ("left_lower_leg", ("left_shin_collision", "left_linkage_brace_collision", "left_foot*_collision")),
+    ("right_upper_leg", ("right_hip_collision", "right_thigh_collision")),
+    ("right_lower_leg", ("right_shin_collision", "right_linkage_brace_collision", "right_foot*_collision")),
+    ("hands", ("*_elbow_yaw_collision", "*_wrist_collision", "*_hand_collision")),
+    ("trunk", ("pelvis_collision", "torso_collision", "head_collision", "*_shoulder_yaw_collision")),
+)
+"""``SimConfig.collisions = "walking"``: every collision geom of the robot (``fnmatch`` patterns on the
+geom names of ``g1_mjlab.xml``) in exactly one group. ``hands`` are the forearm (elbow link), wrist and
+hand capsules of both arms; ``trunk`` is the pelvis, torso, head and upper arms."""
+
+WALKING_COLLISION_PAIRS: tuple[tuple[str, str], ...] = (
+    ("left_upper_leg", "right_upper_leg"),
+    ("left_upper_leg", "right_lower_leg"),
+    ("left_lower_leg", "right_upper_leg"),
+    ("left_lower_leg", "right_lower_leg"),
+    ("hands", "left_upper_leg"),
+    ("hands", "right_upper_leg"),
+)
+"""Group pairs that collide with each other under ``"walking"``; every group also collides with the
+floor. Why these: a walking gait can only strike one leg against the other (knees, shins, feet crossing
+while turning or stepping sideways), and a swinging hand or forearm can reach the hips and thighs; these
+are the self-contacts the reward's ``self_collisions`` term (Table 1) must see. The pairs dropped from the
+file's set (torso or pelvis against legs and arms, arm against arm, upper arm against anything) need a
+posture walking never takes; their broadphase and narrowphase work is paid in every substep of every
+world. Any robot geom touching the floor is kept, soles and falls alike (a fall must be seen to end the
+episode). In C MuJoCo the shipped ``quiet`` policy walks bit for bit the same under both sets (12 s at
+vx 0, 0.2, 0.4 and 0.6 m/s, K 0 to 1: no self-contact at all)."""
+
+FLOOR_COLLISION_BIT = 1
+"""Contype bit of the floor under ``"walking"``; group ``i`` of ``WALKING_COLLISION_GROUPS`` has bit
+``2 << i``."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +142,46 @@ def _apply_sim_options(spec: mujoco.MjSpec, sim: SimConfig) -> None:
     }[sim.cone]
     spec.option.iterations = sim.iterations
     spec.option.ls_iterations = sim.ls_iterations
+    spec.option.tolerance = sim.tolerance
+    spec.option.ls_tolerance = sim.ls_tolerance
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+
+
+def _apply_walking_collisions(spec: mujoco.MjSpec, model_name: str) -> None:
+    """Write the ``"walking"`` collision set into ``spec`` as contype/conaffinity bitmasks.
+
+    MuJoCo tests a geom pair when ``(contype1 & conaffinity2) || (contype2 & conaffinity1)`` (and the
+    bodies are neither welded together, parent and child, nor excluded). Each group gets one contype bit.
+    Since either direction of the rule suffices, a group's conaffinity holds the floor's bit and the
+    bits of the groups it is paired with as the first of a pair in ``WALKING_COLLISION_PAIRS``: two
+    robot geoms collide exactly when their groups form a listed pair, and the floor (conaffinity 0)
+    collides with every robot geom through the geom's conaffinity.
+
+    Raises:
+        ModelError: if a robot collision geom (nonzero contype or conaffinity) matches no group or more
+            than one, so that a new model version cannot silently lose or double a geom.
+    """
+    bits = {group: 2 << i for i, (group, _) in enumerate(WALKING_COLLISION_GROUPS)}
+    affinity = dict.fromkeys(bits, FLOOR_COLLISION_BIT)
+    for first, second in WALKING_COLLISION_PAIRS:
+        affinity[first] |= bits[second]
+    for geom in spec.geoms:
+        if geom.name == FLOOR_GEOM:
+            geom.contype, geom.conaffinity = FLOOR_COLLISION_BIT, 0
+            continue
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue  # visual geom
+        groups = [
+            group
+            for group, patterns in WALKING_COLLISION_GROUPS
+            if any(fnmatchcase(geom.name, pattern) for pattern in patterns)
+        ]
+        if len(groups) != 1:
+            raise ModelError(
+                f"{model_name}: collision geom {geom.name!r} matches {len(groups)} groups of "
+                f"WALKING_COLLISION_GROUPS ({', '.join(groups) or 'none'}); it must match exactly one"
+            )
+        geom.contype, geom.conaffinity = bits[groups[0]], affinity[groups[0]]
 
 
 def build_spec(config: EnvConfig, *, visual: bool = False) -> mujoco.MjSpec:
@@ -161,6 +236,10 @@ def build_spec(config: EnvConfig, *, visual: bool = False) -> mujoco.MjSpec:
             friction=[1.0, 0.005, 0.0001],
             rgba=[0.55, 0.6, 0.65, 1.0],
         )
+    if config.sim.collisions == "walking":
+        _apply_walking_collisions(spec, name)
+    elif config.sim.collisions != "full":
+        raise ConfigError(f"sim.collisions must be 'walking' or 'full', got {config.sim.collisions!r}")
     if visual:
         spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     return spec
