@@ -195,11 +195,10 @@ class StateStream:
     overflow: int
 
 
-def record_states(
-    args: BenchArgs, kind: str, num_envs: int, env_config: EnvConfig, policy: ShippedPolicy
-) -> StateStream:
-    """Run the env ``warmup_steps`` control steps, then record ``window_steps`` more (see module doc)."""
-    env = QuietWalkEnv(env_config, num_envs=num_envs, device=args.device, seed=args.seed)
+def record_states(args: BenchArgs, kind: str, env: QuietWalkEnv, policy: ShippedPolicy) -> StateStream:
+    """Reset ``env``, run ``warmup_steps`` control steps, then record ``window_steps`` more (see module
+    doc)."""
+    num_envs = env.num_envs
     history = env.reset().history
     if kind == "walk":
         step = jax.jit(lambda history, key: env.step(policy.actions(history)))
@@ -554,7 +553,7 @@ def write_results(path: pathlib.Path, report: dict[str, Any]) -> None:
 
 
 def main(args: BenchArgs) -> dict[str, Any]:
-    """Measure every state stream x world count x setting; rows are printed (and the JSON rewritten) as
+    """Measure every world count x state stream x setting; rows are printed (and the JSON rewritten) as
     they are measured, so a call cut short by its time limit keeps what it finished."""
     wp.config.quiet = True
     settings = {text: parse_setting(text) for text in args.settings}
@@ -573,10 +572,12 @@ def main(args: BenchArgs) -> dict[str, Any]:
         "recommended": [],
     }
     print(" | ".join(header for header, *_ in COLUMNS), flush=True)
-    for kind in args.states:
-        for n in args.num_envs:
+    device = resolve_device(args.device)
+    for n in args.num_envs:
+        env = QuietWalkEnv(env_config, num_envs=n, device=args.device, seed=args.seed)
+        for kind in args.states:
             t0 = time.perf_counter()
-            stream = record_states(args, kind, n, env_config, policy)
+            stream = record_states(args, kind, env, policy)
             report["streams"].append(
                 {
                     "state": kind,
@@ -586,7 +587,6 @@ def main(args: BenchArgs) -> dict[str, Any]:
                     "seconds": time.perf_counter() - t0,
                 }
             )
-            device = resolve_device(args.device)
             first_speed = None
             for text, sim in settings.items():
                 t0 = time.perf_counter()
@@ -612,6 +612,7 @@ def main(args: BenchArgs) -> dict[str, Any]:
                 if args.out is not None:
                     write_results(args.out, report)
                 del m, d
+        del env
     print(
         "con/w: most contacts of one world; pool / cand: most contacts / broadphase candidates of the batch"
         " over the world count (what nconmax bounds); nefc: most constraint rows of one world (njmax);"
