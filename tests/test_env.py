@@ -1,7 +1,9 @@
 """The Warp environment on the CPU device: rewards against numpy, touchdown timing, episodes and health.
 
 References are independent of the kernels: base frames come from ``mujoco.mju_quat2Mat``, free-fall
-timing from the integrator's own recurrence, the PD test runs C MuJoCo on the model we build.
+timing from the integrator's own recurrence, the PD test runs C MuJoCo on the model we build. The gait
+clock's swing profile is the kernel's own ``swing_target_height`` (launched on a grid of phases), itself
+checked against a numpy formula of the profile.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from configs import get_env_config
 from configs.env import CommandConfig, GaitConfig, RandomizationConfig, SimConfig, TerminationConfig
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.errors import ConfigError, SimulationError
+from qw_warp.kernels.foot_contact import TOUCHDOWN_COUNT
+from qw_warp.kernels.gait import in_descent, swing_target_height
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_spec
 
@@ -57,7 +61,13 @@ def base_frame(qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[str, np.ndarray]:
     """Table 1 term by term in numpy from the buffers the reward kernel reads."""
     cfg = env.config
-    rewards, sigma = cfg.rewards, cfg.rewards.tracking_sigma
+    rewards = cfg.rewards
+    sigma = (
+        rewards.tracking_sigma,
+        rewards.lateral_tracking_sigma,
+        rewards.yaw_tracking_sigma,
+        rewards.height_tracking_sigma,
+    )
     n = env.num_envs
     raw = np.zeros((n, len(REWARD_TERMS)))
     air_time = np.zeros((n, 2))
@@ -66,17 +76,21 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
         cmd = state["command"][w]
         moving = math.hypot(cmd[0], cmd[1]) > 0.1
         contact = state["in_contact"][w] == 1
-        touchdown = state["touchdown"][w] > 0
+        touchdown = state["event_stats"][w, :, int(TOUCHDOWN_COUNT)] > 0
         t_air = state["air_time"][w] + env.control_dt
         air = np.sum(np.where(touchdown & moving, t_air - rewards.air_time_target, 0.0))
         air_time[w] = np.where(touchdown | contact, 0.0, t_air)
         height = state["qpos"][w, 2]
-        fell = height < cfg.termination.min_base_height or -gravity[2] < math.cos(cfg.termination.max_tilt)
+        fell = (
+            height < cfg.termination.min_base_height
+            or -gravity[2] < math.cos(cfg.termination.max_tilt)
+            or state["floor_contacts"][w] > 0
+        )
         raw[w] = [
-            math.exp(-((cmd[0] - lin[0]) ** 2) / sigma),
-            math.exp(-((cmd[1] - lin[1]) ** 2) / sigma),
-            math.exp(-((cmd[2] - ang[2]) ** 2) / sigma),
-            math.exp(-((cmd[3] - height) ** 2) / sigma),
+            math.exp(-((cmd[0] - lin[0]) ** 2) / sigma[0]),
+            math.exp(-((cmd[1] - lin[1]) ** 2) / sigma[1]),
+            math.exp(-((cmd[2] - ang[2]) ** 2) / sigma[2]),
+            math.exp(-((cmd[3] - height) ** 2) / sigma[3]),
             np.sum(state["actuator_force"][w, env.layout.leg_actuator] ** 2),
             lin[2] ** 2,
             gravity[0] ** 2 + gravity[1] ** 2,
@@ -107,28 +121,77 @@ def reference_rewards(state: dict[str, np.ndarray], env: QuietWalkEnv) -> dict[s
     return {"terms": terms, "reward": terms.sum(1), "timeout": timeout, "air_time": air_time}
 
 
-def swing_target(phase: np.ndarray, gait: GaitConfig) -> np.ndarray:
-    """The clock's target sole clearance: 0 in stance, a cubic rise to the apex and back in swing."""
+@wp.kernel
+def swing_targets_kernel(
+    phase: wp.array[float],
+    stance_fraction: float,
+    swing_height: float,
+    target: wp.array[float],
+    descent: wp.array[int],
+):
+    """The reward kernel's ``swing_target_height`` and ``in_descent`` on a batch of phases."""
+    i = wp.tid()
+    target[i] = swing_target_height(phase[i], stance_fraction, swing_height)
+    descent[i] = 0
+    if in_descent(phase[i], stance_fraction):
+        descent[i] = 1
+
+
+def kernel_swing_target(phase: np.ndarray, gait: GaitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``swing_target_height`` and ``in_descent`` of the gait kernels at ``phase`` (any shape)."""
+    flat = np.asarray(phase, np.float32).ravel()
+    with wp.ScopedDevice("cpu"):
+        target = wp.zeros(flat.size, dtype=float)
+        descent = wp.zeros(flat.size, dtype=int)
+        wp.launch(
+            swing_targets_kernel,
+            dim=flat.size,
+            inputs=[wp.array(flat, dtype=float), gait.stance_fraction, gait.swing_height],
+            outputs=[target, descent],
+        )
+        shape = np.shape(phase)
+        return target.numpy().reshape(shape), descent.numpy().reshape(shape).astype(bool)
+
+
+def numpy_swing_target(phase: np.ndarray, gait: GaitConfig) -> np.ndarray:
+    """The clock's target sole clearance, written independently of the kernel: 0 in stance; in swing,
+    with ``s`` the swing's progress in [0, 1], a cubic ``3 u^2 - 2 u^3`` rise to the swing height over the
+    first half (``u = 2 s``) and its mirror image back to the ground over the second (``u = 2 - 2 s``)."""
     s = np.clip((phase - gait.stance_fraction) / (1.0 - gait.stance_fraction), 0.0, 1.0)
-    up, down = np.clip(2 * s, 0, 1), np.clip(2 * s - 1, 0, 1)
-    rise = gait.swing_height * (3 * up**2 - 2 * up**3)
-    fall = gait.swing_height * (1 - (3 * down**2 - 2 * down**3))
-    return np.where(phase < gait.stance_fraction, 0.0, np.where(s < 0.5, rise, fall))
+    u = np.where(s < 0.5, 2 * s, 2 - 2 * s)
+    return np.where(phase < gait.stance_fraction, 0.0, gait.swing_height * (3 * u**2 - 2 * u**3))
+
+
+def test_kernel_swing_target_equals_the_numpy_profile() -> None:
+    for gait in (GaitConfig(), GaitConfig(stance_fraction=0.4, swing_height=0.12)):
+        phase = np.linspace(0.0, 1.0, 2001, endpoint=False)
+        target, descent = kernel_swing_target(phase, gait)
+        np.testing.assert_allclose(target, numpy_swing_target(phase, gait), rtol=1e-5, atol=1e-7)
+        s = (phase - gait.stance_fraction) / (1.0 - gait.stance_fraction)
+        away = np.abs(s - 0.5) > 1e-4  # float32 rounding decides the apex itself
+        np.testing.assert_array_equal(descent[away], (s >= 0.5)[away])
+        assert not descent[phase < gait.stance_fraction].any()
 
 
 def test_swing_target_is_smooth_and_peaks_at_mid_swing() -> None:
     gait = GaitConfig()
     phase = np.linspace(0.0, 1.0, 2001, endpoint=False)
-    target = swing_target(phase, gait)
+    target, _ = kernel_swing_target(phase, gait)
     assert np.all(target[phase < gait.stance_fraction] == 0.0)
     apex = gait.stance_fraction + (1 - gait.stance_fraction) / 2
-    assert target.max() == pytest.approx(gait.swing_height)
+    assert target.max() == pytest.approx(gait.swing_height, rel=1e-6)
     assert phase[np.argmax(target)] == pytest.approx(apex, abs=1e-3)
     assert np.max(np.abs(np.diff(target))) < 0.002  # continuous, no jump at lift-off or touchdown
+    # zero slope at lift-off, apex and touchdown (touchdown: the phase wraps to 0)
+    step = 1e-3
+    for at in (gait.stance_fraction, apex, 1.0 - step):
+        values, _ = kernel_swing_target(np.array([at, at + step]), gait)
+        assert abs(values[1] - values[0]) / step < 0.01
 
 
 def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple[float, float]:
-    """``gait_contact`` and ``feet_phase`` of world ``w`` (zero without the gait clock)."""
+    """``gait_contact`` and ``feet_phase`` of world ``w`` (zero without the gait clock). With
+    ``free_descent`` a foot in the second half of its swing adds nothing to the height error."""
     gait = env.config.gait
     if not gait.clock:
         return 0.0, 0.0
@@ -136,7 +199,9 @@ def gait_terms(state: dict[str, np.ndarray], w: int, env: QuietWalkEnv) -> tuple
     phases = np.array([(t / gait.period_s) % 1.0, (t / gait.period_s + 0.5) % 1.0])
     stance = phases < gait.stance_fraction
     contact = state["in_contact"][w] == 1
-    error = state["foot_height"][w] - swing_target(phases, gait)
+    target, descent = kernel_swing_target(phases, gait)
+    counted = ~descent if gait.free_descent else np.ones(2, bool)
+    error = np.where(counted, state["foot_height"][w] - target, 0.0)
     relief = 1.0 - gait.k_relief * state["command"][w, 4]
     contact_term, phase_term = np.sum(contact == stance), np.exp(-np.sum(error**2) / gait.height_sigma)
     return float(contact_term * relief), float(phase_term * relief)
@@ -148,12 +213,13 @@ ENV_INPUTS = (
     "action",
     "previous_action",
     "in_contact",
-    "touchdown",
+    "event_stats",
     "v_max",
     "h_at_v_max",
     "foot_vel",
     "foot_height",
     "self_contacts",
+    "floor_contacts",
     "air_time",
     "episode_step",
 )
@@ -189,7 +255,7 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
             np.testing.assert_array_equal(outputs["timeout"].numpy() > 0, expected["timeout"])
             np.testing.assert_allclose(env.air_time.numpy(), expected["air_time"], atol=1e-6)
             seen |= np.any(terms != 0.0, axis=0)
-            touchdowns += int(state["touchdown"].sum())
+            touchdowns += int((state["event_stats"][..., int(TOUCHDOWN_COUNT)] > 0).sum())
             timeouts += int(expected["timeout"].sum())
             env._pack_info(outputs["info"], outputs["reward_terms"])
             info = outputs["info"].numpy()
@@ -209,6 +275,105 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
         name for name, s in zip(REWARD_TERMS, seen, strict=True) if not s and name != "self_collisions"
     ]
     assert not missing, f"terms never non-zero in the recording: {missing}"
+
+
+# ---------------------------------------------------------------------------------- the gait clock
+def clock_terms(env: QuietWalkEnv, episode_step: int, feet: list[dict[str, float]], k) -> np.ndarray:
+    """Run the env's reward kernel on a constructed state: every world at ``episode_step`` (the kernel
+    counts it up by one before taking the phase), world ``w``'s left foot as ``feet[w]`` says
+    (``height``, lowest corner; ``speed``, downward; ``contact``), the right foot standing still on the
+    ground, K = ``k[w]``. Returns ``[worlds, 3]``: the ``gait_contact``, ``feet_phase`` and
+    ``noise_penalty`` columns of ``reward_terms``."""
+    n = env.num_envs
+    assert len(feet) == n
+    height = np.array([[f["height"], 0.0] for f in feet], np.float32)
+    speed = np.array([[f["speed"], 0.02] for f in feet], np.float32)
+    contact = np.array([[f["contact"], 1] for f in feet], np.int32)
+    velocity = np.zeros((n, 2, 3), np.float32)
+    velocity[:, :, 2] = -speed
+    command = env.command.numpy()
+    command[:, 4] = k
+    with wp.ScopedDevice(env.device):
+        env.episode_step.assign(np.full(n, episode_step, np.int32))
+        env.in_contact.assign(contact)
+        env.foot_height.assign(height)
+        env.h_at_v_max.assign(height)
+        env.v_max.assign(speed)
+        env.foot_vel.assign(velocity)
+        env.command.assign(command)
+        for buffer in (
+            env.event_stats,
+            env.air_time,
+            env.episode_return,
+            env.self_contacts,
+            env.floor_contacts,
+        ):
+            buffer.zero_()
+        outputs = {name: wp.zeros(shape, dtype=float) for name, shape in env._output_dims().items()}
+        env._rewards(outputs["reward_terms"], outputs["reward"], outputs["done"], outputs["timeout"])
+        terms = outputs["reward_terms"].numpy()
+    columns = [REWARD_TERMS.index(name) for name in ("gait_contact", "feet_phase", "noise_penalty")]
+    return terms[:, columns]
+
+
+LANDINGS = [  # the left foot coming down: high and slow, lower and faster, at the ground and fastest
+    {"height": 0.06, "speed": 0.1, "contact": 0},
+    {"height": 0.02, "speed": 0.9, "contact": 0},
+    {"height": 0.001, "speed": 1.6, "contact": 0},
+]
+PERIOD_STEPS = 40  # GaitConfig().period_s / control_dt
+DESCENT_STEP = 33  # the kernel's step 34: left phase 0.85, second half of the swing (0.775 to 1)
+LIFT_STEP = 25  # step 26: left phase 0.65, first half of the swing (0.55 to 0.775)
+
+
+@pytest.fixture(scope="module")
+def clock_env() -> QuietWalkEnv:
+    env = make_env(num_envs=3)
+    env.reset()
+    return env
+
+
+def test_clock_reward_does_not_depend_on_how_fast_a_foot_lands(clock_env: QuietWalkEnv) -> None:
+    env, gait = clock_env, clock_env.config.gait
+    assert gait.clock and gait.free_descent and gait.k_relief == 0.0  # the defaults under test
+    assert round(gait.period_s / env.control_dt) == PERIOD_STEPS
+    _, descent = kernel_swing_target(np.array([34 / 40, 26 / 40]), gait)
+    assert descent.tolist() == [True, False]
+    for contact in (0, 1):  # in the air, and landed early: same contact state in every world
+        feet = [dict(f, contact=contact) for f in LANDINGS]
+        terms = clock_terms(env, DESCENT_STEP, feet, k=1.0)
+        np.testing.assert_array_equal(terms[:, :2], np.repeat(terms[:1, :2], 3, axis=0))
+        assert terms[0, 1] > 0.0  # the right foot's stance still earns the term
+        # Eq. 12 does see the difference (K = 1): the landing is priced there and only there
+        assert len(set(terms[:, 2].tolist())) == 3
+    # Not vacuous: the same feet in the lift half of the swing change feet_phase.
+    lift = clock_terms(env, LIFT_STEP, LANDINGS, k=1.0)
+    np.testing.assert_array_equal(lift[:, 0], lift[0, 0])
+    assert len(set(lift[:, 1].tolist())) == 3
+
+
+def test_without_free_descent_the_clock_prices_the_descent() -> None:
+    """The older reward (``free_descent`` off) asked the descending foot to follow the profile down, so
+    the same landings earn different clock rewards: the flag is what makes the clock blind to them."""
+    env = make_env(num_envs=3, gait=GaitConfig(free_descent=False))
+    env.reset()
+    terms = clock_terms(env, DESCENT_STEP, LANDINGS, k=1.0)
+    assert len(set(terms[:, 1].tolist())) == 3
+
+
+def test_clock_reward_does_not_depend_on_k_without_relief(clock_env: QuietWalkEnv) -> None:
+    k = np.array([0.0, 0.5, 1.0], np.float32)
+    same = [LANDINGS[1]] * 3
+    for step in (DESCENT_STEP, LIFT_STEP):
+        terms = clock_terms(clock_env, step, same, k=k)
+        np.testing.assert_array_equal(terms[:, :2], np.repeat(terms[:1, :2], 3, axis=0))
+        assert terms[0, 0] > 0.0 and terms[0, 1] > 0.0
+        np.testing.assert_allclose(terms[:, 2], terms[2, 2] * k, rtol=1e-6)  # Eq. 12 scales with K
+    # Not vacuous: with k_relief the clock's terms shrink as 1 - k_relief K.
+    relief = make_env(num_envs=3, gait=GaitConfig(k_relief=0.5))
+    relief.reset()
+    terms = clock_terms(relief, LIFT_STEP, same, k=k)
+    np.testing.assert_allclose(terms[:, :2], terms[:1, :2] * (1.0 - 0.5 * k)[:, None], rtol=1e-6)
 
 
 # ---------------------------------------------------------------------------------- touchdown
@@ -244,11 +409,13 @@ def test_dropped_robot_touches_down_in_the_right_control_step_at_free_fall_speed
     touchdown_step, touchdown_velocity = None, None
     for step in range(expected_step + 3):
         info = np.asarray(env.step(zeros(env)).info)
-        if touchdown_step is None and info_column(info, "touchdown_left").any():
+        if touchdown_step is None and info_column(info, "touchdown_count_left").any():
             touchdown_step = step
             touchdown_velocity = info[:, [INFO_FIELDS.index("touchdown_velocity_left")]].ravel()
             for side in ("left", "right"):
-                assert np.all(info_column(info, f"touchdown_{side}") == 1.0)
+                # one touchdown per foot, so the velocity sum is its impact velocity; no re-contact
+                assert np.all(info_column(info, f"touchdown_count_{side}") == 1.0)
+                assert np.all(info_column(info, f"recontact_count_{side}") == 0.0)
                 np.testing.assert_allclose(
                     info_column(info, f"touchdown_velocity_{side}"), math.sqrt(2 * GRAVITY * drop), rtol=0.1
                 )
@@ -384,7 +551,10 @@ def test_same_seed_same_trajectory_and_other_seed_differs() -> None:
 
 
 def test_domain_randomisation_switches() -> None:
-    on = RandomizationConfig(push=True, push_interval_s=0.02, push_velocity=0.5, init_joint_noise=0.0)
+    # Pushes as velocity kicks only (push_force 0), so that one control step shows them.
+    on = RandomizationConfig(
+        push=True, push_interval_s=0.02, push_force=0.0, push_velocity=0.5, init_joint_noise=0.0
+    )
     env = make_env(num_envs=16, randomization=on)
     env.reset()
     friction = env.m.geom_friction.numpy()[:, env.layout.geom_foot >= 0, 0]
@@ -405,6 +575,27 @@ def test_domain_randomisation_switches() -> None:
     still = np.asarray(off.step(zeros(off)).base_velocity)[:, :2]
     assert np.linalg.norm(pushed, axis=1).mean() > 0.2
     assert np.linalg.norm(still, axis=1).max() < 0.05
+    assert np.all(off.d.xfrc_applied.numpy() == 0.0)
+
+
+def test_force_pushes_are_horizontal_pelvis_forces_within_the_configured_magnitude() -> None:
+    """The default pushes (``push_force`` 150 N, no velocity kick): a horizontal force at the pelvis,
+    of magnitude at most ``push_force``, held for ``push_duration_s``; nothing on other bodies."""
+    on = RandomizationConfig(push=True, push_interval_s=0.02, init_joint_noise=0.0)
+    assert on.push_velocity == 0.0 and on.push_force == 150.0
+    env = make_env(num_envs=16, randomization=on)
+    env.reset()
+    env.step(zeros(env))
+    applied = env.d.xfrc_applied.numpy()
+    base = env.layout.base_body
+    force = applied[:, base, :3]
+    magnitude = np.linalg.norm(force, axis=1)
+    assert np.all(magnitude <= on.push_force * (1 + 1e-6)) and magnitude.mean() > 20.0
+    assert np.all(force[:, 2] == 0.0) and np.all(applied[:, base, 3:] == 0.0)
+    assert np.all(np.delete(applied, base, axis=1) == 0.0)
+    # held: the same force in the next step (the shortest push lasts 0.1 s = 5 steps)
+    env.step(zeros(env))
+    np.testing.assert_array_equal(env.d.xfrc_applied.numpy()[:, base, :3], force)
 
 
 def test_buffer_overflow_is_an_error_the_user_sees() -> None:

@@ -59,21 +59,45 @@ def test_gains_and_effort_limits_are_written(built):
     assert mjm2.actuator_gainprm[knee, 0] == pytest.approx(123.0)
 
 
+def capsule_axis(quat: np.ndarray) -> np.ndarray:
+    """The capsule's axis in its body frame: the third column of the rotation of the unit quaternion
+    ``(w, x, y, z)``, written out (not MuJoCo's ``mju_quat2Mat``)."""
+    w, x, y, z = quat / np.linalg.norm(quat)
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
 def test_sole_corners_bound_the_capsules(built):
     mjm, layout = built
     # Documented envelope of the g1_mjlab sole capsules (r = 0.01 m at z = -0.025 m).
     np.testing.assert_allclose(layout.corner_local[1, :, 0], [0.142, 0.142, -0.064, -0.064], atol=1e-6)
     np.testing.assert_allclose(layout.corner_local[:, :, 2], -0.035, atol=1e-6)
     assert np.all(layout.corner_local[:, [0, 2], 1] > 0) and np.all(layout.corner_local[:, [1, 3], 1] < 0)
-    # Every capsule end +- radius lies inside the rectangle.
+    # Both end points of every capsule (geom_pos +- axis * half length), extended by its radius in x and
+    # y, lie inside the corner rectangle, and the rectangle is tight: a capsule touches each side.
     for foot in range(2):
         geoms = np.flatnonzero(layout.geom_foot == foot)
         assert geoms.size == 7
+        assert np.all(mjm.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_CAPSULE)
+        assert np.all(mjm.geom_bodyid[geoms] == layout.foot_body[foot])
         lo = layout.corner_local[foot].min(0)
         hi = layout.corner_local[foot].max(0)
+        ends, radius = [], []
         for g in geoms:
-            assert lo[0] - 1e-9 <= mjm.geom_pos[g, 0] <= hi[0] + 1e-9
-            assert lo[1] - 1e-9 <= mjm.geom_pos[g, 1] <= hi[1] + 1e-9
+            radius_g, half_length = mjm.geom_size[g, 0], mjm.geom_size[g, 1]
+            axis = capsule_axis(mjm.geom_quat[g])
+            assert half_length > 0.0 and np.linalg.norm(axis[:2]) > 0.9  # capsules lie along the sole
+            for sign in (1.0, -1.0):
+                ends.append(mjm.geom_pos[g] + sign * half_length * axis)
+                radius.append(radius_g)
+        ends, radius = np.asarray(ends), np.asarray(radius)
+        low, high = ends - radius[:, None], ends + radius[:, None]
+        for axis_index in (0, 1):  # x, y
+            assert np.all(low[:, axis_index] >= lo[axis_index] - 1e-9)
+            assert np.all(high[:, axis_index] <= hi[axis_index] + 1e-9)
+            assert low[:, axis_index].min() == pytest.approx(lo[axis_index], abs=1e-9)
+            assert high[:, axis_index].max() == pytest.approx(hi[axis_index], abs=1e-9)
+        # the corners lie in the plane of the capsules' lowest points
+        assert low[:, 2].min() == pytest.approx(lo[2], abs=1e-9) and hi[2] == lo[2]
 
 
 def test_standing_pose_touches_the_ground(built):
