@@ -16,7 +16,7 @@ import dataclasses  # noqa: E402
 
 import warp as wp  # noqa: E402
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no banner, no module-load lines
 
 import pytest  # noqa: E402
 
