@@ -20,8 +20,8 @@ def write_atomically(path: pathlib.Path, data: bytes) -> None:
 
 def read_json(path: pathlib.Path, what: str) -> Any:
     """The contents of the JSON file ``path``; ``ConfigError`` naming ``what`` (e.g. the flag that gave
-    the path) if it is missing, unreadable or not JSON."""
+    the path) if it is missing, unreadable or not JSON (not UTF-8 text included)."""
     try:
         return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ConfigError(f"{what} {path}: {err}") from None
