@@ -61,54 +61,21 @@ from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
 from qw_warp.files import write_atomically
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_model
+from qw_warp.run_folder import (
+    CHECKPOINT_DIR,
+    METRICS_FILE,
+    RUN_LENGTH_FIELDS,
+    SESSIONS_FILE,
+    TENSORBOARD_DIR,
+    load_config,
+    read_jsonl,
+)
 
-CONFIG_FILE = "config.json"
-CHECKPOINT_DIR = "checkpoints"
-TENSORBOARD_DIR = "tb"
-METRICS_FILE = "metrics.jsonl"
-SESSIONS_FILE = "sessions.jsonl"
-RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
-"""Fields a resumed run may change; every other field must equal the checkpoint's."""
 EXPORT_TOLERANCE = 1e-5
-
-
-def save_config(run_dir: pathlib.Path, config: TrainConfig) -> None:
-    write_atomically(run_dir / CONFIG_FILE, (json.dumps(to_dict(config), indent=2) + "\n").encode())
-
-
-def load_config(run_dir: pathlib.Path) -> TrainConfig:
-    """The run's ``config.json``.
-
-    Raises:
-        ConfigError: if it is missing or not a config of this version.
-    """
-    path = run_dir / CONFIG_FILE
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path} not found: {run_dir} is not a training run folder") from None
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{path} is not valid JSON: {err}") from None
-    return from_dict(TrainConfig, data, where=str(path))
 
 
 def _comparable(config: TrainConfig) -> dict[str, Any]:
     return {k: v for k, v in to_dict(config).items() if k not in RUN_LENGTH_FIELDS}
-
-
-def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
-    """The records of a JSON-lines log (empty if absent); a line cut short by a kill is skipped."""
-    if not path.exists():
-        return []
-    records = []
-    for line in path.read_text().splitlines():
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(record, dict):
-            records.append(record)
-    return records
 
 
 def _write_jsonl(path: pathlib.Path, records: list[dict[str, Any]]) -> None:

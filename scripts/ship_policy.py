@@ -6,7 +6,9 @@
 DEST gets ``policy.onnx``, ``policy.json`` (as exported) and ``MODEL_CARD.md``: what the policy is,
 how it was trained (variant, reward changes, iterations, env steps, training time and the cards
 from ``sessions.jsonl``), with ``--report`` its evaluation at vx = 0.4 m/s and the targets it meets or
-misses, and with ``--sim2sim`` its runs in plain C MuJoCo.
+misses, and with ``--sim2sim`` its runs in plain C MuJoCo. Every input is checked (RUN_DIR a run
+folder with an exported policy, the JSON files what they claim to be, DEST writable) before anything
+is written.
 """
 
 from __future__ import annotations
@@ -15,15 +17,15 @@ import dataclasses
 import math
 import pathlib
 import shutil
-from typing import Any
+from typing import Annotated, Any
 
 import tyro
 
+from qw_warp.checks import check_output_dir, check_policy_folder, read_json_object
 from qw_warp.cli import run
-from qw_warp.errors import ConfigError
 from qw_warp.files import read_json, write_atomically
 from qw_warp.metrics import FEET
-from qw_warp.train import METRICS_FILE, SESSIONS_FILE, load_config, read_jsonl
+from qw_warp.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
 
 DESCRIPTIONS = {
     "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "
@@ -36,9 +38,9 @@ DESCRIPTIONS = {
 
 @dataclasses.dataclass(frozen=True)
 class ShipArgs:
-    run_dir: tyro.conf.Positional[pathlib.Path]
+    run_dir: tyro.conf.Positional[Annotated[pathlib.Path, tyro.conf.arg(metavar="RUN_DIR")]]
     """Training run folder (with policy.onnx, policy.json, config.json)."""
-    dest: tyro.conf.Positional[pathlib.Path]
+    dest: tyro.conf.Positional[Annotated[pathlib.Path, tyro.conf.arg(metavar="DEST")]]
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
     """report.json of scripts/evaluate.py to quote in the card."""
@@ -183,16 +185,18 @@ def model_card(
 
 
 def main(args: ShipArgs) -> None:
-    for name in ("policy.onnx", "policy.json", "config.json"):
-        if not (args.run_dir / name).is_file():
-            raise ConfigError(
-                f"{args.run_dir / name} not found: export the run first (scripts/export_onnx.py)"
-            )
-    report = None if args.report is None else read_json(args.report, "--report")
-    sim2sim = [read_json(path, "--sim2sim") for path in args.sim2sim]
-    for path, summary in zip(args.sim2sim, sim2sim, strict=True):
-        if "command" not in summary:
-            raise ConfigError(f"--sim2sim {path}: not a summary of scripts/play_mujoco.py --out")
+    check_run_folder(args.run_dir, "RUN_DIR", needs_checkpoint=False)
+    report = (
+        None
+        if args.report is None
+        else read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["vx_0.4"])
+    )
+    sim2sim = [
+        read_json_object(path, "--sim2sim", "a summary of scripts/play_mujoco.py --out", ["command"])
+        for path in args.sim2sim
+    ]
+    check_output_dir(args.dest, "DEST")
+    check_policy_folder(args.run_dir, "RUN_DIR")  # the slowest check (it loads onnx) comes last
     card = model_card(args.run_dir, report, sim2sim)
     args.dest.mkdir(parents=True, exist_ok=True)
     for name in ("policy.onnx", "policy.json"):

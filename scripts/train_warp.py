@@ -10,8 +10,11 @@
 Every field of ``configs.train.TrainConfig`` (and the nested ``--env.*`` and ``--ppo.*``) is a flag;
 ``--config`` picks the variant the env starts from. The resolved config is saved as
 ``RUN_DIR/config.json``. With ``--resume`` the run continues from its newest checkpoint with the saved
-config; only the run length (``--iterations``/``--timesteps``/``--max-minutes``) and logging flags
-may change.
+config; only the run length (``--iterations``/``--timesteps``/``--max-minutes``), logging and export
+flags may change, and any other config flag is refused.
+
+Every value is checked (``configs.validation``, ``Cluster.validate``, ``--out``) before anything is
+written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2.
 
 Several GPUs (``qw_warp.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
 host, each simulating ``num_envs / N`` worlds, and averages the PPO gradients over them; the run
@@ -25,18 +28,19 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import os
 import pathlib
 import sys
 from collections.abc import Sequence
 
 from configs.train import TrainConfig
+from configs.validation import validate
 from configs.variants import VARIANTS
 from qw_warp.agents.ppo import validate_config
+from qw_warp.checks import check_output_dir
 from qw_warp.cli import run
 from qw_warp.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
 from qw_warp.errors import ConfigError
-from qw_warp.train import CONFIG_FILE, RUN_LENGTH_FIELDS, Trainer, load_config, save_config
+from qw_warp.run_folder import CONFIG_FILE, RUN_LENGTH_FIELDS, check_run_folder, save_config
 
 DEVICES = ("cuda", "cpu")
 CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out")
@@ -73,9 +77,17 @@ def _flag_value(argv: list[str], name: str) -> str | None:
     return value
 
 
-def _given(argv: list[str], field: str) -> bool:
-    flag = "--" + field.replace("_", "-")
-    return any(token == flag or token.startswith(flag + "=") for token in argv)
+def config_flags(argv: list[str]) -> dict[str, str]:
+    """The ``TrainConfig`` field that each flag of ``argv`` sets, by flag as typed (``--ppo.gamma``:
+    ``ppo``, ``--no-export``: ``export``); flags of ``TrainArgs`` alone (``--out``) are left out."""
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    named = {}
+    for flag in (token.split("=", 1)[0] for token in argv if token.startswith("--")):
+        first = flag[2:].split(".", 1)[0].replace("-", "_")
+        field = first if first in fields else first.removeprefix("no_")
+        if field in fields:
+            named[flag] = field
+    return named
 
 
 def _without_flags(argv: list[str], names: Sequence[str]) -> list[str]:
@@ -102,16 +114,6 @@ def default_args(argv: list[str]) -> TrainArgs:
     return TrainArgs(config=name, env=VARIANTS[name]())
 
 
-def _check_writable(path: pathlib.Path) -> None:
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"--out {path} exists and is not a folder")
-    parent = path
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"--out {path}: {parent} is not writable")
-
-
 def cluster_of(args: TrainArgs) -> Cluster:
     return Cluster(
         num_local=args.num_gpus,
@@ -124,16 +126,25 @@ def cluster_of(args: TrainArgs) -> Cluster:
 def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path, Cluster]:
     """The run's config, folder and processes, with every check done before anything is written.
 
-    The folder is checked only on the host of process 0, which alone writes it.
+    The folder is checked only on the host of process 0, which alone writes it (and has the
+    checkpoints); with ``--resume`` every host reads its ``config.json``.
     """
     cluster = cluster_of(args)
     config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
     if args.resume:
         if args.out is None:
             raise ConfigError("--resume needs --out RUN_DIR, the run to continue")
+        flags = config_flags(argv)
+        fixed = [flag for flag, field in flags.items() if field not in RUN_LENGTH_FIELDS]
+        if fixed:
+            allowed = ", ".join("--" + f.replace("_", "-") for f in RUN_LENGTH_FIELDS)
+            raise ConfigError(
+                f"--resume continues with the run's saved config and cannot honour {', '.join(fixed)} "
+                f"(only {allowed} may change; start a new run to change the rest)"
+            )
         run_dir = pathlib.Path(args.out)
-        saved = load_config(run_dir)
-        changes = {f: getattr(config, f) for f in RUN_LENGTH_FIELDS if _given(argv, f)}
+        saved = check_run_folder(run_dir, "--out", needs_checkpoint=cluster.writes)
+        changes = {field: getattr(config, field) for field in set(flags.values())}
         config = dataclasses.replace(saved, **changes)
     else:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -141,17 +152,10 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
         if cluster.writes and (run_dir / CONFIG_FILE).exists():
             raise ConfigError(f"--out {run_dir} already holds a run; pass --resume or choose another folder")
     if cluster.writes:
-        _check_writable(run_dir)
-    if config.num_envs < 1:
-        raise ConfigError(f"--num-envs must be >= 1, got {config.num_envs}")
-    cluster.validate(config.num_envs)
-    if config.total_iterations() < 1:
-        raise ConfigError("--iterations (or --timesteps) must ask for at least one iteration")
-    if config.max_minutes is not None and not config.max_minutes > 0:
-        raise ConfigError(f"--max-minutes must be > 0, got {config.max_minutes}")
-    if config.checkpoint_every < 1 or config.log_every < 1:
-        raise ConfigError("--checkpoint-every and --log-every must be >= 1")
+        check_output_dir(run_dir, "--out")
+    validate(config)
     validate_config(config.ppo)
+    cluster.validate(config.num_envs)
     return config, run_dir, cluster
 
 
@@ -175,6 +179,9 @@ def main(args: TrainArgs, argv: list[str]) -> None:
     if cluster.num_local > 1:
         launch_workers(cluster, config, run_dir, argv)
         return
+    # Imported once the input is checked: bad input is refused without the seconds it takes to load.
+    from qw_warp.train import Trainer
+
     with fail_fast(cluster):
         initialize(cluster, config.device)
         # Checks the device, builds the model and, with --resume, restores the checkpoint.

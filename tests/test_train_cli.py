@@ -6,20 +6,19 @@ import ast
 import base64
 import json
 import pathlib
-import subprocess
-import sys
 
 import numpy as np
 import onnxruntime
 import pytest
+from script_runs import SCRIPTS, error_line, run
 
 from configs.env import NoisePenaltyConfig
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-TRAIN = ROOT / "scripts" / "train_warp.py"
-EXPORT = ROOT / "scripts" / "export_onnx.py"
+TRAIN = SCRIPTS / "train_warp.py"
+EXPORT = SCRIPTS / "export_onnx.py"
 SMALL = ["--device", "cpu", "--num-envs", "8", "--no-progress"]
-OPEN_GATE = [  # the K curriculum's gate always open, and episodes short enough to resample K each iteration
+OPEN_GATE = [  # the K curriculum on, its gate always open, episodes short enough to resample K each iteration
+    "--env.noise-penalty.k-curriculum",
     "--env.noise-penalty.k-curriculum-tracking",
     "0",
     "--env.noise-penalty.k-curriculum-fall-rate",
@@ -29,32 +28,17 @@ OPEN_GATE = [  # the K curriculum's gate always open, and episodes short enough 
 ]
 
 
-def run(*args: str | pathlib.Path, cwd: pathlib.Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600
-    )
-
-
-def error_line(result: subprocess.CompletedProcess[str]) -> str:
-    """The one-line error of a failed run (warnings from libraries may precede it)."""
-    assert result.returncode == 2, result.stderr[-2000:]
-    lines = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
-    assert len(lines) == 1, result.stderr[-2000:]
-    assert "Traceback" not in result.stderr
-    return lines[0]
-
-
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--num-envs", "0"], "--num-envs must be >= 1"),
+        (["--num-envs", "0"], "--num-envs must be an integer >= 1, got 0"),
         (["--config", "loud"], "unknown --config 'loud'"),
         (["--device", "tpu"], "unknown --device 'tpu'"),
         (["--env.rewards.loudness", "1"], "unknown option(s) --env.rewards.loudness"),
         (["--device", "cuda"], "--device cuda was requested"),
         (["--ppo.num-minibatches", "7"], "must divide"),
-        (["--iterations", "0"], "at least one iteration"),
-        (["--max-minutes", "0"], "--max-minutes must be > 0"),
+        (["--iterations", "0"], "--iterations must be an integer >= 1, got 0"),
+        (["--max-minutes", "0"], "--max-minutes must be a finite number > 0"),
     ],
 )
 def test_invalid_input_is_one_line_and_writes_nothing(
@@ -72,7 +56,7 @@ def test_unwritable_output_folder(tmp_path: pathlib.Path) -> None:
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     result = run(TRAIN, *SMALL, "--out", blocker / "run", cwd=tmp_path)
-    assert "not writable" in error_line(result)
+    assert "a_file is a file, not a folder" in error_line(result)
     assert blocker.read_text() == "not a folder"
 
 
@@ -164,7 +148,7 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     assert [line["command/k_level"] for line in logged] == pytest.approx([0.0, step, 2 * step])
     times = [line["time/train_s"] for line in logged]
     assert 0 < times[0] < times[1] < times[2]  # cumulative over the two invocations
-    shipped = run(ROOT / "scripts" / "ship_policy.py", run_dir, tmp_path / "ship", cwd=tmp_path)
+    shipped = run(SCRIPTS / "ship_policy.py", run_dir, tmp_path / "ship", cwd=tmp_path)
     assert shipped.returncode == 0, shipped.stderr[-3000:]
     card = (tmp_path / "ship" / "MODEL_CARD.md").read_text()
     assert "PPO iterations 3, env steps 576, 8 worlds" in card and "2 invocation(s)" in card

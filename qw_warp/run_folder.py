@@ -1,0 +1,84 @@
+"""A training run's folder: its file names, its ``config.json``, its JSON-lines logs, and the check
+that a folder named on the command line is one (the layout: ``qw_warp.train``).
+
+Nothing here imports JAX or Warp, so that scripts check their input before they load either.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any
+
+from configs.serialize import from_dict, to_dict
+from configs.train import TrainConfig
+from configs.validation import validate
+from qw_warp.errors import ConfigError
+from qw_warp.files import read_json, write_atomically
+
+CONFIG_FILE = "config.json"
+CHECKPOINT_DIR = "checkpoints"
+TENSORBOARD_DIR = "tb"
+METRICS_FILE = "metrics.jsonl"
+SESSIONS_FILE = "sessions.jsonl"
+RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
+"""Fields a resumed run may change; every other field must equal the checkpoint's."""
+
+
+def save_config(run_dir: pathlib.Path, config: TrainConfig) -> None:
+    write_atomically(run_dir / CONFIG_FILE, (json.dumps(to_dict(config), indent=2) + "\n").encode())
+
+
+def load_config(run_dir: pathlib.Path) -> TrainConfig:
+    """The run's ``config.json``.
+
+    Raises:
+        ConfigError: if it is missing, unreadable or not a config of this version.
+    """
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise ConfigError(f"{path} not found: {run_dir} is not a training run folder")
+    return from_dict(TrainConfig, read_json(path, "run config"), where=str(path))
+
+
+def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The records of a JSON-lines log (empty if absent); a line cut short by a kill is skipped."""
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict):
+            records.append(record)
+    return records
+
+
+def check_run_folder(path: pathlib.Path, flag: str, needs_checkpoint: bool) -> TrainConfig:
+    """The config of the run folder ``path`` (named by ``flag``), after checking that it is one.
+
+    Args:
+        path: the folder.
+        flag: how the user named it (``--out``, ``RUN_DIR``), for the messages.
+        needs_checkpoint: also require a checkpoint in ``checkpoints/`` (whether it is complete and
+            intact is checked when it is read).
+
+    Raises:
+        ConfigError: if ``path`` holds no ``config.json``, or one that is unreadable, from another
+            version or out of range, or it has no checkpoint when one is needed.
+    """
+    if not (path / CONFIG_FILE).is_file():
+        raise ConfigError(f"{flag} {path} is not a training run folder: it holds no {CONFIG_FILE}")
+    config = load_config(path)
+    try:
+        validate(config)
+    except ConfigError as err:
+        raise ConfigError(f"{path / CONFIG_FILE}: {err}") from None
+    checkpoints = path / CHECKPOINT_DIR
+    if needs_checkpoint and not (
+        checkpoints.is_dir() and any(p.name.isdigit() and p.is_dir() for p in checkpoints.iterdir())
+    ):
+        raise ConfigError(f"{flag} {path} has no checkpoint in {CHECKPOINT_DIR}/")
+    return config
