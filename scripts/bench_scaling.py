@@ -20,8 +20,11 @@ import sys
 import tempfile
 from typing import Literal
 
-import tyro
 from bench_env import Column, table_header, table_row, write_results
+
+from configs.validation import COUNT, Each, check_fields
+from qw_warp.checks import check_output_file
+from qw_warp.cli import run
 
 TRAIN = pathlib.Path(__file__).resolve().parent / "train_warp.py"
 
@@ -50,6 +53,10 @@ class ScalingArgs:
     """Environment variant."""
     out: str | None = None
     """Write the results as JSON to this file."""
+
+
+RULES = {"num_gpus": Each(COUNT), "envs_per_gpu": COUNT, "iterations": COUNT}
+"""Range rules of ``ScalingArgs`` (``configs.validation``); ``train_warp.py`` checks the rest."""
 
 
 def measure(args: ScalingArgs, num_gpus: int, run_dir: pathlib.Path) -> dict[str, float]:
@@ -83,6 +90,9 @@ def measure(args: ScalingArgs, num_gpus: int, run_dir: pathlib.Path) -> dict[str
 
 def main(args: ScalingArgs) -> list[dict[str, float]]:
     """Measure every GPU count; print and save each row as soon as it is measured."""
+    check_fields(args, RULES)
+    if args.out:
+        check_output_file(pathlib.Path(args.out), "--out")
     rows: list[dict[str, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.num_gpus:
@@ -102,4 +112,4 @@ def main(args: ScalingArgs) -> list[dict[str, float]]:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(ScalingArgs))
+    run(main, ScalingArgs, description=__doc__)

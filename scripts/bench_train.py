@@ -16,15 +16,14 @@ import pathlib
 import tempfile
 from typing import Literal
 
-import jax
-import tyro
-import warp as wp
-from bench_env import BenchArgs, Column, measure_env, table_header, table_row, write_results
+from bench_env import BenchArgs, Column, table_header, table_row, write_results
 
 from configs import get_env_config
 from configs.ppo import PPOConfig
 from configs.train import TrainConfig
-from qw_warp.train import Trainer
+from configs.validation import COUNT, Each, Name, check_fields
+from qw_warp.checks import check_output_file
+from qw_warp.cli import run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +47,14 @@ class TrainBenchArgs:
     """Write the results as JSON to this file."""
 
 
+RULES = {
+    "num_envs": Each(COUNT),
+    "iterations": COUNT,
+    "graph_modes": Each(Name(), unique=True),
+    "rollouts": Each(Name(), unique=True),
+}
+"""Range rules of ``TrainBenchArgs`` (``configs.validation``)."""
+
 COLUMNS: tuple[Column, ...] = (
     ("  envs", "num_envs", 1, "d"),
     ("graph mode    ", "graph_mode", 1, "s"),
@@ -64,7 +71,15 @@ COLUMNS: tuple[Column, ...] = (
 def main(args: TrainBenchArgs) -> list[dict[str, float]]:
     """Measure every world count and graph mode; each row is printed, and the JSON rewritten, as soon
     as it is measured (a call cut short by its time limit keeps the rows it finished)."""
-    wp.config.quiet = True
+    check_fields(args, RULES)
+    if args.out:
+        check_output_file(pathlib.Path(args.out), "--out")
+    # Imported once the input is checked: bad input is refused without the seconds it takes to load.
+    import jax
+    from env_timing import measure_env
+
+    from qw_warp.train import Trainer
+
     ppo = PPOConfig(matmul_precision=args.matmul_precision)
     rows = []
     print(
@@ -117,4 +132,4 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(TrainBenchArgs))
+    run(main, TrainBenchArgs, description=__doc__)
