@@ -355,6 +355,7 @@ class Trainer:
         log = _RunLog(self.run_dir, start, total, progress, active=self.is_main)
         time_limit_s = math.inf if config.max_minutes is None else 60.0 * config.max_minutes
         last: dict[str, float] = {}
+        finished_return = math.nan  # of the episodes that ended in the latest iteration that had any
         iteration_s: list[float] = []
         try:
             for it in range(start, total):
@@ -364,9 +365,15 @@ class Trainer:
                 elapsed = time.perf_counter() - t0
                 env.check_overflow(np.asarray(metrics["info_max"])[None])
                 if not np.isfinite(float(metrics["loss"])):
+                    saved = (
+                        "no checkpoint was written: start again in another --out"
+                        if self.saved_iteration is None
+                        else f"the checkpoint of iteration {self.saved_iteration} is intact"
+                    )
                     raise SimulationError(
-                        f"the PPO loss became non-finite at iteration {it + 1}; the last checkpoint "
-                        f"({self.saved_iteration}) is intact: lower ppo.learning-rate, resume"
+                        f"the PPO loss became non-finite at iteration {it + 1} ({saved}); check what can "
+                        "make training diverge: --ppo.learning-rate, --ppo.gamma, --ppo.max-grad-norm, "
+                        "--env.sim.timestep and the reward scales"
                     )
                 train_state = new_state
                 iteration_s.append(elapsed)
@@ -389,9 +396,11 @@ class Trainer:
                     env.set_k_level(self.k_level)
                 invocation_s = sum(iteration_s)
                 train_s = self.train_seconds + invocation_s
+                if last["episode/count"]:
+                    finished_return = last["episode/return"]
                 touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
                 status = (
-                    f"{samples / elapsed:,.0f} steps/s | return {last['episode/return']:.2f} | "
+                    f"{samples / elapsed:,.0f} steps/s | return {finished_return:.2f} | "
                     f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
                     f"K {last['command/k_mean']:.2f} (level {last['command/k_level']:.2f})"
                 )
