@@ -184,8 +184,16 @@ class RewardScales:
     As in legged_gym (and HOMIE, the paper's baseline code), every scale is multiplied by the control
     period dt = 0.02 s when the reward is computed, so a step's reward is ``sum_i scale_i * term_i *
     dt`` and an episode's return is insensitive to the control rate. The tracking terms use
-    ``exp(-(cmd - x)^2 / sigma)`` with ``tracking_sigma = 0.25``, i.e. the paper's ``e^{-4(...)^2}``.
+    ``exp(-(cmd - x)^2 / sigma)``; ``tracking_sigma = 0.25`` (vx) is the paper's ``e^{-4(...)^2}``.
     ``termination`` is not in Table 1: it is paid once when an episode ends by a fall (not by timeout).
+
+    Deviation from the letter of Table 1, for its intent (the commands must be tracked): the lateral,
+    yaw-rate and base-height terms have kernels of their own, sharp enough to matter over their
+    command ranges. Table 1's ``e^{-4 (h_cmd - h)^2}`` is flat over the height range: a 3 cm error costs
+    0.4 % of the term, and the first policies shipped with it held the pelvis at 0.754-0.766 m whether
+    0.70 or 0.73 m was commanded. The same kernel on vy gave 63-69 % of a 0.3 m/s command (a 0.1 m/s
+    error cost 4 % of the term). With the sigmas below, a 3 cm height error costs 16 % of the term and
+    a 14 cm one 98 %; a 0.1 m/s lateral error 18 %; a 0.1 rad/s yaw-rate error 10 %.
 
     Changes from Table 1 (the paper calls it "the main reward settings", so HOMIE's code, which it
     builds on, has more terms), each for learning speed on a 10-minute budget:
@@ -222,9 +230,19 @@ class RewardScales:
     feet_phase: float = 2.0
     termination: float = -100.0
     tracking_sigma: float = 0.25
+    lateral_tracking_sigma: float = 0.05
+    yaw_tracking_sigma: float = 0.1
+    height_tracking_sigma: float = 0.005
     air_time_target: float = 0.3
     deviation_joints: tuple[str, ...] = ("hip_roll", "hip_yaw")
     """Leg joints (name substrings) whose offset from the standing pose ``hip_deviation`` penalises."""
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {
+        "lateral_tracking_sigma": 0.25,
+        "yaw_tracking_sigma": 0.25,
+        "height_tracking_sigma": 0.25,
+    }
+    """Files written before the per-term kernels existed used Table 1's sigma for every tracking term."""
 
 
 @dataclass(frozen=True)
@@ -240,31 +258,28 @@ class GaitConfig:
       phase (stance while ``phi < stance_fraction``).
     * ``feet_phase`` (mujoco_playground's G1 ``feet_phase``): ``exp(-sum_feet (h_foot - h_target(phi))^2
       / height_sigma)`` with ``h_foot`` the lowest sole corner and ``h_target`` 0 in stance and a smooth
-      rise to ``swing_height`` and back in swing (``qw_warp.kernels.gait.swing_target_height``), whose
-      vertical velocity is zero at touchdown.
+      rise to ``swing_height`` in the first half of swing (``qw_warp.kernels.gait.swing_target_height``).
 
-    Why it exists: without it the first 16-minute H200 run shuffled (about 11 touchdowns per second per
-    foot, the soles never clear the ground), which makes its touchdown figures meaningless. unitree_rl_gym
-    pairs its contact term with a swing-height penalty ``-20 (h - 0.08)^2`` paid only while a foot is in
-    the air, which a shuffling foot that never leaves the ground does not pay at all; the dense
-    ``feet_phase`` term pays for the whole trajectory, stance included. ``height_sigma`` keeps
-    mujoco_playground's ratio to the squared swing height (0.01 / 0.15^2 = 0.44): a foot left on the
-    ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term. Averaged over a gait cycle, a
-    shuffle (both soles always on the ground) earns 0.60 of it, a gait that reaches 2, 3.5 and 5 cm of
-    the 7 cm earns 0.72, 0.83 and 0.94, so every centimetre of lift pays. The clock runs under every
-    command, so a zero velocity command asks for stepping in place (as in unitree_rl_gym). On by
-    default for all three variants, so their comparison stays fair; ``--env.gait.no-clock`` gives the
-    paper's observation and rewards.
+    The clock shapes timing and lift, never the landing. With ``free_descent`` (the default) a foot in
+    the second half of its swing (from the apex to touchdown) adds nothing to ``feet_phase``'s error,
+    whatever its height, so how fast a foot comes down is priced by Eq. 12 alone, and only in the
+    variants that have it: ``tests/test_env.py`` checks that the clock's reward is the same for landings
+    at any speed. Without it (files written before 2026-12-16) the target also descended smoothly to the
+    ground with zero vertical velocity at touchdown, which rewarded every variant, the baseline
+    included, for landing softly.
 
-    ``k_relief`` lets the quietness command loosen the clock: both gait terms are multiplied by
-    ``1 - k_relief * K``, so at K = 1 (with the default 0.5) the clock pays half as much. Not in the
-    paper. Why: the first shipped ``quiet`` policy (docs/RESULTS.md) landed *harder* at K = 1 than at
-    K = 0. The clock's reference descends 7 cm in 0.18 s (up to 0.6 m/s, all of it below ``h_max``),
-    so a foot that follows it pays the noise penalty on the way down, and one that descends slower to
-    land softly loses ``feet_phase``. With the relief, a softer, slower landing costs less of the
-    clock's reward exactly where the command asks for it. The baseline (K = 0) is unaffected;
-    the ablation (K fixed at 1) gets the same relief as ``quiet`` at K = 1. Files written before the
-    field existed had no relief (``LEGACY_DEFAULTS``).
+    Why a clock at all: without it the first 16-minute H200 run shuffled (about 11 touchdowns per second
+    per foot, the soles never clear the ground), which makes touchdown figures meaningless. The dense
+    ``feet_phase`` term pays for lift in every swing, so a shuffling foot that never leaves the ground
+    pays for it. ``height_sigma`` keeps mujoco_playground's ratio to the squared swing height (0.01 /
+    0.15^2 = 0.44): a foot left on the ground at the apex earns exp(-0.07^2 / 0.002) = 0.09 of the term.
+    The clock runs under every command, so a zero velocity command asks for stepping in place (as in
+    unitree_rl_gym). It is identical in all three variants; ``--env.gait.no-clock`` gives the paper's
+    observation and rewards.
+
+    ``k_relief`` scales both gait terms by ``1 - k_relief * K``. It is 0 (off): K must reach the reward
+    only through Eq. 12, so that the variants differ in Eq. 12 and nothing else. The policies shipped
+    before 2026-12-16 trained with 0.5.
     """
 
     clock: bool = True
@@ -272,9 +287,10 @@ class GaitConfig:
     stance_fraction: float = 0.55
     swing_height: float = 0.07
     height_sigma: float = 0.002
-    k_relief: float = 0.5
+    free_descent: bool = True
+    k_relief: float = 0.0
 
-    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_relief": 0.0}
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_relief": 0.0, "free_descent": False}
 
 
 @dataclass(frozen=True)
@@ -282,21 +298,29 @@ class NoisePenaltyConfig:
     """The paper's noise penalty (Eq. 12) and its virtual compliance command K (Section 2.4).
 
     Attributes:
-        velocity_source: ``corners`` uses the fastest-descending of the four sole corners (Eq. 2, the
-            proposed method); ``com`` uses the foot body's centre-of-mass velocity (the ablation).
+        velocity_source: ``corners`` uses the fastest-descending of the four sole corners (Eq. 2) and the
+            lowest corner's height (the proposed method); ``com`` uses the foot body's centre-of-mass
+            velocity and the centre of mass's height above the ground (the ablation: the corner model
+            removed from Eq. 12 altogether).
         h_max: foot clearance (m) above which the penalty weight is zero; w = (1 - h/h_max)^2 below.
         k_mode: ``uniform`` resamples K ~ U[k_min, k_max] at every reset; ``fixed`` uses k_fixed.
         k_min: lower end of the K range.
         k_max: upper end of the K range.
         k_fixed: K when ``k_mode == "fixed"``.
         contact_force_threshold: normal force (N) above which a foot counts as in contact.
-        touchdown_min_air_s: a contact that begins counts as a touchdown only after the foot spent at
-            least this long (s, rounded to physics substeps, at least one) below the threshold. Why:
-            with 1 N the force flickers around the threshold while a foot rests or slides; in C
-            MuJoCo 20 of 49 contact onsets of the first H200 policy came after a single substep
-            without contact, and each counted as a landing at rest (diluting Table 2's touchdown
-            velocity) and paid the air-time term. Files written before this field counted every onset.
-        k_curriculum: open the K range as the policy earns it instead of from the first iteration.
+        touchdown_min_air_s: every contact onset (the force crossing the threshold from below) is an
+            impact event. One that follows at least this long (s, rounded to physics substeps, at least
+            one) below the threshold is a *touchdown* after a swing, which also pays the air-time
+            reward; a shorter gap makes it a *re-contact* within stance (a sole that pivots at push-off
+            and slaps back, the paper's "toe first touching the ground followed by rapid heel
+            tapping"). The evaluation reports both kinds and their pool (``qw_warp.evaluate``).
+        impact_window_s: the peak force and the impulse (integral of the normal force, N s) of an impact
+            event are taken over this long after its onset (s, rounded to physics substeps), or until the
+            foot's next onset if that comes sooner. 20 ms covers the force rise of a landing at the
+            training step (5 ms) and at the stiff-contact reference's 1 ms step.
+        k_curriculum: open the K range as the policy earns it instead of from the first iteration
+            (off by default: the controlled comparison of the variants samples K as the paper does,
+            K ~ U[0, 1] from the first iteration for ``quiet`` and K = 1 for ``ablation``).
             A level L in [0, 1] scales the range: K ~ U[k_min, k_min + L (k_max - k_min)] (uniform) or
             K = L k_fixed (fixed). Training starts at L = 0 and raises L by ``k_curriculum_step``
             after every iteration in which the worlds in the upper half of the current K range track
@@ -327,14 +351,15 @@ class NoisePenaltyConfig:
     k_fixed: float = 1.0
     contact_force_threshold: float = 1.0
     touchdown_min_air_s: float = 0.01
-    k_curriculum: bool = True
+    impact_window_s: float = 0.02
+    k_curriculum: bool = False
     k_curriculum_step: float = 0.05
     k_curriculum_tracking: float = 0.65
     k_curriculum_fall_rate: float = 0.1
 
     LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False, "touchdown_min_air_s": 0.0}
     """Files written before these fields existed sampled the full K range from the start and counted
-    every contact onset as a touchdown."""
+    every contact onset as a touchdown (for the air-time reward)."""
 
 
 @dataclass(frozen=True)
@@ -344,14 +369,24 @@ class CommandConfig:
     Velocities are in the base frame (m/s, rad/s), the height is the pelvis height above the ground
     (m). Velocity and height commands are resampled every ``resample_interval_s`` within an episode;
     K only at reset (Section 2.4). With probability ``standing_probability`` the velocity command is 0.
+
+    The lateral and yaw ranges reach past the rates a user is promised (0.3 m/s, 0.5 rad/s), so that
+    those lie inside the trained range rather than at its edge; the height range spans 0.14 m, from a
+    deep crouch (0.62 m) to the standing pose (0.76 m). ``nominal_base_height`` is the height command
+    a deployment or evaluation uses when it has no other (written to ``policy.json``).
     """
 
     vx: tuple[float, float] = (-0.5, 1.0)
-    vy: tuple[float, float] = (-0.3, 0.3)
-    yaw_rate: tuple[float, float] = (-0.5, 0.5)
-    base_height: tuple[float, float] = (0.70, 0.76)
+    vy: tuple[float, float] = (-0.4, 0.4)
+    yaw_rate: tuple[float, float] = (-0.8, 0.8)
+    base_height: tuple[float, float] = (0.62, 0.76)
+    nominal_base_height: float = 0.72
     resample_interval_s: float = 10.0
     standing_probability: float = 0.1
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"nominal_base_height": 0.73}
+    """Files written before the field existed were evaluated at the middle of their height range
+    (0.73 m of 0.70-0.76 m)."""
 
 
 @dataclass(frozen=True)
@@ -363,9 +398,18 @@ class RandomizationConfig:
         friction_range: sliding friction coefficient range of the foot capsules.
         added_mass: add a random mass (kg) to the pelvis per episode.
         added_mass_range: added mass range (kg).
-        push: push the robot by setting a random base velocity change at random intervals.
-        push_interval_s: mean interval between pushes (s).
-        push_velocity: maximum horizontal velocity change of a push (m/s).
+        push: push the robot at random intervals.
+        push_interval_s: mean interval between pushes (s); each interval is drawn from
+            U[0.5, 1.5] times it.
+        push_force: largest horizontal force (N) of a push, applied at the pelvis in the world frame
+            for ``push_duration_s``; magnitude ~ U[0, push_force], direction uniform. A 100 N push for
+            0.5 s (50 N s, about 1.5 m/s on the 33 kg robot) is the disturbance the evaluation tests
+            robustness with (``scripts/evaluate.py``); 150 N for up to 0.6 s covers it with margin.
+        push_duration_s: range of a push's duration (s), rounded to control steps.
+        push_velocity: largest horizontal velocity change (m/s per axis) applied at once at the start
+            of a push, on top of the force (0: none). Policies shipped before 2026-12-16 trained with
+            kicks of 0.5 m/s and no force, which left the quiet policy falling 7 times in 10 under
+            a 100 N, 0.5 s push from its right.
         init_joint_noise: uniform noise (rad) on the leg joints at reset.
     """
 
@@ -375,8 +419,13 @@ class RandomizationConfig:
     added_mass_range: tuple[float, float] = (-1.0, 3.0)
     push: bool = True
     push_interval_s: float = 8.0
-    push_velocity: float = 0.5
+    push_force: float = 150.0
+    push_duration_s: tuple[float, float] = (0.1, 0.6)
+    push_velocity: float = 0.0
     init_joint_noise: float = 0.05
+
+    LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"push_force": 0.0, "push_duration_s": (0.0, 0.0)}
+    """Files written before force pushes existed only kicked the base (``push_velocity``)."""
 
 
 @dataclass(frozen=True)

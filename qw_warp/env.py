@@ -39,7 +39,16 @@ from qw_warp.kernels.episode import (
     pack_info,
     reset_worlds,
 )
-from qw_warp.kernels.foot_contact import NUM_CORNERS, NUM_FEET, foot_contact_forces, foot_substep
+from qw_warp.kernels.foot_contact import (
+    EVENT_KINDS,
+    EVENT_STATS,
+    NUM_CORNERS,
+    NUM_EVENT_STATS,
+    NUM_FEET,
+    foot_contact_forces,
+    foot_substep,
+    track_budgets,
+)
 from qw_warp.kernels.joint_extremes import joint_extremes
 from qw_warp.kernels.observations import (
     compute_observations,
@@ -49,7 +58,7 @@ from qw_warp.kernels.observations import (
     terms_size,
 )
 from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
-from qw_warp.metrics import touchdown_min_air_substeps
+from qw_warp.metrics import FEET, foot_event_substeps
 from qw_warp.model import RobotLayout, build_model
 from qw_warp.transition import EnvStep
 
@@ -64,11 +73,18 @@ SERIOUS_OVERFLOW = int(
 )
 
 
+def event_fields() -> tuple[str, ...]:
+    """Names of the impact-event columns of ``EnvStep.info``, ``<kind>_<stat>_<foot>``, in the order of
+    ``event_stats[world, foot, kind * len(EVENT_STATS) + stat]``."""
+    return tuple(f"{kind}_{stat}_{side}" for side in FEET for kind in EVENT_KINDS for stat in EVENT_STATS)
+
+
 def info_fields(num_joints: int = NUM_ACTIONS) -> tuple[str, ...]:
     """Column names of ``EnvStep.info``."""
     joints = range(num_joints)
     return (
         *INFO_SCALARS,
+        *event_fields(),
         *(f"torque_max_{j}" for j in joints),
         *(f"torque_min_{j}" for j in joints),
         *(f"joint_vel_max_{j}" for j in joints),
@@ -105,6 +121,8 @@ def resolve_device(device: Literal["cuda", "cpu"]) -> wp.context.Device:
 
 
 def overflow_message(bits: int, config: EnvConfig) -> str:
+    """What an overflow of MuJoCo Warp's buffers (``bits``, its ``OverflowType`` flags) means and what to
+    raise. In training such a world ends its episode (``overflow_reset``); an evaluation refuses it."""
     names = [t.name for t in mjw.OverflowType if t.value and t.value & bits and t.name != "ALL"]
     return (
         f"MuJoCo Warp buffer overflow ({', '.join(names)}): contacts or constraints were dropped. "
@@ -226,7 +244,13 @@ class QuietWalkEnv:
         self.air_time = zeros(n, NUM_FEET)
         self.in_contact = zeros(n, NUM_FEET, dtype=int)
         self.airborne_substeps = zeros(n, NUM_FEET, dtype=int)
+        self.window_left = zeros(n, NUM_FEET, dtype=int)
+        self.window_kind = zeros(n, NUM_FEET, dtype=int)
+        self.window_peak = zeros(n, NUM_FEET)
+        self.window_impulse = zeros(n, NUM_FEET)
         self.push_timer = zeros(n, dtype=int)
+        self.push_left = zeros(n, dtype=int)
+        self.push_vector = zeros(n, dtype=wp.vec3)
         self.fresh = zeros(n, dtype=int)
         self.friction = zeros(n)
         self.added_mass = zeros(n)
@@ -234,9 +258,10 @@ class QuietWalkEnv:
         # per control step
         self.v_max = zeros(n, NUM_FEET)
         self.h_at_v_max = zeros(n, NUM_FEET)
-        self.touchdown = zeros(n, NUM_FEET)
-        self.touchdown_velocity = zeros(n, NUM_FEET)
+        self.event_stats = zeros(n, NUM_FEET, NUM_EVENT_STATS)
         self.peak_force = zeros(n, NUM_FEET)
+        self.floor_contacts = zeros(n, dtype=int)
+        self.leg_work = zeros(n)
         self.fell = zeros(n)
         self.nan = zeros(n)
         self.episode_return_done = zeros(n)
@@ -248,6 +273,9 @@ class QuietWalkEnv:
         # per substep
         self.foot_force = zeros(n, NUM_FEET)
         self.self_contacts = zeros(n, dtype=int)
+        self.contacts = zeros(n, dtype=int)
+        self.max_contacts = zeros(n, dtype=int)
+        self.max_rows = zeros(n, dtype=int)
         self.corner_pos = zeros(n, NUM_FEET, NUM_CORNERS, dtype=wp.vec3)
         self.corner_vel = zeros(n, NUM_FEET, NUM_CORNERS, dtype=wp.vec3)
         self.foot_vel = zeros(n, NUM_FEET, dtype=wp.vec3)
@@ -258,7 +286,17 @@ class QuietWalkEnv:
         self.world_subtreemass0 = float(mjm.body_subtreemass[0])
         self.push_interval_steps = max(1, int(round(cfg.randomization.push_interval_s / self.control_dt)))
         self.resample_steps = max(1, int(round(c.resample_interval_s / self.control_dt)))
-        self.touchdown_min_air_substeps = touchdown_min_air_substeps(cfg)
+        self.min_air_substeps, self.window_substeps = foot_event_substeps(cfg)
+        rnd = cfg.randomization
+        self.push_duration_steps = wp.vec2i(
+            *(int(round(seconds / self.control_dt)) for seconds in rnd.push_duration_s)
+        )
+        self.tracking_sigma = wp.vec4(
+            rewards.tracking_sigma,
+            rewards.lateral_tracking_sigma,
+            rewards.yaw_tracking_sigma,
+            rewards.height_tracking_sigma,
+        )
 
     def _output_dims(self) -> dict[str, tuple[int, ...]]:
         n = self.num_envs
@@ -311,13 +349,14 @@ class QuietWalkEnv:
         """Steps 1-2 of the control step: substeps with per-substep foot and joint kernels."""
         n, m, d = self.num_envs, self.m, self.d
         cfg = self.config
-        for buffer in (self.touchdown, self.touchdown_velocity, self.peak_force, d.overflow):
+        for buffer in (self.event_stats, self.peak_force, self.floor_contacts, self.leg_work, d.overflow):
             buffer.zero_()
         use_corners = 1 if cfg.noise_penalty.velocity_source == "corners" else 0
         for substep in range(cfg.sim.substeps):
             mjw.step(m, d)
             self.foot_force.zero_()
             self.self_contacts.zero_()
+            self.contacts.zero_()
             wp.launch(
                 foot_contact_forces,
                 dim=d.naconmax,
@@ -336,7 +375,13 @@ class QuietWalkEnv:
                     d.efc.force,
                     d.njmax,
                 ],
-                outputs=[self.foot_force, self.self_contacts],
+                outputs=[self.foot_force, self.self_contacts, self.contacts, self.floor_contacts],
+            )
+            wp.launch(
+                track_budgets,
+                dim=n,
+                inputs=[substep, self.contacts, d.nefc],
+                outputs=[self.max_contacts, self.max_rows],
             )
             wp.launch(
                 foot_substep,
@@ -347,7 +392,9 @@ class QuietWalkEnv:
                     self.corner_local,
                     use_corners,
                     cfg.noise_penalty.contact_force_threshold,
-                    self.touchdown_min_air_substeps,
+                    self.min_air_substeps,
+                    self.window_substeps,
+                    cfg.sim.timestep,
                     substep,
                     d.xpos,
                     d.xmat,
@@ -357,19 +404,35 @@ class QuietWalkEnv:
                     self.foot_force,
                     self.in_contact,
                     self.airborne_substeps,
+                    self.window_left,
+                    self.window_kind,
+                    self.window_peak,
+                    self.window_impulse,
                     self.v_max,
                     self.h_at_v_max,
-                    self.touchdown,
-                    self.touchdown_velocity,
                     self.peak_force,
+                    self.event_stats,
                 ],
                 outputs=[self.corner_pos, self.corner_vel, self.foot_vel, self.foot_height],
             )
             wp.launch(
                 joint_extremes,
                 dim=(n, NUM_ACTIONS),
-                inputs=[self.leg_actuator, self.leg_dof_adr, substep, d.actuator_force, d.qvel],
-                outputs=[self.torque_max, self.torque_min, self.velocity_max, self.velocity_min],
+                inputs=[
+                    self.leg_actuator,
+                    self.leg_dof_adr,
+                    substep,
+                    cfg.sim.timestep,
+                    d.actuator_force,
+                    d.qvel,
+                ],
+                outputs=[
+                    self.torque_max,
+                    self.torque_min,
+                    self.velocity_max,
+                    self.velocity_min,
+                    self.leg_work,
+                ],
             )
 
     def _reset_masked(self, mask: wp.array) -> None:
@@ -406,6 +469,7 @@ class QuietWalkEnv:
                 d.qvel,
                 d.qacc_warmstart,
                 d.ctrl,
+                d.xfrc_applied,
                 m.geom_friction,
                 m.body_mass,
                 m.body_subtreemass,
@@ -416,7 +480,9 @@ class QuietWalkEnv:
                 self.air_time,
                 self.in_contact,
                 self.airborne_substeps,
+                self.window_left,
                 self.push_timer,
+                self.push_left,
                 self.fresh,
                 self.friction,
                 self.added_mass,
@@ -504,7 +570,7 @@ class QuietWalkEnv:
                 self.deviation_qpos_adr,
                 self.deviation_stand,
                 self.reward_scale_dt,
-                rewards.tracking_sigma,
+                self.tracking_sigma,
                 rewards.air_time_target,
                 cfg.noise_penalty.h_max,
                 self.control_dt,
@@ -516,20 +582,24 @@ class QuietWalkEnv:
                 cfg.gait.stance_fraction,
                 cfg.gait.swing_height,
                 cfg.gait.height_sigma,
+                int(cfg.gait.free_descent),
                 cfg.gait.k_relief,
+                SERIOUS_OVERFLOW,
                 d.qpos,
                 d.qvel,
                 d.actuator_force,
+                d.overflow,
                 self.command,
                 self.action,
                 self.previous_action,
                 self.in_contact,
-                self.touchdown,
+                self.event_stats,
                 self.v_max,
                 self.h_at_v_max,
                 self.foot_vel,
                 self.foot_height,
                 self.self_contacts,
+                self.floor_contacts,
                 self.air_time,
                 self.episode_step,
                 self.episode_return,
@@ -552,12 +622,10 @@ class QuietWalkEnv:
             dim=self.num_envs,
             inputs=[
                 SERIOUS_OVERFLOW,
-                self.touchdown,
-                self.touchdown_velocity,
-                self.peak_force,
                 self.v_max,
                 self.h_at_v_max,
                 self.foot_height,
+                self.peak_force,
                 self.command,
                 self.episode_return_done,
                 self.episode_length_done,
@@ -567,6 +635,10 @@ class QuietWalkEnv:
                 reward_terms,
                 self.reward_scale_dt,
                 self.k_range,
+                self.leg_work,
+                self.max_contacts,
+                self.max_rows,
+                self.event_stats,
                 self.torque_max,
                 self.torque_min,
                 self.velocity_max,
@@ -588,13 +660,23 @@ class QuietWalkEnv:
                 cfg.commands.standing_probability,
                 self.resample_steps,
                 int(rnd.push),
+                rnd.push_force,
+                self.push_duration_steps,
                 rnd.push_velocity,
                 self.push_interval_steps,
+                self.layout.base_body,
                 self.rng_counter,
                 done,
                 self.episode_step,
             ],
-            outputs=[self.command, self.push_timer, self.d.qvel],
+            outputs=[
+                self.command,
+                self.push_timer,
+                self.push_left,
+                self.push_vector,
+                self.d.qvel,
+                self.d.xfrc_applied,
+            ],
         )
 
     # ------------------------------------------------------------------ JAX interface
@@ -607,14 +689,24 @@ class QuietWalkEnv:
         outputs = self._step_callable(jnp.asarray(actions, jnp.float32))
         return EnvStep(*outputs)
 
-    def reset(self) -> EnvStep:
+    def reset(self, commands: np.ndarray | None = None) -> EnvStep:
         """Reset every world and return the first observations (reward, done and info are zero).
+
+        Args:
+            commands: ``[B, 5]`` commands (vx, vy, yaw rate, base height, K) to give the worlds instead
+                of sampling them, for an evaluation of many settings in one batch. They hold until a
+                world's episode ends (set ``commands.resample_interval_s`` beyond the run to keep
+                them); a world reset later samples from the configured ranges again.
 
         On the first call this also compiles every Warp kernel (one throw-away control step) so that
         later CUDA graph captures find them loaded.
         """
         n = self.num_envs
         dims = self._output_dims()
+        if commands is not None:
+            commands = np.asarray(commands, dtype=np.float32)
+            if commands.shape != (n, 5) or not np.all(np.isfinite(commands)):
+                raise ConfigError(f"reset commands must be {n} x 5 finite values, got shape {commands.shape}")
         with wp.ScopedDevice(self.device):
             outs = {name: wp.zeros(shape, dtype=float) for name, shape in dims.items()}
             if not getattr(self, "_warm", False):
@@ -625,9 +717,24 @@ class QuietWalkEnv:
                 buffer.zero_()
             self.d.time.zero_()
             self._reset_masked(wp.ones(n, dtype=float))
+            if commands is not None:
+                self.command.assign(commands)
             self._observe(outs["obs"], outs["privileged"], outs["history"], outs["base_velocity"])
             wp.synchronize_device(self.device)
             return EnvStep(**{name: jnp.asarray(buffer.numpy()) for name, buffer in outs.items()})
+
+    def set_base_force(self, force: np.ndarray) -> None:
+        """Apply ``force`` ``[B, 3]`` (N, world frame) at the pelvis of every world from the next control
+        step on, until set again (zeros to stop) or a world resets. For an evaluation's pushes, with
+        ``randomization.push`` off (the env's own pushes would overwrite it)."""
+        force = np.asarray(force, dtype=np.float32)
+        if force.shape != (self.num_envs, 3):
+            raise ConfigError(f"the base force must be {self.num_envs} x 3, got shape {force.shape}")
+        applied = self.d.xfrc_applied.numpy()
+        applied[:, self.layout.base_body, :3] = force
+        applied[:, self.layout.base_body, 3:] = 0.0
+        self.d.xfrc_applied.assign(applied)
+        wp.synchronize_device(self.device)
 
     def env_reset(self, rng: jax.Array | None = None) -> tuple[tuple[()], EnvStep]:
         """Learner interface: ``(env_state, first EnvStep)``; the state lives on the simulator."""
@@ -639,7 +746,7 @@ class QuietWalkEnv:
         return env_state, self.step(actions)
 
     # ------------------------------------------------------------------ checkpointing
-    SIMULATOR_STATE_DATA = ("qpos", "qvel", "qacc_warmstart", "ctrl", "time")
+    SIMULATOR_STATE_DATA = ("qpos", "qvel", "qacc_warmstart", "ctrl", "xfrc_applied", "time")
     """``mjw.Data`` fields that carry over from one control step to the next (the rest is recomputed)."""
     SIMULATOR_STATE_MODEL = ("geom_friction", "body_mass", "body_subtreemass")
     """Per-world model fields written by domain randomisation."""
@@ -652,7 +759,13 @@ class QuietWalkEnv:
         "air_time",
         "in_contact",
         "airborne_substeps",
+        "window_left",
+        "window_kind",
+        "window_peak",
+        "window_impulse",
         "push_timer",
+        "push_left",
+        "push_vector",
         "fresh",
         "friction",
         "added_mass",
@@ -758,9 +871,102 @@ def _callable_control_step(env: QuietWalkEnv):
     return control_step
 
 
+def _enum_name(enum: type, value: int, prefix: str) -> str:
+    return enum(int(value)).name[len(prefix) :].lower()
+
+
+def simulation_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
+    """How to rebuild the simulated robot from the menagerie file with nothing but MuJoCo, read off the
+    compiled model (so it is what training simulated): options, every actuator, every collision geom
+    (its filter bits, friction, contact parameters), the floor, the start state and the sole corners
+    with the impact-event rule. ``tests/minimal_runner.py`` builds its model from this alone."""
+    robot, pen = config.robot, config.noise_penalty
+
+    def geom_entry(g: int) -> dict[str, Any]:
+        return {
+            "name": mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g),
+            "contype": int(mjm.geom_contype[g]),
+            "conaffinity": int(mjm.geom_conaffinity[g]),
+            "condim": int(mjm.geom_condim[g]),
+            "priority": int(mjm.geom_priority[g]),
+            "friction": [float(x) for x in mjm.geom_friction[g]],
+            "solref": [float(x) for x in mjm.geom_solref[g]],
+            "solimp": [float(x) for x in mjm.geom_solimp[g]],
+        }
+
+    actuators = []
+    for a in range(mjm.nu):
+        joint = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_JOINT, int(mjm.actuator_trnid[a, 0]))
+        actuators.append(
+            {
+                "joint": joint,
+                "kp": float(mjm.actuator_gainprm[a, 0]),
+                "kd": float(-mjm.actuator_biasprm[a, 2]),
+                "effort_limit": float(mjm.actuator_forcerange[a, 1]),
+                "ctrl_limited": bool(mjm.actuator_ctrllimited[a]),
+            }
+        )
+    collision = [g for g in range(mjm.ngeom) if mjm.geom_contype[g] or mjm.geom_conaffinity[g]]
+    floor = layout.floor_geom
+    return {
+        "model": {
+            "menagerie_robot": robot.robot,
+            "menagerie_entry": robot.entry,
+            "file": f"{robot.robot}/{robot.entry}.xml",
+            "visual_meshes": "removed (mesh geoms and meshes deleted before compiling; they never collide)",
+            "floor": "a plane named 'floor' at z = 0 added to the worldbody, with the geom entry below",
+        },
+        "option": {
+            "timestep": float(mjm.opt.timestep),
+            "integrator": _enum_name(mujoco.mjtIntegrator, mjm.opt.integrator, "mjINT_"),
+            "solver": _enum_name(mujoco.mjtSolver, mjm.opt.solver, "mjSOL_"),
+            "cone": _enum_name(mujoco.mjtCone, mjm.opt.cone, "mjCONE_"),
+            "iterations": int(mjm.opt.iterations),
+            "ls_iterations": int(mjm.opt.ls_iterations),
+            "tolerance": float(mjm.opt.tolerance),
+            "eulerdamp": not bool(mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP),
+        },
+        "actuators": actuators,
+        "actuator_model": (
+            "every hinge joint has a position actuator: gain kp, bias [0, -kp, -kd], so "
+            "tau = kp (ctrl - q) - kd qdot, clipped to +-effort_limit, computed by MuJoCo at every "
+            "physics step; implicitfast integrates the -kd qdot damping implicitly. ctrl is not clamped."
+        ),
+        "floor_geom": geom_entry(floor),
+        "collision_geoms": [geom_entry(g) for g in collision if g != floor],
+        "contact_exclusions": [
+            [
+                mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, int(signature) >> 16),
+                mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, int(signature) & 0xFFFF),
+            ]
+            for signature in mjm.exclude_signature
+        ],
+        "initial_qpos": [float(x) for x in layout.qpos_stand],
+        "feet": {
+            "bodies": list(robot.foot_bodies),
+            "sole_geom_prefixes": list(robot.foot_geom_prefix),
+            "corners_body_frame": layout.corner_local.tolist(),
+            "corner_order": ["front-left", "front-right", "rear-left", "rear-right"],
+            "contact_force_threshold_n": pen.contact_force_threshold,
+            "touchdown_min_air_s": pen.touchdown_min_air_s,
+            "impact_window_s": pen.impact_window_s,
+            "events": (
+                "a foot's contact force is the sum of its sole capsules' floor normal forces "
+                "(mj_contactForce); every substep at which it rises above the threshold after at least "
+                "one substep at or below it is an impact event: a touchdown after touchdown_min_air_s or "
+                "more without contact, else a re-contact; its impact velocity is the fastest-descending "
+                "corner's downward speed at that substep (mj_jac at the corner points)"
+            ),
+        },
+    }
+
+
 def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
-    """Joint order, standing pose, gains, rates, observation layout and command layout."""
-    robot, obs = config.robot, config.observations
+    """What a runner on the robot (or in another simulator) needs beside the ONNX file: joint order,
+    standing pose, gains and effort limits of every joint, rates, the observation layout and how to fill
+    it, the command layout with its nominal value and the K the policy was trained with, and the
+    simulation to reproduce training's (``simulation_metadata``)."""
+    robot, obs, pen = config.robot, config.observations, config.noise_penalty
     gains = []
     for joint in robot.leg_joints:
         group = next(g for g in robot.gains if g.pattern in joint)
@@ -771,8 +977,29 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
         if joint not in robot.leg_joints:
             group = next(g for g in robot.gains if g.pattern in joint)
             held.append(
-                {"joint": joint, "target": float(layout.ctrl_stand[a]), "kp": group.kp, "kd": group.kd}
+                {
+                    "joint": joint,
+                    "target": float(layout.ctrl_stand[a]),
+                    "kp": group.kp,
+                    "kd": group.kd,
+                    "effort_limit": group.effort_limit,
+                }
             )
+    if pen.k_mode == "uniform":
+        trained_k = {
+            "mode": "uniform per episode",
+            "range": [pen.k_min, pen.k_max],
+            "feed": "any K in the range",
+        }
+        nominal_k = pen.k_max
+    else:
+        trained_k = {
+            "mode": "fixed",
+            "value": pen.k_fixed,
+            "feed": f"K = {pen.k_fixed:g} (the only K it saw)",
+        }
+        nominal_k = pen.k_fixed
+    commands = config.commands
     return {
         "robot": f"{robot.robot}/{robot.entry}",
         "joint_names": list(robot.leg_joints),
@@ -780,11 +1007,16 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
         "action_scale": robot.action_scale,
         "action_clip": robot.action_clip,
         "action_to_target": "q_des = standing_pose + clip(action, -action_clip, action_clip) * action_scale",
+        "pd": (
+            "q_des is the position actuator's ctrl: tau = kp (q_des - q) - kd qdot, clipped to "
+            "+-effort_limit, at pd_rate_hz; q_des is not clamped to the joint range"
+        ),
         "pd_gains": gains,
         "held_joints": held,
         "control_rate_hz": 1.0 / config.sim.control_dt,
         "pd_rate_hz": 1.0 / config.sim.timestep,
         "history_length": obs.history_length,
+        "history_at_start": "every frame of the history holds the first observation (oldest first after)",
         "observation_terms": [
             {"name": name, "size": size} for name, size in observation_terms(config.gait.clock)
         ],
@@ -797,12 +1029,21 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
             "gait_clock": 1.0,
             "command": list(obs.command_scale),
         },
+        "observation_noise": (
+            "training added uniform noise (env_config.observations); feed measured values at deployment"
+        ),
         "observation_notes": (
             "base_ang_vel and projected_gravity in the pelvis (IMU body) frame; joint_pos relative to "
-            "standing_pose; last_action is the previous clipped policy output; gait_clock (when present) "
-            "is sin, cos(2 pi phi) with phi = (t / gait.period_s) mod 1, t = control steps since the start "
-            "x the control period, at the step whose action is computed"
+            "standing_pose; last_action is the previous clipped policy output (zeros at the start); "
+            "gait_clock (when present) is sin, cos(2 pi phi) with phi = (t / gait.period_s) mod 1, "
+            "t = control steps since the start x the control period, at the step whose action is "
+            "computed; the observation is built after the previous step's physics, before the action"
         ),
+        "velocity_estimate": {
+            "frame": "pelvis (base) frame",
+            "point": "the pelvis body's origin (the free joint's linear velocity in the base frame)",
+            "units": "m/s",
+        },
         "gait": dataclasses.asdict(config.gait),
         "command_layout": [
             "vx (m/s)",
@@ -812,14 +1053,17 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
             "K (quietness, 0..1)",
         ],
         "command_ranges": {
-            "vx": list(config.commands.vx),
-            "vy": list(config.commands.vy),
-            "yaw_rate": list(config.commands.yaw_rate),
-            "base_height": list(config.commands.base_height),
-            "K": [config.noise_penalty.k_min, config.noise_penalty.k_max],
+            "vx": list(commands.vx),
+            "vy": list(commands.vy),
+            "yaw_rate": list(commands.yaw_rate),
+            "base_height": list(commands.base_height),
+            "K": [pen.k_min, pen.k_max] if pen.k_mode == "uniform" else [pen.k_fixed, pen.k_fixed],
         },
+        "nominal_command": [0.0, 0.0, 0.0, commands.nominal_base_height, nominal_k],
+        "trained_k": trained_k,
         "privileged_terms": [
             {"name": name, "size": size} for name, size in privileged_terms(config.gait.clock)
         ],
+        "simulation": simulation_metadata(config, mjm, layout),
         "env_config": dataclasses.asdict(config),
     }

@@ -30,6 +30,10 @@ from qw_warp.files import write_atomically
 OPSET = 17
 ONNX_FILE = "policy.onnx"
 METADATA_FILE = "policy.json"
+POLICY_FORMAT = "qw-warp policy 2"
+"""Schema of ``policy.json``. Version 2 added what a runner needs beyond the observation layout: the
+simulation to rebuild (``simulation``), the PD model, the held joints' effort limits, the nominal
+command, the K the policy was trained with, the velocity estimate's frame and how to fill the history."""
 
 
 class _Graph:

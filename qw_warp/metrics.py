@@ -1,5 +1,5 @@
-"""Constants of the paper's evaluation, shared by the Warp evaluation (``qw_warp.evaluate``) and the
-C MuJoCo sim-to-sim runner (``qw_warp.sim2sim``, which must not import Warp or JAX)."""
+"""Constants and small rules of the evaluation, shared by the Warp evaluation (``qw_warp.evaluate``),
+the C MuJoCo runner (``qw_warp.sim2sim``) and the report (``qw_warp.report``)."""
 
 from __future__ import annotations
 
@@ -15,15 +15,17 @@ IMPACT_FORCE_N = 330.0
 """Contact forces above this are impacts (paper Section 3.1: the G1 weighs about 35 kg)."""
 
 
-def touchdown_min_air_substeps(config: EnvConfig) -> int:
-    """``NoisePenaltyConfig.touchdown_min_air_s`` in physics substeps (at least 1): how long a foot
-    must have been out of contact for a contact that begins to count as a touchdown."""
-    return max(1, int(round(config.noise_penalty.touchdown_min_air_s / config.sim.timestep)))
+def foot_event_substeps(config: EnvConfig) -> tuple[int, int]:
+    """``NoisePenaltyConfig.touchdown_min_air_s`` and ``impact_window_s`` in physics substeps (each at
+    least 1): how long a foot must have been out of contact for an onset to be a touchdown rather than
+    a re-contact, and how long an impact's force window lasts."""
+    pen, dt = config.noise_penalty, config.sim.timestep
+    return max(1, int(round(pen.touchdown_min_air_s / dt))), max(1, int(round(pen.impact_window_s / dt)))
 
 
-SIM2SIM_TOLERANCE = 0.25
-"""Largest relative difference of C MuJoCo's mean touchdown velocity from the Warp evaluation's, per
-foot, for the sim-to-sim check to pass (issue 4: "within 25 % of the Warp evaluation, no falls")."""
+SIM2SIM_TOLERANCE = 0.02
+"""Largest relative difference of C MuJoCo's mean impact velocity from the Warp evaluation's, per
+foot, for the sim-to-sim check to pass."""
 
 
 def policy_variant(metadata: dict[str, Any]) -> str:
@@ -32,26 +34,22 @@ def policy_variant(metadata: dict[str, Any]) -> str:
     return metadata.get("training", {}).get("config", "quiet")
 
 
-def evaluation_label(metadata: dict[str, Any], k: float) -> str:
-    """The name ``scripts/evaluate.py`` gives a policy (``policy.json`` contents) walking at ``k``:
-    ``"quiet K=1"`` for a policy trained on a K range, the bare variant for one trained at a fixed K."""
-    variant = policy_variant(metadata)
-    uniform = metadata["env_config"]["noise_penalty"]["k_mode"] == "uniform"
-    return f"{variant} K={k:g}" if uniform else variant
+def policy_seed(metadata: dict[str, Any]) -> int:
+    """The training seed of a policy (``policy.json`` contents; 0 for files that do not record it)."""
+    return int(metadata.get("training", {}).get("seed", 0))
 
 
-def compare_with_evaluation(summary: dict[str, Any], evaluation: dict[str, Any]) -> dict[str, Any]:
-    """Sim-to-sim verdict: ``summary`` (``Sim2SimResult.summary()``) against the same policy's entry of
-    an evaluation report (``report.json["vx_0.4"][label]``).
+def trained_ks(metadata: dict[str, Any]) -> tuple[float, ...]:
+    """The K values to evaluate a policy at: the sweep 0, 0.25, ..., 1 for a policy trained on a K
+    range, its one fixed K otherwise (the baseline's 0, the ablation's 1)."""
+    penalty = metadata["env_config"]["noise_penalty"]
+    if penalty["k_mode"] == "uniform":
+        return (0.0, 0.25, 0.5, 0.75, 1.0)
+    return (float(penalty["k_fixed"]),)
 
-    Returns per foot the relative difference ``mujoco / warp - 1`` of the mean touchdown velocity and
-    ``passed``: no fall and every difference within ``SIM2SIM_TOLERANCE`` (NaN, a foot that never
-    touched down in one of them, fails).
-    """
-    relative = {}
-    for side in FEET:
-        warp = evaluation[side]["touchdown_velocity"]["mean"]
-        mujoco = summary[side]["touchdown_velocity_mean"]
-        relative[side] = mujoco / warp - 1.0 if warp and not math.isnan(warp) else math.nan
-    within = all(abs(d) <= SIM2SIM_TOLERANCE for d in relative.values())  # False for NaN
-    return {"relative_touchdown_velocity": relative, "passed": bool(within and not summary["fell"])}
+
+def relative_difference(mujoco: float, warp: float) -> float:
+    """``mujoco / warp - 1``, NaN where either is missing."""
+    if not warp or math.isnan(warp) or math.isnan(mujoco):
+        return math.nan
+    return mujoco / warp - 1.0

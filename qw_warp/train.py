@@ -55,10 +55,11 @@ from qw_warp.distributed import (
     local_worlds,
     to_global,
 )
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, resolve_device
+from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, overflow_message, resolve_device
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
-from qw_warp.export import policy_to_onnx, verify_onnx, write_policy
+from qw_warp.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
 from qw_warp.files import write_atomically
+from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_model
 from qw_warp.run_folder import (
@@ -100,6 +101,12 @@ def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[
         "episode/count": episodes,
         "episode/falls": float(metrics["falls"]),
         "episode/timeouts": float(metrics["timeouts"]),
+        "episode/overflow_resets": column["overflow_reset"] * samples,
+        "episode/nan_resets": column["nan_reset"] * samples,
+        "sim/max_contacts": float(np.asarray(metrics["info_max"])[INFO_FIELDS.index("contacts")]),
+        "sim/max_constraint_rows": float(
+            np.asarray(metrics["info_max"])[INFO_FIELDS.index("constraint_rows")]
+        ),
         "command/k_mean": column["k"],
         "command/tracking_vx": column["tracking_vx"],
         "command/tracking_vx_upper_k": upper_k_tracking(column["upper_k"], column["tracking_vx_upper_k"]),
@@ -108,11 +115,12 @@ def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[
     for name, value in zip(REWARD_TERMS, np.asarray(metrics["reward_terms"]), strict=True):
         out[f"reward/{name}"] = float(value)
     for side in ("left", "right"):
-        touchdowns = column[f"touchdown_{side}"]
-        out[f"feet/touchdown_velocity_{side}"] = (
-            column[f"touchdown_velocity_{side}"] / touchdowns if touchdowns else math.nan
-        )
-        out[f"feet/touchdowns_per_s_{side}"] = touchdowns / control_dt
+        for kind in EVENT_KINDS:
+            events = column[f"{kind}_count_{side}"]
+            out[f"feet/{kind}_velocity_{side}"] = (
+                column[f"{kind}_velocity_{side}"] / events if events else math.nan
+            )
+            out[f"feet/{kind}s_per_s_{side}"] = events / control_dt
         out[f"feet/v_max_{side}"] = column[f"v_max_{side}"]
     for name in (
         "loss",
@@ -171,7 +179,7 @@ def export_run(
     else:
         metadata = env.deployment_metadata()
     metadata = {
-        "format": "qw-warp policy 1",
+        "format": POLICY_FORMAT,
         "onnx": {
             "file": "policy.onnx",
             "inputs": {"history": ["batch", history_length, num_obs]},
@@ -182,6 +190,8 @@ def export_run(
         },
         "training": {
             "config": config.config,
+            "seed": config.seed,
+            "num_envs": config.num_envs,
             "iteration": checkpoint.iteration,
             "env_steps": checkpoint.env_steps,
         },
@@ -363,7 +373,6 @@ class Trainer:
                 new_state, env_state, metrics = iteration(train_state, env_state)
                 metrics = host_replicated(metrics)
                 elapsed = time.perf_counter() - t0
-                env.check_overflow(np.asarray(metrics["info_max"])[None])
                 if not np.isfinite(float(metrics["loss"])):
                     saved = (
                         "no checkpoint was written: start again in another --out"
@@ -378,6 +387,12 @@ class Trainer:
                 train_state = new_state
                 iteration_s.append(elapsed)
                 last = summarize(metrics, samples, env.control_dt)
+                if last["episode/overflow_resets"] > 0:
+                    bits = int(np.asarray(metrics["info_max"])[INFO_FIELDS.index("overflow")])
+                    log.write(
+                        f"[{it + 1}] {last['episode/overflow_resets']:.0f} world(s) reset after "
+                        + overflow_message(bits, config.env)
+                    )
                 last["perf/env_steps_per_s"] = samples / elapsed
                 last["command/k_level"] = self.k_level
                 # The metrics are reduced over every process, so each takes the same decision;

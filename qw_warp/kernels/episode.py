@@ -77,6 +77,7 @@ def reset_worlds(
     qvel_out: wp.array2d[float],
     qacc_warmstart_out: wp.array2d[float],
     ctrl_out: wp.array2d[float],
+    xfrc_applied_out: wp.array2d[wp.spatial_vector],
     geom_friction_out: wp.array2d[wp.vec3],
     body_mass_out: wp.array2d[float],
     body_subtreemass_out: wp.array2d[float],
@@ -88,14 +89,17 @@ def reset_worlds(
     air_time_out: wp.array2d[float],
     in_contact_out: wp.array2d[int],
     airborne_substeps_out: wp.array2d[int],
+    window_left_out: wp.array2d[int],
     push_timer_out: wp.array[int],
+    push_left_out: wp.array[int],
     fresh_out: wp.array[int],
     friction_out: wp.array[float],
     added_mass_out: wp.array[float],
 ):
-    """Reset the worlds with ``reset_mask > 0``: standing pose with joint noise, zero velocity,
-    new commands including K ~ U(k_range) (Section 2.4: K only at reset), new sole friction and
-    added pelvis mass (when enabled), cleared episode counters and history (``fresh = 1``)."""
+    """Reset the worlds with ``reset_mask > 0``: standing pose with joint noise, zero velocity, no
+    applied force, new commands including K ~ U(k_range) (Section 2.4: K only at reset), new sole
+    friction and added pelvis mass (when enabled), cleared episode counters, impact windows and
+    history (``fresh = 1``)."""
     worldid = wp.tid()
     if reset_mask[worldid] <= 0.0:
         return
@@ -112,6 +116,8 @@ def reset_worlds(
         qacc_warmstart_out[worldid, i] = 0.0
     for i in range(ctrl_out.shape[1]):
         ctrl_out[worldid, i] = ctrl_stand[i]
+    for b in range(xfrc_applied_out.shape[1]):
+        xfrc_applied_out[worldid, b] = wp.spatial_vector()
     for j in range(action_out.shape[1]):
         action_out[worldid, j] = 0.0
 
@@ -142,7 +148,9 @@ def reset_worlds(
         air_time_out[worldid, foot] = 0.0
         in_contact_out[worldid, foot] = 1
         airborne_substeps_out[worldid, foot] = 0
+        window_left_out[worldid, foot] = 0
     push_timer_out[worldid] = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
+    push_left_out[worldid] = 0
     fresh_out[worldid] = 1
 
 
@@ -154,18 +162,31 @@ def advance_episode(
     standing_probability: float,
     resample_steps: int,
     push: int,
+    push_force: float,
+    push_duration_steps: wp.vec2i,
     push_velocity: float,
     push_interval_steps: int,
+    base_body: int,
     rng_counter: wp.array[int],
     done_in: wp.array[float],
     episode_step_in: wp.array[int],
     # In/out:
     command_io: wp.array2d[float],
     push_timer_io: wp.array[int],
+    push_left_io: wp.array[int],
+    push_vector_io: wp.array[wp.vec3],
     qvel_io: wp.array2d[float],
+    xfrc_applied_io: wp.array2d[wp.spatial_vector],
 ):
     """For worlds that carry on: resample vx, vy, yaw rate and height every ``resample_steps``
-    (K stays), and push the base by a random horizontal velocity change every ~push interval."""
+    (K stays), and push the pelvis at random intervals.
+
+    A push starts when the world's timer runs out (a new interval ~ U[0.5, 1.5] x ``push_interval_steps``
+    follows): a horizontal force in the world frame, magnitude ~ U[0, push_force] (N), direction
+    uniform, held for U[push_duration_steps] control steps through ``xfrc_applied`` at the pelvis, plus
+    an instant velocity change ~ U[-push_velocity, push_velocity] per horizontal axis (m/s). With
+    ``push == 0`` the kernel leaves ``xfrc_applied`` alone (an evaluation may push on its own).
+    """
     worldid = wp.tid()
     if done_in[worldid] > 0.0:
         return
@@ -173,14 +194,26 @@ def advance_episode(
     if step % resample_steps == 0:
         state = world_rng(seed, RNG_COMMAND, rng_counter[0], world_offset + worldid)
         sample_motion_command(state, worldid, command_ranges, standing_probability, command_io)
-    if push != 0:
-        timer = push_timer_io[worldid] - 1
-        if timer <= 0:
-            state = world_rng(seed, RNG_PUSH, rng_counter[0], world_offset + worldid)
-            qvel_io[worldid, 0] = qvel_io[worldid, 0] + wp.randf(state, -push_velocity, push_velocity)
-            qvel_io[worldid, 1] = qvel_io[worldid, 1] + wp.randf(state, -push_velocity, push_velocity)
-            timer = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
-        push_timer_io[worldid] = timer
+    if push == 0:
+        return
+    timer = push_timer_io[worldid] - 1
+    left = push_left_io[worldid]
+    if timer <= 0:
+        state = world_rng(seed, RNG_PUSH, rng_counter[0], world_offset + worldid)
+        magnitude = wp.randf(state, 0.0, push_force)
+        angle = wp.randf(state, 0.0, 2.0 * wp.pi)
+        push_vector_io[worldid] = wp.vec3(magnitude * wp.cos(angle), magnitude * wp.sin(angle), 0.0)
+        left = int(wp.round(wp.randf(state, float(push_duration_steps[0]), float(push_duration_steps[1]))))
+        qvel_io[worldid, 0] = qvel_io[worldid, 0] + wp.randf(state, -push_velocity, push_velocity)
+        qvel_io[worldid, 1] = qvel_io[worldid, 1] + wp.randf(state, -push_velocity, push_velocity)
+        timer = push_interval_steps / 2 + int(wp.randf(state) * float(push_interval_steps))
+    push_timer_io[worldid] = timer
+    force = wp.vec3(0.0)
+    if left > 0:
+        force = push_vector_io[worldid]
+        left = left - 1
+    push_left_io[worldid] = left
+    xfrc_applied_io[worldid, base_body] = wp.spatial_vector(force, wp.vec3(0.0))
 
 
 @wp.kernel
@@ -216,18 +249,14 @@ def apply_actions(
 
 
 INFO_SCALARS: tuple[str, ...] = (
-    "touchdown_left",
-    "touchdown_right",
-    "touchdown_velocity_left",
-    "touchdown_velocity_right",
-    "peak_force_left",
-    "peak_force_right",
     "v_max_left",
     "v_max_right",
     "h_at_v_max_left",
     "h_at_v_max_right",
     "foot_height_left",
     "foot_height_right",
+    "peak_force_left",
+    "peak_force_right",
     "k",
     "episode_return",
     "episode_length",
@@ -237,24 +266,33 @@ INFO_SCALARS: tuple[str, ...] = (
     "tracking_vx",
     "upper_k",
     "tracking_vx_upper_k",
+    "leg_work",
+    "overflow_reset",
+    "contacts",
+    "constraint_rows",
 )
-"""Leading columns of the step's ``info``; 4 x 12 joint extremes follow (see ``info_fields``).
+"""Leading columns of the step's ``info``; the impact-event sums (``foot_contact.EVENT_STATS`` per foot
+and kind) and 4 x 12 joint extremes follow (see ``qw_warp.env.info_fields``).
 
 ``tracking_vx`` is the vx-tracking score exp(-(vx_cmd - vx)^2 / sigma) in [0, 1]; ``upper_k`` is 1 for
 a world whose K lies in the upper half of the K range now sampled, and ``tracking_vx_upper_k`` their
 product, so that ``mean(tracking_vx_upper_k) / mean(upper_k)`` is those worlds' tracking score (the
-gate of the K curriculum, ``configs.env.NoisePenaltyConfig``)."""
+gate of the K curriculum, ``configs.env.NoisePenaltyConfig``). ``leg_work`` is the mechanical work of
+the 12 leg motors over the step, ``sum_substeps sum_j |tau_j qdot_j| dt`` (J). ``overflow`` holds the
+MuJoCo Warp overflow bits that drop contacts or constraints, and ``overflow_reset`` is 1 where they
+ended the world's episode (see ``qw_warp.kernels.rewards``). ``contacts`` and ``constraint_rows`` are
+the most contacts and constraint rows the world held in any substep of the step (the budgets'
+measured need)."""
+EVENTS_START = wp.constant(len(INFO_SCALARS))
 
 
 @wp.kernel
 def pack_info(
     serious_overflow: int,
-    touchdown_in: wp.array2d[float],
-    touchdown_velocity_in: wp.array2d[float],
-    peak_force_in: wp.array2d[float],
     v_max_in: wp.array2d[float],
     h_at_v_max_in: wp.array2d[float],
     foot_height_in: wp.array2d[float],
+    peak_force_in: wp.array2d[float],
     command_in: wp.array2d[float],
     episode_return_in: wp.array[float],
     episode_length_in: wp.array[float],
@@ -264,30 +302,32 @@ def pack_info(
     reward_terms_in: wp.array2d[float],
     reward_scale_dt: wp.array[float],
     k_range: wp.array[wp.vec2],
+    leg_work_in: wp.array[float],
+    max_contacts_in: wp.array[int],
+    max_rows_in: wp.array[int],
+    event_stats_in: wp.array3d[float],
     torque_max_in: wp.array2d[float],
     torque_min_in: wp.array2d[float],
     velocity_max_in: wp.array2d[float],
     velocity_min_in: wp.array2d[float],
     info_out: wp.array2d[float],
 ):
-    """Write the step's statistics (``INFO_SCALARS`` then joint extremes) into ``info``, per world.
+    """Write the step's statistics (``INFO_SCALARS``, event sums, joint extremes) into ``info``, per world.
 
     Runs before the masked reset, so episode statistics and K belong to the episode that just ran.
     """
     worldid = wp.tid()
     for foot in range(2):
-        info_out[worldid, 0 + foot] = touchdown_in[worldid, foot]
-        info_out[worldid, 2 + foot] = touchdown_velocity_in[worldid, foot]
-        info_out[worldid, 4 + foot] = peak_force_in[worldid, foot]
-        info_out[worldid, 6 + foot] = v_max_in[worldid, foot]
-        info_out[worldid, 8 + foot] = h_at_v_max_in[worldid, foot]
-        info_out[worldid, 10 + foot] = foot_height_in[worldid, foot]
-    info_out[worldid, 12] = command_in[worldid, 4]
-    info_out[worldid, 13] = episode_return_in[worldid]
-    info_out[worldid, 14] = episode_length_in[worldid]
-    info_out[worldid, 15] = fell_in[worldid]
-    info_out[worldid, 16] = nan_in[worldid]
-    info_out[worldid, 17] = float(overflow_in[worldid] & serious_overflow)
+        info_out[worldid, 0 + foot] = v_max_in[worldid, foot]
+        info_out[worldid, 2 + foot] = h_at_v_max_in[worldid, foot]
+        info_out[worldid, 4 + foot] = foot_height_in[worldid, foot]
+        info_out[worldid, 6 + foot] = peak_force_in[worldid, foot]
+    info_out[worldid, 8] = command_in[worldid, 4]
+    info_out[worldid, 9] = episode_return_in[worldid]
+    info_out[worldid, 10] = episode_length_in[worldid]
+    info_out[worldid, 11] = fell_in[worldid]
+    info_out[worldid, 12] = nan_in[worldid]
+    info_out[worldid, 13] = float(overflow_in[worldid] & serious_overflow)
     tracking_vx = float(0.0)
     if reward_scale_dt[0] != 0.0:
         tracking_vx = reward_terms_in[worldid, 0] / reward_scale_dt[0]
@@ -295,12 +335,24 @@ def pack_info(
     upper = float(0.0)
     if command_in[worldid, 4] >= 0.5 * (k_low_high[0] + k_low_high[1]):
         upper = 1.0
-    info_out[worldid, 18] = tracking_vx
-    info_out[worldid, 19] = upper
-    info_out[worldid, 20] = tracking_vx * upper
+    info_out[worldid, 14] = tracking_vx
+    info_out[worldid, 15] = upper
+    info_out[worldid, 16] = tracking_vx * upper
+    info_out[worldid, 17] = leg_work_in[worldid]
+    if (overflow_in[worldid] & serious_overflow) != 0:
+        info_out[worldid, 18] = 1.0
+    else:
+        info_out[worldid, 18] = 0.0
+    info_out[worldid, 19] = float(max_contacts_in[worldid])
+    info_out[worldid, 20] = float(max_rows_in[worldid])
+    i = EVENTS_START
+    for foot in range(2):
+        for e in range(event_stats_in.shape[2]):
+            info_out[worldid, i] = event_stats_in[worldid, foot, e]
+            i += 1
     n = torque_max_in.shape[1]
     for j in range(n):
-        info_out[worldid, 21 + j] = torque_max_in[worldid, j]
-        info_out[worldid, 21 + n + j] = torque_min_in[worldid, j]
-        info_out[worldid, 21 + 2 * n + j] = velocity_max_in[worldid, j]
-        info_out[worldid, 21 + 3 * n + j] = velocity_min_in[worldid, j]
+        info_out[worldid, i + j] = torque_max_in[worldid, j]
+        info_out[worldid, i + n + j] = torque_min_in[worldid, j]
+        info_out[worldid, i + 2 * n + j] = velocity_max_in[worldid, j]
+        info_out[worldid, i + 3 * n + j] = velocity_min_in[worldid, j]

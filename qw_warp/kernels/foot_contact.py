@@ -1,4 +1,8 @@
-"""Foot-corner kinematics and foot-ground contact, per physics substep (paper Section 2.1).
+"""Foot-corner kinematics, foot-ground contact and impact events, per physics substep (Section 2.1).
+
+These kernels are the one definition of every foot quantity the project reports: training's rewards,
+the Warp evaluation and the C MuJoCo sim-to-sim runner (``qw_warp.sim2sim``, which feeds the same
+``foot_statistics`` function the contact forces and corner speeds it gets from MuJoCo's own API).
 
 Which state the outputs describe: ``mujoco_warp.step`` computes positions, velocities (``xpos``,
 ``xmat``, ``cvel``, ``subtree_com``), contacts and constraint forces for the state *before* it
@@ -15,6 +19,29 @@ from mujoco_warp._src.types import vec5
 
 NUM_FEET = 2
 NUM_CORNERS = 4
+
+EVENT_KINDS: tuple[str, ...] = ("touchdown", "recontact")
+"""Impact events: every contact onset of a foot is one. A *touchdown* follows at least
+``touchdown_min_air_s`` without contact (a landing after a swing); a *re-contact* follows a shorter gap
+(the sole pivots and slaps back within stance). See ``configs.env.NoisePenaltyConfig``."""
+EVENT_STATS: tuple[str, ...] = (
+    "count",
+    "velocity",
+    "velocity_sq",
+    "closed",
+    "peak_force",
+    "impulse",
+    "impulse_sq",
+)
+"""Per foot, control step and event kind, in ``event_stats[world, foot, kind * 7 + stat]``: onsets,
+the sum of their impact velocities (m/s) and of its square, then per *closed* force window (the
+``impact_window_s`` after an onset, or up to the next onset): windows closed, the sums of their peak
+normal force (N), of their impulse (N s) and of its square. Sums, not lists, so that several events
+in one control step add up and any span of steps is summed from its steps."""
+STATS_PER_KIND = wp.constant(7)
+TOUCHDOWN_COUNT = wp.constant(0)
+"""``event_stats`` column of the touchdowns' count (kind 0, stat 0)."""
+NUM_EVENT_STATS = len(EVENT_KINDS) * len(EVENT_STATS)
 
 
 @wp.func
@@ -51,16 +78,22 @@ def foot_contact_forces(
     # Out:
     foot_force_out: wp.array2d[float],
     self_contacts_out: wp.array[int],
+    contacts_out: wp.array[int],
+    floor_contacts_io: wp.array[int],
 ):
-    """Sum the normal force (N) of each foot's sole contacts with the floor; count self-contacts.
+    """Sum the normal force (N) of each foot's sole contacts with the floor; count the rest.
 
-    One thread per contact slot. ``foot_force_out[world, foot]`` and ``self_contacts_out[world]`` must
-    be zero before the launch. A self-contact is a contact between two robot geoms (no floor).
+    One thread per contact slot. ``foot_force_out[world, foot]``, ``self_contacts_out[world]`` and
+    ``contacts_out[world]`` (every contact of the world) must be zero before the launch (they describe
+    this substep); ``floor_contacts_io[world]`` accumulates
+    the contacts of the floor with robot geoms that are not sole capsules (a knee, a hand, the pelvis:
+    a fall) over the substeps of a control step. A self-contact is one between two robot geoms.
     """
     contactid = wp.tid()
     if contactid >= nacon_in[0]:
         return
     worldid = contact_worldid_in[contactid]
+    wp.atomic_add(contacts_out, worldid, 1)
     geoms = contact_geom_in[contactid]
     if geoms[0] != floor_geom and geoms[1] != floor_geom:
         wp.atomic_add(self_contacts_out, worldid, 1)
@@ -70,6 +103,7 @@ def foot_contact_forces(
         other = geoms[1]
     foot = geom_foot[other]
     if foot < 0:
+        wp.atomic_add(floor_contacts_io, worldid, 1)
         return
     force = contact_force_fn(
         opt_cone,
@@ -88,6 +122,119 @@ def foot_contact_forces(
     wp.atomic_add(foot_force_out, worldid, foot, wp.max(force[0], 0.0))
 
 
+@wp.func
+def close_impact_window(
+    worldid: int,
+    foot: int,
+    window_kind_in: wp.array2d[int],
+    window_peak_in: wp.array2d[float],
+    window_impulse_in: wp.array2d[float],
+    event_stats_io: wp.array3d[float],
+):
+    """Add the open force window's peak force and impulse to its event kind's sums."""
+    base = window_kind_in[worldid, foot] * STATS_PER_KIND
+    impulse = window_impulse_in[worldid, foot]
+    event_stats_io[worldid, foot, base + 3] = event_stats_io[worldid, foot, base + 3] + 1.0
+    event_stats_io[worldid, foot, base + 4] = (
+        event_stats_io[worldid, foot, base + 4] + window_peak_in[worldid, foot]
+    )
+    event_stats_io[worldid, foot, base + 5] = event_stats_io[worldid, foot, base + 5] + impulse
+    event_stats_io[worldid, foot, base + 6] = event_stats_io[worldid, foot, base + 6] + impulse * impulse
+
+
+@wp.func
+def foot_statistics(
+    worldid: int,
+    foot: int,
+    substep: int,
+    eq12_speed: float,
+    eq12_height: float,
+    corner_speed: float,
+    force: float,
+    contact_threshold: float,
+    min_air_substeps: int,
+    window_substeps: int,
+    timestep: float,
+    # In/out (contact state carried across control steps):
+    in_contact_io: wp.array2d[int],
+    airborne_substeps_io: wp.array2d[int],
+    window_left_io: wp.array2d[int],
+    window_kind_io: wp.array2d[int],
+    window_peak_io: wp.array2d[float],
+    window_impulse_io: wp.array2d[float],
+    # In/out (per control step accumulators; ``event_stats`` and ``peak_force`` zeroed by the caller):
+    v_max_io: wp.array2d[float],
+    h_at_v_max_io: wp.array2d[float],
+    peak_force_io: wp.array2d[float],
+    event_stats_io: wp.array3d[float],
+):
+    """One substep of one foot: Eq. 12's inputs, the contact state and the impact events.
+
+    Args:
+        eq12_speed: the descending speed Eq. 12 prices (m/s, >= 0): the fastest corner's, or the
+            foot centre of mass's for the ablation.
+        eq12_height: the height Eq. 12 weighs it by (m above the ground plane): the lowest corner's,
+            or the centre of mass's.
+        corner_speed: the fastest-descending corner's speed ``max(0, max_i -v_i,z)`` (m/s), which is
+            the impact velocity of an event whatever Eq. 12 uses (the paper's Table 2 metric).
+        force: the foot's total sole normal force against the floor (N).
+
+    Accumulated over the substeps of one control step:
+      * ``v_max``: the largest ``eq12_speed`` and ``h_at_v_max`` the ``eq12_height`` at that substep, so
+        Eq. 12's weight is taken at the same instant as its velocity;
+      * ``event_stats``: a contact onset (force above ``contact_threshold`` after at least one substep at
+        or below it) is a touchdown after ``min_air_substeps`` or more, else a re-contact; its impact
+        velocity is ``corner_speed`` at the onset substep, whose state is the first to hold the contact
+        and whose velocity no contact force has acted on yet (it was integrated from a substep without
+        contact force). The onset opens a force window of ``window_substeps`` substeps (the onset's
+        included) that sums the impulse ``force * timestep`` (N s) and keeps the peak force; the next
+        onset closes an open window early. An episode's end drops an open window;
+      * ``peak_force``: the largest foot normal force (N).
+    """
+    if substep == 0 or eq12_speed > v_max_io[worldid, foot]:
+        v_max_io[worldid, foot] = eq12_speed
+        h_at_v_max_io[worldid, foot] = eq12_height
+
+    contact = int(0)
+    if force > contact_threshold:
+        contact = 1
+    airborne = airborne_substeps_io[worldid, foot]
+    if contact == 1 and airborne > 0:
+        if window_left_io[worldid, foot] > 0:
+            close_impact_window(
+                worldid, foot, window_kind_io, window_peak_io, window_impulse_io, event_stats_io
+            )
+        kind = int(1)
+        if airborne >= min_air_substeps:
+            kind = 0
+        base = kind * STATS_PER_KIND
+        event_stats_io[worldid, foot, base] = event_stats_io[worldid, foot, base] + 1.0
+        event_stats_io[worldid, foot, base + 1] = event_stats_io[worldid, foot, base + 1] + corner_speed
+        event_stats_io[worldid, foot, base + 2] = (
+            event_stats_io[worldid, foot, base + 2] + corner_speed * corner_speed
+        )
+        window_left_io[worldid, foot] = window_substeps
+        window_kind_io[worldid, foot] = kind
+        window_peak_io[worldid, foot] = 0.0
+        window_impulse_io[worldid, foot] = 0.0
+    left = window_left_io[worldid, foot]
+    if left > 0:
+        window_peak_io[worldid, foot] = wp.max(window_peak_io[worldid, foot], force)
+        window_impulse_io[worldid, foot] = window_impulse_io[worldid, foot] + force * timestep
+        window_left_io[worldid, foot] = left - 1
+        if left == 1:
+            close_impact_window(
+                worldid, foot, window_kind_io, window_peak_io, window_impulse_io, event_stats_io
+            )
+
+    if contact == 1:
+        airborne_substeps_io[worldid, foot] = 0
+    elif airborne < 1000000:
+        airborne_substeps_io[worldid, foot] = airborne + 1
+    in_contact_io[worldid, foot] = contact
+    peak_force_io[worldid, foot] = wp.max(peak_force_io[worldid, foot], force)
+
+
 @wp.kernel
 def foot_substep(
     # Model:
@@ -97,6 +244,8 @@ def foot_substep(
     use_corners: int,
     contact_threshold: float,
     min_air_substeps: int,
+    window_substeps: int,
+    timestep: float,
     substep: int,
     # Data in:
     xpos_in: wp.array2d[wp.vec3],
@@ -105,38 +254,31 @@ def foot_substep(
     cvel_in: wp.array2d[wp.spatial_vector],
     subtree_com_in: wp.array2d[wp.vec3],
     foot_force_in: wp.array2d[float],
-    # In/out (per control step accumulators, reset by the caller at substep 0):
+    # In/out (see ``foot_statistics``):
     in_contact_io: wp.array2d[int],
     airborne_substeps_io: wp.array2d[int],
+    window_left_io: wp.array2d[int],
+    window_kind_io: wp.array2d[int],
+    window_peak_io: wp.array2d[float],
+    window_impulse_io: wp.array2d[float],
     v_max_io: wp.array2d[float],
     h_at_v_max_io: wp.array2d[float],
-    touchdown_io: wp.array2d[float],
-    touchdown_velocity_io: wp.array2d[float],
     peak_force_io: wp.array2d[float],
+    event_stats_io: wp.array3d[float],
     # Out (this substep):
     corner_pos_out: wp.array3d[wp.vec3],
     corner_vel_out: wp.array3d[wp.vec3],
     foot_vel_out: wp.array2d[wp.vec3],
     foot_height_out: wp.array2d[float],
 ):
-    """Corner kinematics (Eq. 2) and the per-control-step foot statistics of Eq. 12.
+    """Corner kinematics (Eq. 2), then ``foot_statistics``; one thread per (world, foot).
 
-    One thread per (world, foot). For corner i with body-frame offset ``c_i`` (m):
-    ``p_i = xpos + xmat c_i`` and ``v_i = v + w x (p_i - subtree_com_root)`` (world frame, m/s).
-    The descending speed is ``s = max(0, max_i -v_i,z)`` (corners) or ``max(0, -v_com,z)`` with the
-    foot centre-of-mass velocity (``use_corners = 0``, the ablation). ``h_foot = min_i p_i,z`` is the
-    lowest corner's height above the ground plane z = 0 (m).
-
-    Accumulated over the substeps of one control step:
-      * ``v_max``: the largest ``s``; ``h_at_v_max``: ``h_foot`` at that substep, so the height weight
-        of Eq. 12 is evaluated at the same instant as the velocity;
-      * ``touchdown``: 1 if the foot's floor normal force crossed ``contact_threshold`` (N) from below
-        in any substep after at least ``min_air_substeps`` substeps below it (``airborne_substeps``
-        counts them across control steps), so that contact chatter, a force flickering around the
-        threshold while the foot rests, is not a landing; ``touchdown_velocity``: the fastest
-        corner's descending speed at that substep (always from the corners, the paper's Table 2
-        metric);
-      * ``peak_force``: the largest foot normal force (N).
+    For corner i with body-frame offset ``c_i`` (m): ``p_i = xpos + xmat c_i`` and
+    ``v_i = v + w x (p_i - subtree_com_root)`` (world frame, m/s). The corners' descending speed is
+    ``s = max(0, max_i -v_i,z)`` and ``h_foot = min_i p_i,z`` the lowest corner's height above the
+    ground plane z = 0 (m). Eq. 12 prices ``(s, h_foot)`` with ``use_corners`` (the proposed method),
+    else the foot centre of mass's ``(max(0, -v_com,z), z_com)`` (the ablation). ``foot_vel`` is the
+    centre of mass's velocity (m/s, world), ``foot_height`` the lowest corner's height.
     """
     worldid, foot = wp.tid()
     body = foot_body[foot]
@@ -156,28 +298,107 @@ def foot_substep(
         corner_speed = wp.max(corner_speed, -v[2])
         h_foot = wp.min(h_foot, p[2])
 
-    foot_vel = point_velocity(cvel, com_root, xipos_in[worldid, body])
+    com = xipos_in[worldid, body]
+    foot_vel = point_velocity(cvel, com_root, com)
     foot_vel_out[worldid, foot] = foot_vel
     foot_height_out[worldid, foot] = h_foot
 
-    speed = corner_speed
+    eq12_speed = corner_speed
+    eq12_height = h_foot
     if use_corners == 0:
-        speed = wp.max(0.0, -foot_vel[2])
-    if substep == 0 or speed > v_max_io[worldid, foot]:
-        v_max_io[worldid, foot] = speed
-        h_at_v_max_io[worldid, foot] = h_foot
+        eq12_speed = wp.max(0.0, -foot_vel[2])
+        eq12_height = com[2]
+    foot_statistics(
+        worldid,
+        foot,
+        substep,
+        eq12_speed,
+        eq12_height,
+        corner_speed,
+        foot_force_in[worldid, foot],
+        contact_threshold,
+        min_air_substeps,
+        window_substeps,
+        timestep,
+        in_contact_io,
+        airborne_substeps_io,
+        window_left_io,
+        window_kind_io,
+        window_peak_io,
+        window_impulse_io,
+        v_max_io,
+        h_at_v_max_io,
+        peak_force_io,
+        event_stats_io,
+    )
 
-    force = foot_force_in[worldid, foot]
-    contact = int(0)
-    if force > contact_threshold:
-        contact = 1
-    airborne = airborne_substeps_io[worldid, foot]
-    if contact == 1:
-        if airborne >= min_air_substeps and touchdown_io[worldid, foot] == 0.0:
-            touchdown_io[worldid, foot] = 1.0
-            touchdown_velocity_io[worldid, foot] = corner_speed
-        airborne_substeps_io[worldid, foot] = 0
-    elif airborne < 1000000:
-        airborne_substeps_io[worldid, foot] = airborne + 1
-    in_contact_io[worldid, foot] = contact
-    peak_force_io[worldid, foot] = wp.max(peak_force_io[worldid, foot], force)
+
+@wp.kernel
+def foot_statistics_substep(
+    contact_threshold: float,
+    min_air_substeps: int,
+    window_substeps: int,
+    timestep: float,
+    substep: int,
+    corner_speed_in: wp.array2d[float],
+    corner_height_in: wp.array2d[float],
+    foot_force_in: wp.array2d[float],
+    # In/out (see ``foot_statistics``):
+    in_contact_io: wp.array2d[int],
+    airborne_substeps_io: wp.array2d[int],
+    window_left_io: wp.array2d[int],
+    window_kind_io: wp.array2d[int],
+    window_peak_io: wp.array2d[float],
+    window_impulse_io: wp.array2d[float],
+    v_max_io: wp.array2d[float],
+    h_at_v_max_io: wp.array2d[float],
+    peak_force_io: wp.array2d[float],
+    event_stats_io: wp.array3d[float],
+):
+    """``foot_statistics`` from corner speeds, lowest-corner heights and sole forces measured elsewhere
+    (the C MuJoCo runner: ``mj_jac`` at the corner points, ``mj_contactForce``); one thread per
+    (world, foot). Eq. 12's inputs are the corners' (the evaluation's convention)."""
+    worldid, foot = wp.tid()
+    speed = corner_speed_in[worldid, foot]
+    foot_statistics(
+        worldid,
+        foot,
+        substep,
+        speed,
+        corner_height_in[worldid, foot],
+        speed,
+        foot_force_in[worldid, foot],
+        contact_threshold,
+        min_air_substeps,
+        window_substeps,
+        timestep,
+        in_contact_io,
+        airborne_substeps_io,
+        window_left_io,
+        window_kind_io,
+        window_peak_io,
+        window_impulse_io,
+        v_max_io,
+        h_at_v_max_io,
+        peak_force_io,
+        event_stats_io,
+    )
+
+
+@wp.kernel
+def track_budgets(
+    substep: int,
+    contacts_in: wp.array[int],
+    nefc_in: wp.array[int],
+    max_contacts_io: wp.array[int],
+    max_rows_io: wp.array[int],
+):
+    """Per world, the most contacts and constraint rows (``nefc``) of any substep of this control step
+    (restarted at ``substep == 0``): what ``SimConfig.nconmax`` and ``njmax`` must hold."""
+    worldid = wp.tid()
+    if substep == 0:
+        max_contacts_io[worldid] = contacts_in[worldid]
+        max_rows_io[worldid] = nefc_in[worldid]
+    else:
+        max_contacts_io[worldid] = wp.max(max_contacts_io[worldid], contacts_in[worldid])
+        max_rows_io[worldid] = wp.max(max_rows_io[worldid], nefc_in[worldid])

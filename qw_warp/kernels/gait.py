@@ -24,15 +24,28 @@ def smoothstep(x: float) -> float:
 
 
 @wp.func
+def swing_progress(phase: float, stance_fraction: float) -> float:
+    """``s = (phi - stance_fraction) / (1 - stance_fraction)``: 0 at lift-off, 0.5 at the apex, 1 at
+    touchdown; negative in stance."""
+    return (phase - stance_fraction) / (1.0 - stance_fraction)
+
+
+@wp.func
+def in_descent(phase: float, stance_fraction: float) -> bool:
+    """Whether ``phase`` lies in the second half of the swing, from the apex to touchdown."""
+    return swing_progress(phase, stance_fraction) >= 0.5
+
+
+@wp.func
 def swing_target_height(phase: float, stance_fraction: float, swing_height: float) -> float:
     """Target sole clearance (m) at ``phase``: 0 in stance (``phi < stance_fraction``); in swing, with
-    ``s = (phi - stance_fraction) / (1 - stance_fraction)`` in [0, 1), a rise ``H smoothstep(2 s)`` to
-    ``H = swing_height`` at mid-swing and the mirror-image descent ``H (1 - smoothstep(2 s - 1))``.
-    Its vertical velocity is zero at lift-off, at the apex and at touchdown (the soft landing the noise
-    penalty asks for); mujoco_playground's G1 joystick uses the same cubic Bezier profile."""
+    ``s = swing_progress(phase)`` in [0, 1), a rise ``H smoothstep(2 s)`` to ``H = swing_height`` at
+    mid-swing and the mirror-image descent ``H (1 - smoothstep(2 s - 1))`` (mujoco_playground's G1
+    joystick profile). With ``GaitConfig.free_descent`` the reward ignores the descent half (see
+    ``in_descent``), so the profile's zero velocity at touchdown is never asked for."""
     if phase < stance_fraction:
         return 0.0
-    s = (phase - stance_fraction) / (1.0 - stance_fraction)
+    s = swing_progress(phase, stance_fraction)
     if s < 0.5:
         return swing_height * smoothstep(2.0 * s)
     return swing_height * (1.0 - smoothstep(2.0 * s - 1.0))
