@@ -1,22 +1,28 @@
-"""Evaluation the way the paper's Section 3.1 does it: flat ground, a fixed forward command, steady walking.
+"""Evaluation as the paper's Section 3 does it, with independent episodes and every impact counted.
 
-Per policy and setting (commanded ``vx``, quietness ``K``) one batch of worlds walks for
-``warmup_s + duration_s``; statistics use the steady part only. Foot quantities come from the env's
-per-substep kernels (200 Hz), always from the four sole corners whatever the variant's reward used:
+A *setting* is one command (vx, vy, yaw rate, base height, K) on flat ground, optionally with a
+lateral push. ``record`` walks a policy in many settings at once, ``episodes`` independent worlds per
+setting: every world starts from the standing pose with its own joint noise, sees observation noise
+as in training, and draws its own random numbers (domain randomisation off unless asked for). The
+policy acts with its mean action. Statistics use the steady part after ``warmup_s`` of each world's
+first episode; a world that falls is counted as a fall and measured up to it.
 
-* Table 2: the temporal mean of the per-step largest downward corner velocity ``v_max`` (m/s) and
-  the corner velocity at touchdown, mean +- std, per foot;
-* Table 3: impact contact forces, the per-step peak normal force above 330 N (the paper's threshold,
-  about the G1's weight), mean and peak, per foot;
-* Table 4: peak positive and negative ankle-pitch velocity (rad/s) and torque (N m), per foot;
-* Table 5: the peak |torque| of each leg joint;
-* tracking: mean actual forward velocity (base frame) against the command; falls;
-* gait: touchdowns per second and the swing clearance (highest lowest-corner height of each swing),
-  per foot, which tell a stepping gait from a shuffle whose touchdown figures would mean little.
+Foot quantities come from the env's per-substep kernels (200 Hz), the one definition of each
+(``qw_warp.kernels.foot_contact``), always measured at the four sole corners whatever the variant's
+reward used:
 
-The relative sound level (:func:`relative_sound_level_db`) assumes, as the paper (Section 2.1) and
-MUTE argue, that the radiated sound pressure of an impact is proportional to the touchdown velocity,
-so the acoustic energy of a walk is proportional to the mean of ``v_td^2`` over its touchdowns.
+* impact events: every contact onset of a foot, split into touchdowns after a swing and re-contacts
+  within stance, with their rate (per second), impact velocity (the fastest-descending corner's
+  downward speed as contact begins, m/s), peak force (N) and impulse (N s) over a 20 ms window. The
+  headline is the pool of both kinds, the events a microphone would hear;
+* Table 2: the temporal mean of the per-step largest downward corner velocity ``v_max`` (m/s);
+* Table 3: impact contact forces, the per-step peak normal force above 330 N (the paper's threshold);
+* Tables 4 and 5: peak ankle-pitch velocity and torque, peak |torque| per leg joint;
+* tracking: actual vx, vy and yaw rate against the command; base-height error; falls;
+* the cost of quietness: mechanical work of the leg motors per metre walked.
+
+Every figure is given as the mean over episodes with a 95 % confidence interval across episodes
+(``qw_warp.stats.mean_ci``); event figures are first averaged within an episode.
 """
 
 from __future__ import annotations
@@ -26,53 +32,62 @@ import math
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from configs.env import (
-    CommandConfig,
-    EnvConfig,
-    RandomizationConfig,
-    TerminationConfig,
-)
+from configs.env import EnvConfig, RandomizationConfig, TerminationConfig
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.metrics import FEET, IMPACT_FORCE_N
 from qw_warp.policy import ShippedPolicy
+from qw_warp.stats import mean_ci
+
+PUSH_FORCE_N = 100.0
+"""The evaluation's push: 100 N at the pelvis for 0.5 s (50 N s, about 1.5 m/s on the 33 kg robot)."""
+PUSH_DURATION_S = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
 class Setting:
-    """One evaluation condition."""
+    """One evaluation condition: a constant command and an optional lateral push."""
 
     vx: float = 0.4
-    """Commanded forward velocity (m/s)."""
+    """Commanded forward velocity (m/s, base frame)."""
+    vy: float = 0.0
+    """Commanded lateral velocity (m/s, base frame, positive to the robot's left)."""
+    yaw_rate: float = 0.0
+    """Commanded yaw rate (rad/s)."""
+    height: float | None = None
+    """Commanded base height (m); ``None``: the policy's nominal height."""
     k: float = 1.0
     """Quietness command K."""
+    push_y: float = 0.0
+    """Lateral push (N, world frame, positive towards the robot's left as it starts), 0: none; held for
+    ``PUSH_DURATION_S`` from ``push_start_s``."""
+    push_start_s: float = 4.0
+    """When the push starts (s after the episode's start)."""
+
+    def command(self, nominal_height: float) -> list[float]:
+        height = nominal_height if self.height is None else self.height
+        return [self.vx, self.vy, self.yaw_rate, height, self.k]
 
 
-def evaluation_config(base: EnvConfig, setting: Setting, seconds: float) -> EnvConfig:
-    """``base`` on flat ground with one fixed command, no pushes, no randomisation, no sensor noise.
-
-    The base height command is the middle of the trained range; the per-step ``v_max`` is always
-    measured at the corners (the ablation's reward used the foot centre of mass instead).
-    """
-    low, high = base.commands.base_height
-    height = 0.5 * (low + high)
+def evaluation_config(base: EnvConfig, seconds: float, randomize: bool = False) -> EnvConfig:
+    """``base`` for evaluation: flat ground, commands held for the whole run (``QuietWalkEnv.reset``
+    sets them per world), the env's own pushes off (settings push on their own), the training's initial
+    joint noise and observation noise on, friction and added mass randomised only with ``randomize``,
+    and ``v_max`` measured at the corners (the ablation's reward used the foot centre of mass)."""
     return dataclasses.replace(
         base,
-        commands=CommandConfig(
-            vx=(setting.vx, setting.vx),
-            vy=(0.0, 0.0),
-            yaw_rate=(0.0, 0.0),
-            base_height=(height, height),
-            resample_interval_s=1e6,
-            standing_probability=0.0,
+        commands=dataclasses.replace(base.commands, resample_interval_s=1e6, standing_probability=0.0),
+        noise_penalty=dataclasses.replace(base.noise_penalty, velocity_source="corners"),
+        randomization=RandomizationConfig(
+            friction=randomize and base.randomization.friction,
+            friction_range=base.randomization.friction_range,
+            added_mass=randomize and base.randomization.added_mass,
+            added_mass_range=base.randomization.added_mass_range,
+            push=False,
+            init_joint_noise=base.randomization.init_joint_noise,
         ),
-        noise_penalty=dataclasses.replace(
-            base.noise_penalty, velocity_source="corners", k_mode="fixed", k_fixed=setting.k
-        ),
-        randomization=RandomizationConfig(friction=False, added_mass=False, push=False, init_joint_noise=0.0),
-        observations=dataclasses.replace(base.observations, noise=False),
         termination=TerminationConfig(
             episode_length_s=seconds + 1.0,
             min_base_height=base.termination.min_base_height,
@@ -83,60 +98,265 @@ def evaluation_config(base: EnvConfig, setting: Setting, seconds: float) -> EnvC
 
 @dataclasses.dataclass
 class Recording:
-    """Per control step ``[T, B, ...]`` host arrays of one evaluation."""
+    """Per control step ``[T, B, ...]`` host arrays of one evaluation batch.
+
+    World ``w`` walked ``settings[w // episodes]``. ``info`` has the env's ``INFO_FIELDS`` columns;
+    the rest is read from the privileged observation (base frame, SI units).
+    """
 
     info: np.ndarray
     base_lin_vel: np.ndarray
+    yaw_rate: np.ndarray
+    base_height: np.ndarray
     foot_force: np.ndarray
     foot_contact: np.ndarray
     corner_vel: np.ndarray
     done: np.ndarray
+    commands: np.ndarray
+    """``[B, 5]`` the command each world walked with."""
     control_dt: float
+    settings: tuple[Setting, ...]
+    episodes: int
 
     def column(self, name: str) -> np.ndarray:
         return self.info[..., INFO_FIELDS.index(name)]
 
+    def worlds(self, setting_index: int) -> np.ndarray:
+        return np.arange(setting_index * self.episodes, (setting_index + 1) * self.episodes)
+
+
+def nominal_height(config: EnvConfig) -> float:
+    return config.commands.nominal_base_height
+
 
 def record(
     policy: ShippedPolicy,
-    setting: Setting,
-    num_envs: int,
+    settings: list[Setting],
+    episodes: int,
     seconds: float,
     device: str = "cpu",
     seed: int = 0,
+    randomize: bool = False,
 ) -> Recording:
-    """Run ``policy`` (mean actions) for ``seconds`` in ``num_envs`` worlds under ``setting``."""
-    config = evaluation_config(policy.env_config, setting, seconds)
-    env = QuietWalkEnv(config, num_envs=num_envs, device=device, seed=seed)
-    first = env.reset()
+    """Walk ``policy`` (mean actions) for ``seconds`` in ``episodes`` worlds per setting, one batch.
+
+    The rollout is a Python loop over jitted control steps (as training's), so that pushes can be
+    applied between steps. Raises ``SimulationError`` if any world overflowed MuJoCo Warp's buffers.
+    """
+    base = policy.env_config
+    config = evaluation_config(base, seconds, randomize)
+    height = nominal_height(base)
+    commands = np.repeat(np.array([s.command(height) for s in settings], np.float32), episodes, axis=0)
+    env = QuietWalkEnv(config, num_envs=len(commands), device=device, seed=seed)
+    first = env.reset(commands=commands)
     steps = int(round(seconds / env.control_dt))
     part = env.privileged_slices
+    ang_scale = config.observations.ang_vel_scale
 
     @jax.jit
-    def rollout(history: jax.Array) -> tuple[jax.Array, ...]:
-        def body(history: jax.Array, _: None) -> tuple[jax.Array, tuple[jax.Array, ...]]:
-            step = env.step(policy.actions(history))
-            p = step.privileged
-            outputs = (
-                step.info,
-                p[:, part["base_lin_vel"]],
-                p[:, part["foot_force"]],
-                p[:, part["foot_contact"]],
-                p[:, part["corner_vel"]].reshape(-1, 2, 4, 3),
-                step.done,
-            )
-            return step.history, outputs
+    def step(history: jax.Array) -> tuple[jax.Array, tuple[jax.Array, ...]]:
+        out = env.step(policy.actions(history))
+        p = out.privileged
+        return out.history, (
+            out.info,
+            p[:, part["base_lin_vel"]],
+            p[:, part["policy_obs_clean"]][:, 2] / ang_scale,
+            p[:, part["base_height"]][:, 0],
+            p[:, part["foot_force"]],
+            p[:, part["foot_contact"]],
+            p[:, part["corner_vel"]].reshape(-1, 2, 4, 3),
+            out.done,
+        )
 
-        return jax.lax.scan(body, history, None, length=steps)[1]
-
-    info, lin_vel, force, contact, corners, done = (
-        np.asarray(x) for x in rollout(jnp.asarray(first.history))
+    push_y = np.repeat([s.push_y for s in settings], episodes)
+    push_start = np.repeat([int(round(s.push_start_s / env.control_dt)) for s in settings], episodes)
+    push_steps = int(round(PUSH_DURATION_S / env.control_dt))
+    pushing = np.zeros(len(commands), bool)
+    history, rows = first.history, []
+    for t in range(steps):
+        now = (push_y != 0.0) & (t >= push_start) & (t < push_start + push_steps)
+        if np.any(now != pushing):
+            force = np.zeros((len(commands), 3), np.float32)
+            force[now, 1] = push_y[now]
+            env.set_base_force(force)
+            pushing = now
+        history, outputs = step(history)
+        rows.append([np.asarray(x) for x in outputs])
+    info, lin_vel, yaw, base_height, force, contact, corners, done = (
+        np.stack(x) for x in zip(*rows, strict=True)
     )
     env.check_overflow(info)
-    return Recording(info, lin_vel, force, contact, corners, done, env.control_dt)
+    return Recording(
+        info,
+        lin_vel,
+        yaw,
+        base_height,
+        force,
+        contact,
+        corners,
+        done,
+        commands,
+        env.control_dt,
+        tuple(settings),
+        episodes,
+    )
 
 
-def _stats(values: np.ndarray) -> dict[str, float]:
+def first_episode(done: np.ndarray) -> np.ndarray:
+    """``[T, B]`` mask of each world's first episode, its last step (the one that ended it) included."""
+    ended_before = np.cumsum(done, axis=0) - done
+    return ended_before == 0
+
+
+def event_sums(recording: Recording, steady: np.ndarray) -> dict[str, np.ndarray]:
+    """Per world ``[B]``: every impact-event column (``<kind>_<stat>_<foot>``) summed over ``steady``."""
+    return {
+        name: np.where(steady, recording.column(name), 0.0).sum(axis=0)
+        for name in INFO_FIELDS
+        if name.split("_")[0] in EVENT_KINDS
+    }
+
+
+def _kind_figures(
+    sums: dict[str, np.ndarray], kinds: tuple[str, ...], feet: tuple[str, ...], seconds: np.ndarray
+) -> dict[str, Any]:
+    """Per-episode figures of the events of ``kinds`` on ``feet``, with their CIs across episodes."""
+
+    def total(stat: str) -> np.ndarray:
+        return sum(sums[f"{kind}_{stat}_{foot}"] for kind in kinds for foot in feet)
+
+    count, closed = total("count"), total("closed")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {
+            "events": int(count.sum()),
+            "rate_per_s": mean_ci(count / seconds / len(feet)),
+            "velocity": mean_ci(total("velocity") / count),
+            "velocity_pooled": float(total("velocity").sum() / count.sum()) if count.sum() else math.nan,
+            "peak_force": mean_ci(total("peak_force") / closed),
+            "impulse": mean_ci(total("impulse") / closed),
+            "velocity_sq_per_s": total("velocity_sq") / seconds,
+            "impulse_sq_per_s": total("impulse_sq") / seconds,
+        }
+
+
+def impact_figures(sums: dict[str, np.ndarray], seconds: np.ndarray) -> dict[str, Any]:
+    """Touchdowns, re-contacts and their pool, per foot and for both feet (``"both"``).
+
+    ``velocity_sq_per_s`` and ``impulse_sq_per_s`` (per episode, not reduced) are the sound proxies'
+    energy rates: ``sum v^2`` and ``sum J^2`` over the events per second."""
+    out: dict[str, Any] = {}
+    for where, feet in (*((side, (side,)) for side in FEET), ("both", FEET)):
+        out[where] = {
+            "impacts": _kind_figures(sums, EVENT_KINDS, feet, seconds),
+            **{kind: _kind_figures(sums, (kind,), feet, seconds) for kind in EVENT_KINDS},
+        }
+    return out
+
+
+def summarize(
+    recording: Recording, setting_index: int, warmup_s: float, leg_joints: tuple[str, ...], h_max: float
+) -> dict[str, Any]:
+    """Every figure of one setting (its ``episodes`` worlds), over the steady part after ``warmup_s``."""
+    r = recording
+    worlds = r.worlds(setting_index)
+    setting = r.settings[setting_index]
+    start = int(round(warmup_s / r.control_dt))
+    episode = first_episode(r.done[:, worlds])
+    steady = episode.copy()
+    steady[:start] = False
+    sub = dataclasses.replace(
+        r,
+        info=r.info[:, worlds],
+        base_lin_vel=r.base_lin_vel[:, worlds],
+        yaw_rate=r.yaw_rate[:, worlds],
+        base_height=r.base_height[:, worlds],
+        foot_force=r.foot_force[:, worlds],
+        foot_contact=r.foot_contact[:, worlds],
+        corner_vel=r.corner_vel[:, worlds],
+        done=r.done[:, worlds],
+        commands=r.commands[worlds],
+    )
+    ended = np.where(np.any(sub.done > 0, axis=0), np.argmax(sub.done > 0, axis=0), -1)
+    fell = np.array([ended[w] >= 0 and sub.column("fell")[ended[w], w] > 0 for w in range(len(worlds))])
+    seconds = np.maximum(steady.sum(axis=0), 1) * r.control_dt
+    command = sub.commands[0]
+
+    def steady_mean(x: np.ndarray) -> np.ndarray:
+        return np.where(steady, x, 0.0).sum(axis=0) / np.maximum(steady.sum(axis=0), 1)
+
+    vx, vy, yaw = (steady_mean(x) for x in (sub.base_lin_vel[..., 0], sub.base_lin_vel[..., 1], sub.yaw_rate))
+    height_rmse = np.sqrt(steady_mean((sub.base_height - command[3]) ** 2))
+    work = np.where(steady, sub.column("leg_work"), 0.0).sum(axis=0)
+    distance = np.where(steady, sub.base_lin_vel[..., 0], 0.0).sum(axis=0) * r.control_dt
+    with np.errstate(invalid="ignore", divide="ignore"):
+        work_per_m = np.where(distance > 0.5, work / distance, np.nan)
+    out: dict[str, Any] = {
+        "setting": dataclasses.asdict(setting),
+        "command": [float(c) for c in command],
+        "episodes": len(worlds),
+        "falls": int(fell.sum()),
+        "steady_s": mean_ci(seconds),
+        "tracking": {
+            "vx": mean_ci(vx),
+            "vy": mean_ci(vy),
+            "yaw_rate": mean_ci(yaw),
+            "height_rmse": mean_ci(height_rmse),
+            "height": mean_ci(steady_mean(sub.base_height)),
+        },
+        "work_per_m": mean_ci(work_per_m),
+    }
+    for name, commanded, actual in (
+        ("vx", command[0], vx),
+        ("vy", command[1], vy),
+        ("yaw_rate", command[2], yaw),
+    ):
+        if commanded:
+            out["tracking"][f"{name}_ratio"] = mean_ci(actual / commanded)
+    sums = event_sums(sub, steady)
+    out["impacts"] = impact_figures(sums, seconds)
+    for side in FEET:
+        foot = FEET.index(side)
+        contact = sub.foot_contact[..., foot] > 0.5
+        force = sub.column(f"peak_force_{side}")[steady]
+        touchdown = np.where(steady, sub.column(f"touchdown_count_{side}"), 0.0) > 0
+        out[side] = {
+            "v_max_mean": mean_ci(steady_mean(sub.column(f"v_max_{side}"))),
+            "impact_force": _plain_stats(force[force > IMPACT_FORCE_N]),
+            "peak_force": float(force.max()) if force.size else math.nan,
+            "swing_clearance": _plain_stats(
+                swing_clearances(contact, sub.column(f"foot_height_{side}"), steady)
+            ),
+            "noise_cost": noise_cost_by_phase(
+                sub.column(f"v_max_{side}"),
+                sub.column(f"h_at_v_max_{side}"),
+                touchdown,
+                contact,
+                steady,
+                h_max,
+                r.control_dt,
+            ),
+        }
+    peaks = {}
+    for j, joint in enumerate(leg_joints):
+        columns = {
+            key: sub.column(f"{key}_{j}")[steady]
+            for key in ("torque_max", "torque_min", "joint_vel_max", "joint_vel_min")
+        }
+        if not columns["torque_max"].size:
+            continue
+        peaks[joint] = {
+            "torque_pos": float(columns["torque_max"].max()),
+            "torque_neg": float(columns["torque_min"].min()),
+            "torque_abs": float(max(columns["torque_max"].max(), -columns["torque_min"].min())),
+            "velocity_pos": float(columns["joint_vel_max"].max()),
+            "velocity_neg": float(columns["joint_vel_min"].min()),
+        }
+    out["joints"] = peaks
+    return out
+
+
+def _plain_stats(values: np.ndarray) -> dict[str, float]:
+    """Mean, standard deviation, maximum and count of pooled samples (per-step forces, swings)."""
     values = np.asarray(values, dtype=np.float64)
     if values.size == 0:
         return {"mean": math.nan, "std": math.nan, "max": math.nan, "count": 0}
@@ -146,74 +366,6 @@ def _stats(values: np.ndarray) -> dict[str, float]:
         "max": float(values.max()),
         "count": int(values.size),
     }
-
-
-def summarize(
-    recording: Recording, setting: Setting, warmup_s: float, leg_joints: tuple[str, ...], h_max: float
-) -> dict[str, Any]:
-    """The paper's tables for one recording (steady part after ``warmup_s``); ``h_max`` is the noise
-    penalty's height (m) for :func:`noise_cost_by_phase`."""
-    start = int(round(warmup_s / recording.control_dt))
-    r = dataclasses.replace(
-        recording,
-        **{
-            f.name: getattr(recording, f.name)[start:]
-            for f in dataclasses.fields(Recording)
-            if f.name != "control_dt"
-        },
-    )
-    fell = r.column("fell") > 0
-    fallen_worlds = np.any(fell, axis=0)
-    alive = ~np.cumsum(r.done, axis=0).astype(bool)  # before the world's first episode end
-    alive = np.concatenate([np.ones_like(alive[:1]), alive[:-1]], axis=0)
-    out: dict[str, Any] = {
-        "setting": dataclasses.asdict(setting),
-        "worlds": int(r.done.shape[1]),
-        "steady_seconds": float(r.done.shape[0] * r.control_dt),
-        "falls": int(fallen_worlds.sum()),
-        "tracking": {
-            "commanded_vx": setting.vx,
-            "actual_vx": float(r.base_lin_vel[..., 0][alive].mean()),
-            "actual_vy": float(r.base_lin_vel[..., 1][alive].mean()),
-        },
-    }
-    out["tracking"]["ratio"] = out["tracking"]["actual_vx"] / setting.vx if setting.vx else math.nan
-    for side in FEET:
-        touchdown = (r.column(f"touchdown_{side}") > 0) & alive
-        contact = r.foot_contact[..., FEET.index(side)] > 0.5
-        force = r.column(f"peak_force_{side}")[alive]
-        out[side] = {
-            "v_max_mean": float(r.column(f"v_max_{side}")[alive].mean()),
-            "touchdown_velocity": _stats(r.column(f"touchdown_velocity_{side}")[touchdown]),
-            "impact_force": _stats(force[force > IMPACT_FORCE_N]),
-            "peak_force": float(force.max()) if force.size else math.nan,
-            "touchdowns_per_s": float(touchdown.sum() / max(1, alive.sum()) / r.control_dt),
-            "swing_clearance": _stats(swing_clearances(contact, r.column(f"foot_height_{side}"), alive)),
-            "noise_cost": noise_cost_by_phase(
-                r.column(f"v_max_{side}"),
-                r.column(f"h_at_v_max_{side}"),
-                touchdown,
-                contact,
-                alive,
-                h_max,
-                r.control_dt,
-            ),
-        }
-    peaks = {}
-    for j, joint in enumerate(leg_joints):
-        tau_max = r.column(f"torque_max_{j}")[alive]
-        tau_min = r.column(f"torque_min_{j}")[alive]
-        vel_max = r.column(f"joint_vel_max_{j}")[alive]
-        vel_min = r.column(f"joint_vel_min_{j}")[alive]
-        peaks[joint] = {
-            "torque_pos": float(tau_max.max()),
-            "torque_neg": float(tau_min.min()),
-            "torque_abs": float(max(tau_max.max(), -tau_min.min())),
-            "velocity_pos": float(vel_max.max()),
-            "velocity_neg": float(vel_min.min()),
-        }
-    out["joints"] = peaks
-    return out
 
 
 def noise_cost_by_phase(
@@ -241,15 +393,15 @@ def noise_cost_by_phase(
     phases = {"touchdown": touchdown, "stance": contact & ~touchdown, "swing": ~contact & ~touchdown}
     out = {"per_s": total / max(1, int(alive.sum())) / control_dt}
     for name, mask in phases.items():
-        out[name] = float(cost[mask].sum()) / total if total > 0 else math.nan
+        out[name] = float(cost[mask & alive].sum()) / total if total > 0 else math.nan
     return out
 
 
 def swing_clearances(contact: np.ndarray, height: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """The highest lowest-corner height (m) of every complete swing of one foot.
 
-    A swing is a run of control steps out of contact (``contact [T, B]`` false), while ``alive``,
-    that ends in contact; ``height [T, B]`` is the foot's lowest sole corner above the ground. The
+    A swing is a run of control steps out of contact (``contact [T, B]`` false), all ``alive``, that
+    ends in contact; ``height [T, B]`` is the foot's lowest sole corner above the ground. The
     corners bound the rounded sole capsules, so a foot that unloads without lifting reads a few
     millimetres below zero; a stepping foot reads centimetres.
     """
@@ -257,32 +409,12 @@ def swing_clearances(contact: np.ndarray, height: np.ndarray, alive: np.ndarray)
     for world in range(contact.shape[1]):
         highest = None
         for in_contact, h, live in zip(contact[:, world], height[:, world], alive[:, world], strict=True):
-            if not live:
-                break
+            if not live:  # before the steady part or after the episode: no swing counts across it
+                highest = None
+                continue
             if not in_contact:
                 highest = h if highest is None else max(highest, h)
             elif highest is not None:
                 clearances.append(highest)
                 highest = None
     return np.asarray(clearances, dtype=np.float64)
-
-
-def touchdown_velocities(recording: Recording, warmup_s: float) -> np.ndarray:
-    """Every touchdown corner velocity (m/s) of the steady part, both feet."""
-    start = int(round(warmup_s / recording.control_dt))
-    values = []
-    for side in FEET:
-        events = recording.column(f"touchdown_{side}")[start:] > 0
-        values.append(recording.column(f"touchdown_velocity_{side}")[start:][events])
-    return np.concatenate(values)
-
-
-def relative_sound_level_db(touchdowns: np.ndarray, reference: np.ndarray) -> float:
-    """``10 log10(mean(v^2) / mean(v_ref^2))``: impact sound level relative to a reference walk (dB).
-
-    Assumes radiated pressure proportional to touchdown velocity, hence acoustic energy to ``v^2``, with
-    the same touchdown rate; negative means quieter than the reference.
-    """
-    if touchdowns.size == 0 or reference.size == 0:
-        return math.nan
-    return float(10.0 * np.log10(np.mean(touchdowns**2) / np.mean(reference**2)))

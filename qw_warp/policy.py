@@ -51,6 +51,7 @@ class ShippedPolicy:
     """A policy folder: its ONNX weights as a JAX function and its ``policy.json``."""
 
     name: str
+    folder: pathlib.Path
     metadata: dict[str, Any]
     weights: dict[str, np.ndarray]
     history_length: int
@@ -114,6 +115,7 @@ def load_policy(path: str | pathlib.Path) -> ShippedPolicy:
     dims = model.graph.input[0].type.tensor_type.shape.dim
     return ShippedPolicy(
         name=folder.name,
+        folder=folder,
         metadata=metadata,
         weights=weights,
         history_length=int(dims[1].dim_value),

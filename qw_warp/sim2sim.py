@@ -1,55 +1,74 @@
-"""Sim-to-sim: a shipped policy in plain C MuJoCo on the CPU (no Warp, no JAX), as a robot runner would.
+"""Sim-to-sim: shipped policies in plain C MuJoCo, as a robot runner would run them.
 
 The runner side reads only ``policy.json`` (joint order, standing pose, scales, gains, rates, command
 layout) and ``policy.onnx`` (through onnxruntime). The simulator side is the same G1 model, built by
-``qw_warp.model`` from the env config stored in ``policy.json``. Per policy step (50 Hz): build
-``o_t`` (Eq. 3), shift the history, run the ONNX policy, set the PD targets (Eq. 5), then four
-200 Hz ``mj_step``. After each ``mj_step`` the sole corners' velocities (Eq. 2, via
-``mj_objectVelocity``) and the feet's floor forces (``mj_contactForce``) give the same touchdown
-metrics as the Warp evaluation, at physics-substep resolution.
+``qw_warp.model`` from the env config stored in ``policy.json``, stepped by ``mujoco.mj_step``. Per
+policy step (50 Hz): build ``o_t`` (Eq. 3, with the training's observation noise), shift the history,
+run the ONNX policy, set the PD targets (Eq. 5), then the physics substeps.
+
+Foot quantities are measured with MuJoCo's own API, not a copy of the Warp formulas: corner velocities
+from ``mj_jac`` at the corner points, sole forces from ``mj_contactForce``. They are then fed to the
+same Warp function that defines the impact events, Eq. 12's inputs and the joint extremes in training
+(``foot_statistics_substep``, ``joint_extremes``, on Warp's CPU device), so that both simulators are
+measured by one definition (``tests/test_sim2sim.py`` checks the MuJoCo measurements against the
+Warp kernels on random states to 1e-5). The output is a ``qw_warp.evaluate.Recording``, summarised by
+the same code as the Warp evaluation.
+
+``stiff_contact_config`` makes the reference for forces and sound: a 1 ms physics step with the PD
+computed at every step and floor contacts with a 3 ms time constant (see there).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import pathlib
 from typing import Any
 
 import mujoco
 import numpy as np
+import warp as wp
 
 from configs.env import EnvConfig
 from configs.serialize import from_dict
+from qw_warp.env import INFO_FIELDS, event_fields
 from qw_warp.errors import ConfigError
-from qw_warp.metrics import FEET, IMPACT_FORCE_N, touchdown_min_air_substeps
-from qw_warp.model import build_model
+from qw_warp.evaluate import PUSH_DURATION_S, Recording, Setting, nominal_height
+from qw_warp.kernels.foot_contact import NUM_EVENT_STATS, foot_statistics_substep
+from qw_warp.kernels.joint_extremes import joint_extremes
+from qw_warp.metrics import FEET, foot_event_substeps
+from qw_warp.model import RobotLayout, build_model
+
+STIFF_TIMESTEP_S = 0.001
+STIFF_CONTACT_TIMECONST_S = 0.003
 
 
-@dataclasses.dataclass
-class Sim2SimResult:
-    seconds: float
-    fell: bool
-    actual_vx: float
-    touchdown_velocity: dict[str, list[float]]
-    v_max_mean: dict[str, float]
-    impact_forces: dict[str, list[float]]
-    peak_force: dict[str, float]
+def stiff_contact_config(config: EnvConfig) -> tuple[EnvConfig, np.ndarray]:
+    """The stiff-contact reference: ``config`` at a 1 ms physics step (the PD at 1 kHz, the policy still
+    at 50 Hz), and the contact ``solref`` to write on the floor and every robot geom: a 3 ms time
+    constant, critically damped.
 
-    def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"seconds": self.seconds, "fell": self.fell, "actual_vx": self.actual_vx}
-        for side in FEET:
-            td = np.asarray(self.touchdown_velocity[side])
-            impacts = np.asarray(self.impact_forces[side])
-            out[side] = {
-                "touchdowns": int(td.size),
-                "touchdown_velocity_mean": float(td.mean()) if td.size else float("nan"),
-                "touchdown_velocity_std": float(td.std()) if td.size else float("nan"),
-                "v_max_mean": self.v_max_mean[side],
-                "impact_force_mean": float(impacts.mean()) if impacts.size else float("nan"),
-                "peak_force": self.peak_force[side],
-            }
-        return out
+    Why these numbers: MuJoCo's default contact is a spring-damper with a 20 ms time constant, which at
+    the training's 5 ms step spreads a landing's force over 20 ms or more, so it looks like weight
+    acceptance and no impact peak ever shows. A rubber sole on a hard floor stops a foot in a few
+    milliseconds. MuJoCo keeps a contact's time constant at two physics steps or more, so 3 ms needs a
+    step of 1.5 ms or less; 1 ms gives three steps per time constant, and the 20 ms impulse window then
+    spans 20 steps. Nothing else changes, so the gait is the policy's own.
+    """
+    substeps = int(round(config.sim.control_dt / STIFF_TIMESTEP_S))
+    sim = dataclasses.replace(config.sim, timestep=STIFF_TIMESTEP_S, substeps=substeps)
+    return dataclasses.replace(config, sim=sim), np.array([STIFF_CONTACT_TIMECONST_S, 1.0])
+
+
+def read_policy_metadata(folder: pathlib.Path) -> dict[str, Any]:
+    for name in ("policy.onnx", "policy.json"):
+        if not (folder / name).is_file():
+            raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
+    try:
+        return json.loads((folder / "policy.json").read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{folder / 'policy.json'}: {err}") from None
 
 
 def base_rotation(qpos: np.ndarray) -> np.ndarray:
@@ -60,14 +79,31 @@ def base_rotation(qpos: np.ndarray) -> np.ndarray:
 
 
 class PolicyRunner:
-    """Observation history, ONNX inference and PD targets from ``policy.json`` alone."""
+    """Observation history, ONNX inference and PD targets for a batch of walks, from ``policy.json``.
 
-    def __init__(self, folder: pathlib.Path, model: mujoco.MjModel):
+    Args:
+        folder: the policy folder.
+        model: the simulated model (joints and actuators are looked up in it by name).
+        walks: how many walks step in lockstep (one ONNX call per control step for all).
+        observation_noise: ``[4]`` uniform noise levels (base angular velocity, gravity, joint positions,
+            joint velocities, in unscaled units) added before scaling, as training does; zeros: none.
+        seed: seed of the observation noise.
+    """
+
+    def __init__(
+        self,
+        folder: pathlib.Path,
+        model: mujoco.MjModel,
+        walks: int = 1,
+        observation_noise: np.ndarray | None = None,
+        seed: int = 0,
+    ):
         import onnxruntime
 
-        self.meta = json.loads((folder / "policy.json").read_text())
-        providers = ["CPUExecutionProvider"]
-        self.session = onnxruntime.InferenceSession(str(folder / "policy.onnx"), providers=providers)
+        self.meta = read_policy_metadata(folder)
+        self.session = onnxruntime.InferenceSession(
+            str(folder / "policy.onnx"), providers=["CPUExecutionProvider"]
+        )
         meta = self.meta
         joints = meta["joint_names"]
         self.qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
@@ -76,64 +112,385 @@ class PolicyRunner:
         self.actuator = np.array([by_joint[model.joint(j).id] for j in joints])
         self.held = [(by_joint[model.joint(h["joint"]).id], h["target"]) for h in meta["held_joints"]]
         self.stand = np.asarray(meta["standing_pose"])
-        scales = meta["observation_scales"]
-        self.scales = scales
-        self.command_scale = np.asarray(scales["command"])
+        self.scales = meta["observation_scales"]
+        self.command_scale = np.asarray(self.scales["command"])
         self.history_length = meta["history_length"]
-        self.num_obs = sum(t["size"] for t in meta["observation_terms"])
         self.action_scale, self.action_clip = meta["action_scale"], meta["action_clip"]
-        self.last_action = np.zeros(len(joints))
-        self.history: np.ndarray | None = None
         self.terms = [t["name"] for t in meta["observation_terms"]]
+        self.sizes = {t["name"]: t["size"] for t in meta["observation_terms"]}
         self.control_dt = 1.0 / meta["control_rate_hz"]
         self.gait_period = meta.get("gait", {}).get("period_s")
+        self.walks = walks
+        self.noise = np.zeros(4) if observation_noise is None else np.asarray(observation_noise, float)
+        self.rng = np.random.default_rng(seed)
+        self.last_action = np.zeros((walks, len(joints)))
+        self.history: np.ndarray | None = None
         self.episode_step = 0
-        """Control steps since the walk started (the gait clock's time); :meth:`act` advances it."""
+        """Control steps since the walks started (the gait clock's time); :meth:`act` advances it."""
+        unknown = [name for name in self.terms if name not in self._term_names()]
+        if unknown:
+            raise ConfigError(f"policy.json observes {unknown}, which this runner cannot compute")
 
-    def observe(self, data: mujoco.MjData, command: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _term_names() -> tuple[str, ...]:
+        return (
+            "base_ang_vel",
+            "projected_gravity",
+            "joint_pos",
+            "joint_vel",
+            "last_action",
+            "gait_clock",
+            "command",
+        )
+
+    def _noise(self, level: float, size: int) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size) * level
+
+    def observe_one(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> np.ndarray:
+        """``o_t`` of one walk (Eq. 3)."""
         gravity = base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0])
-        s = self.scales
+        s, n = self.scales, self.noise
         parts = {
-            "base_ang_vel": data.qvel[3:6] * s["base_ang_vel"],
-            "projected_gravity": gravity * s["projected_gravity"],
-            "joint_pos": (data.qpos[self.qpos_adr] - self.stand) * s["joint_pos"],
-            "joint_vel": data.qvel[self.dof_adr] * s["joint_vel"],
-            "last_action": self.last_action * s["last_action"],
-            "command": command * self.command_scale,
+            "base_ang_vel": (data.qvel[3:6] + self._noise(n[0], 3)) * s["base_ang_vel"],
+            "projected_gravity": (gravity + self._noise(n[1], 3)) * s["projected_gravity"],
+            "joint_pos": (data.qpos[self.qpos_adr] - self.stand + self._noise(n[2], 12)) * s["joint_pos"],
+            "joint_vel": (data.qvel[self.dof_adr] + self._noise(n[3], 12)) * s["joint_vel"],
+            "last_action": self.last_action[walk] * s["last_action"],
+            "command": np.asarray(command) * self.command_scale,
         }
         if "gait_clock" in self.terms:
             phase = (self.episode_step * self.control_dt / self.gait_period) % 1.0
             parts["gait_clock"] = np.array([np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)])
-        unknown = [name for name in self.terms if name not in parts]
-        if unknown:
-            raise ConfigError(f"policy.json observes {unknown}, which this runner cannot compute")
-        obs = np.concatenate([parts[name] for name in self.terms]).astype(np.float32)
+        return np.concatenate([parts[name] for name in self.terms]).astype(np.float32)
+
+    def observe(self, datas: list[mujoco.MjData], commands: np.ndarray) -> np.ndarray:
+        """``[walks, n_obs]`` observations; the history shifts by one (or is filled at the start)."""
+        obs = np.stack([self.observe_one(d, commands[w], w) for w, d in enumerate(datas)])
         if self.history is None:
-            self.history = np.repeat(obs[None], self.history_length, axis=0)
+            self.history = np.repeat(obs[:, None], self.history_length, axis=1)
         else:
-            self.history = np.concatenate([self.history[1:], obs[None]])
+            self.history = np.concatenate([self.history[:, 1:], obs[:, None]], axis=1)
         return obs
 
-    def act(self, data: mujoco.MjData) -> None:
-        (actions,) = self.session.run(["actions"], {"history": self.history[None]})
-        action = np.clip(actions[0], -self.action_clip, self.action_clip)
-        self.last_action = action
+    def act(self, datas: list[mujoco.MjData]) -> None:
+        """Run the policy on the history and set every walk's PD targets (Eq. 5)."""
+        (actions,) = self.session.run(["actions"], {"history": self.history})
+        actions = np.clip(actions, -self.action_clip, self.action_clip)
+        self.last_action = actions
         self.episode_step += 1
-        data.ctrl[self.actuator] = self.stand + action * self.action_scale
-        for actuator, target in self.held:
-            data.ctrl[actuator] = target
+        for walk, data in enumerate(datas):
+            data.ctrl[self.actuator] = self.stand + actions[walk] * self.action_scale
+            for actuator, target in self.held:
+                data.ctrl[actuator] = target
+
+
+def corner_measurements(
+    model: mujoco.MjModel, data: mujoco.MjData, layout: RobotLayout, qvel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and velocities ``[2, 4, 3]`` of the sole corners, from ``mj_jac`` at each corner
+    point (the velocity of the body-fixed point there, Eq. 2), for the state whose kinematics ``data``
+    holds and whose joint velocity is ``qvel`` (after ``mj_step``, the state it integrated from:
+    pass the velocity from before the step)."""
+    position = np.zeros((2, 4, 3))
+    velocity = np.zeros((2, 4, 3))
+    jacp = np.zeros((3, model.nv))
+    for foot, body in enumerate(layout.foot_body):
+        rotation = data.xmat[body].reshape(3, 3)
+        for i, local in enumerate(layout.corner_local[foot]):
+            point = data.xpos[body] + rotation @ local
+            mujoco.mj_jac(model, data, jacp, None, point, body)
+            position[foot, i], velocity[foot, i] = point, jacp @ qvel
+    return position, velocity
+
+
+def contact_measurements(
+    model: mujoco.MjModel, data: mujoco.MjData, layout: RobotLayout
+) -> tuple[np.ndarray, int]:
+    """Each foot's total sole normal force against the floor (N, ``mj_contactForce``) and the number of
+    floor contacts of other robot geoms (a fall)."""
+    forces, others = np.zeros(2), 0
+    force6 = np.zeros(6)
+    floor = layout.floor_geom
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        if floor not in (contact.geom1, contact.geom2):
+            continue
+        other = contact.geom2 if contact.geom1 == floor else contact.geom1
+        foot = layout.geom_foot[other]
+        if foot < 0:
+            others += 1
+            continue
+        mujoco.mj_contactForce(model, data, c, force6)
+        forces[foot] += max(force6[0], 0.0)
+    return forces, others
+
+
+class FootMeter:
+    """The Warp kernels that define the foot statistics, fed with MuJoCo's measurements of ``walks``
+    walks; one launch per physics substep, read out per control step in the env's ``info`` layout."""
+
+    def __init__(
+        self, config: EnvConfig, model: mujoco.MjModel, layout: RobotLayout, walks: int, timestep: float
+    ):
+        wp.init()
+        self.device = wp.get_device("cpu")
+        pen = config.noise_penalty
+        self.threshold = pen.contact_force_threshold
+        timed = dataclasses.replace(config, sim=dataclasses.replace(config.sim, timestep=timestep))
+        self.min_air, self.window = foot_event_substeps(timed)
+        self.timestep = timestep
+        self.layout = layout
+        self.leg_actuator = wp.array(layout.leg_actuator, dtype=int, device=self.device)
+        self.leg_dof = wp.array(layout.leg_dof_adr, dtype=int, device=self.device)
+        z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype, device=self.device)  # noqa: E731
+        n = walks
+        self.in_contact = wp.ones((n, 2), dtype=int, device=self.device)
+        self.airborne = z(n, 2, dtype=int)
+        self.window_left, self.window_kind = z(n, 2, dtype=int), z(n, 2, dtype=int)
+        self.window_peak, self.window_impulse = z(n, 2), z(n, 2)
+        self.v_max, self.h_at_v_max, self.peak_force = z(n, 2), z(n, 2), z(n, 2)
+        self.event_stats = z(n, 2, NUM_EVENT_STATS)
+        self.torque_max, self.torque_min = z(n, 12), z(n, 12)
+        self.velocity_max, self.velocity_min = z(n, 12), z(n, 12)
+        self.leg_work = z(n)
+        self.walks = n
+
+    def start_step(self) -> None:
+        for buffer in (self.event_stats, self.peak_force, self.leg_work):
+            buffer.zero_()
+
+    def substep(
+        self,
+        substep: int,
+        speed: np.ndarray,
+        height: np.ndarray,
+        force: np.ndarray,
+        actuator_force: np.ndarray,
+        qvel: np.ndarray,
+    ) -> None:
+        """One physics substep of every walk: ``[walks, 2]`` fastest corner speeds, lowest corner heights
+        and sole forces; ``[walks, nu]`` actuator forces and ``[walks, nv]`` joint velocities."""
+        array = lambda x: wp.array(np.asarray(x, np.float32), dtype=float, device=self.device)  # noqa: E731
+        wp.launch(
+            foot_statistics_substep,
+            dim=(self.walks, 2),
+            inputs=[
+                self.threshold,
+                self.min_air,
+                self.window,
+                self.timestep,
+                substep,
+                array(speed),
+                array(height),
+                array(force),
+            ],
+            outputs=[
+                self.in_contact,
+                self.airborne,
+                self.window_left,
+                self.window_kind,
+                self.window_peak,
+                self.window_impulse,
+                self.v_max,
+                self.h_at_v_max,
+                self.peak_force,
+                self.event_stats,
+            ],
+            device=self.device,
+        )
+        wp.launch(
+            joint_extremes,
+            dim=(self.walks, 12),
+            inputs=[
+                self.leg_actuator,
+                self.leg_dof,
+                substep,
+                self.timestep,
+                array(actuator_force),
+                array(qvel),
+            ],
+            outputs=[self.torque_max, self.torque_min, self.velocity_max, self.velocity_min, self.leg_work],
+            device=self.device,
+        )
+
+    def info_row(self, foot_height: np.ndarray, k: np.ndarray, fell: np.ndarray) -> np.ndarray:
+        """``[walks, len(INFO_FIELDS)]`` for this control step (columns MuJoCo does not give are NaN)."""
+        row = np.full((self.walks, len(INFO_FIELDS)), np.nan, np.float32)
+
+        def put(name: str, values: np.ndarray) -> None:
+            row[:, INFO_FIELDS.index(name)] = values
+
+        for foot, side in enumerate(FEET):
+            put(f"v_max_{side}", self.v_max.numpy()[:, foot])
+            put(f"h_at_v_max_{side}", self.h_at_v_max.numpy()[:, foot])
+            put(f"peak_force_{side}", self.peak_force.numpy()[:, foot])
+            put(f"foot_height_{side}", foot_height[:, foot])
+        put("k", k)
+        put("fell", fell)
+        put("leg_work", self.leg_work.numpy())
+        events = self.event_stats.numpy().reshape(self.walks, -1)
+        for i, name in enumerate(event_fields()):
+            put(name, events[:, i])
+        for j in range(12):
+            put(f"torque_max_{j}", self.torque_max.numpy()[:, j])
+            put(f"torque_min_{j}", self.torque_min.numpy()[:, j])
+            put(f"joint_vel_max_{j}", self.velocity_max.numpy()[:, j])
+            put(f"joint_vel_min_{j}", self.velocity_min.numpy()[:, j])
+        return row
+
+
+def walk_mujoco(
+    folder: pathlib.Path,
+    settings: list[Setting],
+    episodes: int,
+    seconds: float,
+    seed: int = 0,
+    stiff: bool = False,
+    video: VideoWriter | None = None,
+    series: bool = False,
+) -> tuple[Recording, dict[str, np.ndarray]]:
+    """Walk the policy in ``folder`` in C MuJoCo, ``episodes`` walks per setting in lockstep.
+
+    As the Warp evaluation does: each walk starts from the standing pose with uniform joint noise
+    (``randomization.init_joint_noise``) drawn from its own seed, sees the training's observation noise,
+    and is pushed as its setting says; a walk that falls stops there. With ``stiff`` the physics is
+    ``stiff_contact_config``'s. ``video`` renders walk 0. With ``series``, also returns walk 0's
+    per-substep sole forces and fastest corner speeds (``force``, ``speed`` ``[S, 2]``, ``time`` ``[S]``).
+
+    Returns the ``Recording`` (base velocity in the base frame, as the env's) and the series.
+    """
+    meta = read_policy_metadata(folder)
+    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+    solref = None
+    if stiff:
+        env_config, solref = stiff_contact_config(env_config)
+    model, layout = build_model(env_config)
+    if solref is not None:
+        model.geom_solref[:] = solref
+    control_dt = 1.0 / meta["control_rate_hz"]
+    substeps = int(round(control_dt / model.opt.timestep))
+    if abs(substeps * model.opt.timestep - control_dt) > 1e-9:
+        raise ConfigError("policy.json's control rate is not a whole number of physics steps")
+    height = nominal_height(env_config)
+    commands = np.repeat(np.array([s.command(height) for s in settings]), episodes, axis=0)
+    walks = len(commands)
+    rng = np.random.default_rng(seed)
+    datas = []
+    noise = env_config.randomization.init_joint_noise
+    for _ in range(walks):
+        data = mujoco.MjData(model)
+        data.qpos[:] = layout.qpos_stand
+        data.qpos[layout.leg_qpos_adr] += rng.uniform(-noise, noise, size=12)
+        data.ctrl[:] = layout.ctrl_stand
+        mujoco.mj_forward(model, data)
+        datas.append(data)
+    obs = env_config.observations
+    levels = (
+        [obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise]
+        if obs.noise
+        else [0.0] * 4
+    )
+    runner = PolicyRunner(folder, model, walks, np.asarray(levels), seed=seed + 1)
+    meter = FootMeter(env_config, model, layout, walks, model.opt.timestep)
+    term = env_config.termination
+    cos_max_tilt = math.cos(term.max_tilt)
+    steps = int(round(seconds / control_dt))
+    push_y = np.repeat([s.push_y for s in settings], episodes)
+    push_start = np.repeat([int(round(s.push_start_s / control_dt)) for s in settings], episodes)
+    push_steps = int(round(PUSH_DURATION_S / control_dt))
+    alive = np.ones(walks, bool)
+    columns: dict[str, list[np.ndarray]] = {
+        key: [] for key in ("info", "lin_vel", "yaw", "height", "force", "contact", "corners", "done")
+    }
+    trace: dict[str, list] = {"force": [], "speed": []}
+    base = layout.base_body
+    for step in range(steps):
+        runner.observe(datas, commands)
+        runner.act(datas)
+        pushing = (push_y != 0.0) & (step >= push_start) & (step < push_start + push_steps)
+        for w, data in enumerate(datas):
+            data.xfrc_applied[base, :] = 0.0
+            data.xfrc_applied[base, 1] = push_y[w] if pushing[w] else 0.0
+        meter.start_step()
+        floor_contacts = np.zeros(walks, int)
+        for substep in range(substeps):
+            speed, low, force = np.zeros((walks, 2)), np.zeros((walks, 2)), np.zeros((walks, 2))
+            for w, data in enumerate(datas):
+                if not alive[w]:
+                    continue
+                qvel_before = data.qvel.copy()
+                mujoco.mj_step(model, data)
+                # mj_step leaves the kinematics and contacts of the state it integrated from, as
+                # mujoco_warp.step does: the corner and force measurements describe that state.
+                position, velocity = corner_measurements(model, data, layout, qvel_before)
+                speed[w] = np.maximum(0.0, -velocity[..., 2].min(axis=1))
+                low[w] = position[..., 2].min(axis=1)
+                force[w], others = contact_measurements(model, data, layout)
+                floor_contacts[w] += others
+            actuator_force = np.stack([d.actuator_force for d in datas])
+            qvel = np.stack([d.qvel for d in datas])
+            meter.substep(substep, speed, low, force, actuator_force, qvel)
+            if series:
+                trace["force"].append(force[0].copy())
+                trace["speed"].append(speed[0].copy())
+        fell = np.zeros(walks)
+        done = np.zeros(walks)
+        for w, data in enumerate(datas):
+            if not alive[w]:
+                continue
+            up = -(base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0]))[2]
+            if (
+                data.qpos[2] < term.min_base_height
+                or up < cos_max_tilt
+                or floor_contacts[w] > 0
+                or not np.all(np.isfinite(data.qpos))
+            ):
+                fell[w] = done[w] = 1.0
+        lin_vel = np.stack([base_rotation(d.qpos).T @ d.qvel[:3] for d in datas])
+        columns["info"].append(meter.info_row(low, commands[:, 4], fell))
+        columns["lin_vel"].append(lin_vel)
+        columns["yaw"].append(np.array([d.qvel[5] for d in datas]))
+        columns["height"].append(np.array([d.qpos[2] for d in datas]))
+        columns["force"].append(force)
+        columns["contact"].append((force > env_config.noise_penalty.contact_force_threshold).astype(float))
+        columns["corners"].append(np.zeros((walks, 2, 4, 3)))
+        columns["done"].append(done)
+        if video is not None:
+            video.offer(step, datas[0].qpos)
+        alive &= done == 0
+    recording = Recording(
+        info=np.stack(columns["info"]),
+        base_lin_vel=np.stack(columns["lin_vel"]),
+        yaw_rate=np.stack(columns["yaw"]),
+        base_height=np.stack(columns["height"]),
+        foot_force=np.stack(columns["force"]),
+        foot_contact=np.stack(columns["contact"]),
+        corner_vel=np.stack(columns["corners"]),
+        done=np.stack(columns["done"]),
+        commands=commands,
+        control_dt=control_dt,
+        settings=tuple(settings),
+        episodes=episodes,
+    )
+    out = {}
+    if series:
+        out = {
+            "force": np.asarray(trace["force"]),
+            "speed": np.asarray(trace["speed"]),
+            "time": np.arange(len(trace["force"])) * model.opt.timestep,
+        }
+    return recording, out
 
 
 class VideoWriter:
     """Offscreen frames of the walk with the visual meshes, saved as an animated GIF (Pillow).
 
-    The visual model has the same joints as the simulated one, so each frame copies ``qpos`` into it;
-    the camera tracks the pelvis. Needs an OpenGL backend (``MUJOCO_GL=egl`` or ``osmesa``).
+    The visual model has the same joints as the simulated one, so each frame copies ``qpos`` into it
+    (every ``stride``-th control step, played at ``fps``); the camera tracks the pelvis. Needs an
+    OpenGL backend (``MUJOCO_GL=egl`` or ``osmesa``).
     """
 
-    def __init__(
-        self, env_config: EnvConfig, base_body: str, fps: float, width: int = 480, height: int = 360
-    ):
+    def __init__(self, env_config: EnvConfig, stride: int, fps: float, width: int = 480, height: int = 360):
         self.model, _ = build_model(env_config, visual=True)
         self.data = mujoco.MjData(self.model)
         try:
@@ -144,12 +501,15 @@ class VideoWriter:
             ) from err
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-        self.camera.trackbodyid = self.model.body(base_body).id
+        self.camera.trackbodyid = self.model.body(env_config.robot.base_body).id
         self.camera.distance, self.camera.elevation, self.camera.azimuth = 2.5, -15.0, 120.0
-        self.fps = fps
+        self.fps, self.stride = fps, stride
         self.frames: list[np.ndarray] = []
 
-    def add(self, qpos: np.ndarray) -> None:
+    def offer(self, step: int, qpos: np.ndarray) -> None:
+        """Render ``qpos`` if control step ``step`` falls on the stride."""
+        if step % self.stride:
+            return
         self.data.qpos[:] = qpos
         mujoco.mj_forward(self.model, self.data)
         self.renderer.update_scene(self.data, camera=self.camera)
@@ -169,125 +529,3 @@ class VideoWriter:
             loop=0,
         )
         tmp.replace(path)
-
-
-def run_sim2sim(
-    folder: pathlib.Path,
-    vx: float,
-    k: float,
-    seconds: float,
-    warmup_s: float = 2.0,
-    video: pathlib.Path | None = None,
-    video_fps: float = 25.0,
-    video_size: tuple[int, int] = (480, 360),
-) -> Sim2SimResult:
-    """Walk the policy in ``folder`` at a constant command ``[vx, 0, 0, mid height, k]``.
-
-    With ``video``, every ``round(control_rate / video_fps)``-th control step is rendered at
-    ``video_size`` (width, height in pixels) and the walk is written there as an animated GIF that
-    plays in real time (at ``control_rate`` divided by that stride, ``video_fps`` when it divides the
-    control rate).
-    """
-    for name in ("policy.onnx", "policy.json"):
-        if not (folder / name).is_file():
-            raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
-    meta = json.loads((folder / "policy.json").read_text())
-    if video is not None and not 0.0 < video_fps <= meta["control_rate_hz"]:
-        raise ConfigError(
-            f"video fps {video_fps} must lie in (0, {meta['control_rate_hz']}] (the policy's rate)"
-        )
-    if video is not None and min(video_size) < 16:
-        raise ConfigError(
-            f"video size {video_size[0]} x {video_size[1]} is too small (at least 16 x 16 pixels)"
-        )
-    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
-    model, layout = build_model(env_config)
-    substeps = int(round(meta["pd_rate_hz"] / meta["control_rate_hz"]))
-    if abs(model.opt.timestep * substeps * meta["control_rate_hz"] - 1.0) > 1e-6:
-        raise ConfigError("policy.json rates disagree with the model's timestep")
-    data = mujoco.MjData(model)
-    data.qpos[:] = layout.qpos_stand
-    data.ctrl[:] = layout.ctrl_stand
-    mujoco.mj_forward(model, data)
-    runner = PolicyRunner(folder, model)
-    low, high = meta["command_ranges"]["base_height"]
-    command = np.array([vx, 0.0, 0.0, 0.5 * (low + high), k])
-
-    floor = layout.floor_geom
-    threshold = env_config.noise_penalty.contact_force_threshold
-    min_air = touchdown_min_air_substeps(env_config)
-    airborne = [0, 0]  # substeps since each foot's last contact (as the env's foot kernel counts)
-    touchdowns: dict[str, list[float]] = {s: [] for s in FEET}
-    impacts: dict[str, list[float]] = {s: [] for s in FEET}
-    v_max_sum = dict.fromkeys(FEET, 0.0)
-    peak = dict.fromkeys(FEET, 0.0)
-    velocities: list[float] = []
-    steps = int(round(seconds * meta["control_rate_hz"]))
-    warmup = int(round(warmup_s * meta["control_rate_hz"]))
-    fell = False
-    frame_every = max(1, int(round(meta["control_rate_hz"] / video_fps)))
-    writer = (
-        VideoWriter(
-            env_config, env_config.robot.base_body, meta["control_rate_hz"] / frame_every, *video_size
-        )
-        if video is not None
-        else None
-    )
-    velocity = np.zeros(6)
-    force6 = np.zeros(6)
-    for step in range(steps):
-        runner.observe(data, command)
-        runner.act(data)
-        step_v_max, step_force = [0.0, 0.0], [0.0, 0.0]
-        for _ in range(substeps):
-            mujoco.mj_step(model, data)
-            forces = [0.0, 0.0]
-            for c in range(data.ncon):
-                contact = data.contact[c]
-                geoms = (contact.geom1, contact.geom2)
-                if floor not in geoms:
-                    continue
-                other = geoms[1] if geoms[0] == floor else geoms[0]
-                foot = layout.geom_foot[other]
-                if foot >= 0:
-                    mujoco.mj_contactForce(model, data, c, force6)
-                    forces[foot] += max(force6[0], 0.0)
-            for foot, side in enumerate(FEET):
-                body = layout.foot_body[foot]
-                mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, body, velocity, 0)
-                rotation = data.xmat[body].reshape(3, 3)
-                corners = data.xpos[body] + layout.corner_local[foot] @ rotation.T
-                corner_vel = velocity[3:] + np.cross(velocity[:3], corners - data.xpos[body])
-                speed = max(0.0, float(-corner_vel[:, 2].min()))
-                step_v_max[foot] = max(step_v_max[foot], speed)
-                step_force[foot] = max(step_force[foot], forces[foot])
-                if forces[foot] > threshold:
-                    if airborne[foot] >= min_air and step >= warmup:
-                        touchdowns[side].append(speed)
-                    airborne[foot] = 0
-                else:
-                    airborne[foot] += 1
-        if step >= warmup:
-            for foot, side in enumerate(FEET):
-                v_max_sum[side] += step_v_max[foot]
-                peak[side] = max(peak[side], step_force[foot])
-                if step_force[foot] > IMPACT_FORCE_N:
-                    impacts[side].append(step_force[foot])
-            velocities.append(float((base_rotation(data.qpos).T @ data.qvel[:3])[0]))
-        if writer is not None and step % frame_every == 0:
-            writer.add(data.qpos)
-        if data.qpos[2] < env_config.termination.min_base_height or not np.all(np.isfinite(data.qpos)):
-            fell = True
-            break
-    if writer is not None and writer.frames:
-        writer.save(video)
-    measured = max(1, len(velocities))
-    return Sim2SimResult(
-        seconds=(step + 1) / meta["control_rate_hz"],
-        fell=fell,
-        actual_vx=float(np.mean(velocities)) if velocities else float("nan"),
-        touchdown_velocity=touchdowns,
-        v_max_mean={side: v_max_sum[side] / measured for side in FEET},
-        impact_forces=impacts,
-        peak_force=peak,
-    )

@@ -1,15 +1,16 @@
-"""Sim-to-sim check: run a shipped policy in plain C MuJoCo (no Warp, no JAX) and report touchdowns.
+"""Sim-to-sim check: run a policy in plain C MuJoCo, measured by the same definitions as the Warp evaluation.
 
     python scripts/play_mujoco.py policies/quiet --vx 0.4 --k 1.0 --seconds 12
-    python scripts/play_mujoco.py policies/quiet --video walk.gif
-    python scripts/play_mujoco.py policies/quiet --k 1.0 --seconds 22 --report docs/results/report.json
+    python scripts/play_mujoco.py policies/quiet --episodes 16 --report docs/results/report.json
+    python scripts/play_mujoco.py policies/baseline --stiff --episodes 8
+    python scripts/play_mujoco.py policies/quiet --video walk.gif --seconds 6
 
-200 Hz PD and 50 Hz policy, as on the robot; the observation is built from policy.json alone. The
-touchdown metrics (corner velocity at touchdown, mean largest downward corner velocity, impact forces)
-are those of scripts/evaluate.py, at physics-substep resolution, for comparison with it: with
-``--report`` (evaluate.py's report.json, at the default vx = 0.4 m/s) it prints and saves how far the
-touchdown velocities lie from the Warp evaluation of the same policy and K, and whether the check passes
-(within 25 % per foot, no fall).
+The policy runs at 50 Hz through onnxruntime with the observation built from policy.json alone; the
+physics is ``mujoco.mj_step`` at the policy's PD rate (``--stiff``: the stiff-contact reference, a 1 ms
+step with 3 ms contacts). Each episode starts from the standing pose with its own joint noise and sees
+observation noise as in training. It prints every impact's figures per foot (touchdowns after a
+swing, re-contacts within stance, and their pool) and, with ``--report`` (evaluate.py's report.json),
+how far the pooled impact velocity lies from the Warp evaluation of the same policy and K.
 """
 
 from __future__ import annotations
@@ -24,84 +25,153 @@ import pathlib
 
 import tyro
 
+from qw_warp.checks import check_finite, check_output_file, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import read_json, write_atomically
-from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, compare_with_evaluation, evaluation_label
-from qw_warp.sim2sim import run_sim2sim
+from qw_warp.files import write_atomically
+from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, trained_ks
+from qw_warp.report import sim2sim_check, slim
 
 
 @dataclasses.dataclass(frozen=True)
 class PlayArgs:
     policy: tyro.conf.Positional[pathlib.Path]
-    """Policy folder (policy.onnx + policy.json), or the policy.onnx file."""
+    """Policy folder (policy.onnx + policy.json)."""
     vx: float = 0.4
     """Commanded forward velocity (m/s)."""
-    k: float = 1.0
-    """Quietness command K."""
+    vy: float = 0.0
+    """Commanded lateral velocity (m/s)."""
+    yaw_rate: float = 0.0
+    """Commanded yaw rate (rad/s)."""
+    height: float | None = None
+    """Commanded base height (m); default: the policy's nominal one."""
+    k: float | None = None
+    """Quietness command K; default: 1 for a policy trained on a K range, else its trained K."""
     seconds: float = 12.0
-    """Simulated time."""
+    """Simulated time per episode."""
     warmup_s: float = 2.0
     """Seconds left out of the statistics."""
+    episodes: int = 1
+    """Independent episodes (stepped in lockstep)."""
+    seed: int = 0
+    """Seed of the initial joint noise and the observation noise."""
+    stiff: bool = False
+    """Use the stiff-contact reference physics (1 ms step, 3 ms contact time constant)."""
     out: pathlib.Path | None = None
     """Write the summary as JSON here."""
     video: pathlib.Path | None = None
-    """Write the walk as an animated GIF here (offscreen rendering with the visual meshes)."""
+    """Write episode 0 as an animated GIF here (offscreen rendering with the visual meshes)."""
     video_fps: float = 25.0
     """Frames per second of the video (at most the policy's 50 Hz)."""
     video_size: tuple[int, int] = (480, 360)
     """Width and height of the video in pixels."""
     report: pathlib.Path | None = None
-    """evaluate.py's report.json to compare the touchdown velocities with (needs --vx 0.4)."""
+    """evaluate.py's report.json to compare with (its entry for this policy and K at 0.4 m/s)."""
+    label: str | None = None
+    """The report's name of this policy's setting (default: the variant, with " K=<k>" for a policy
+    trained on a K range)."""
 
 
-def evaluation_entry(report_path: pathlib.Path, name: str, vx: float) -> dict:
-    """The report's vx = 0.4 m/s entry named ``name``, or a ConfigError saying what is missing."""
-    if abs(vx - 0.4) > 1e-9:
-        raise ConfigError(f"--report compares at the report's vx = 0.4 m/s, not --vx {vx}")
-    entries = read_json(report_path, "--report").get("vx_0.4", {})
-    if name not in entries:
-        raise ConfigError(f"--report {report_path} has no '{name}' (it has: {', '.join(entries) or 'none'})")
-    return entries[name]
+def validate(args: PlayArgs) -> dict:
+    """Every argument checked before anything runs; returns policy.json."""
+    meta = check_policy_folder(args.policy, "POLICY")
+    check_finite(args.vx, "--vx", -2.0, 2.0)
+    check_finite(args.vy, "--vy", -2.0, 2.0)
+    check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)
+    if args.height is not None:
+        check_finite(args.height, "--height", 0.3, 1.0)
+    if args.k is not None:
+        check_finite(args.k, "--k", 0.0, 1.0)
+    check_finite(args.seconds, "--seconds", 0.0, 3600.0, low_open=True)
+    check_finite(args.warmup_s, "--warmup-s", 0.0, args.seconds, high_open=True)
+    check_finite(args.episodes, "--episodes", 1, 4096, integer=True)
+    check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
+    for flag, path in (("--out", args.out), ("--video", args.video)):
+        if path is not None:
+            check_output_file(path, flag)
+    if args.video is not None:
+        check_finite(args.video_fps, "--video-fps", 0.0, meta["control_rate_hz"], low_open=True)
+        if min(args.video_size) < 16 or max(args.video_size) > 4096:
+            raise ConfigError(
+                f"--video-size {args.video_size[0]} x {args.video_size[1]}: each side must be 16-4096 pixels"
+            )
+    if args.report is not None:
+        if abs(args.vx - 0.4) > 1e-9 or args.vy or args.yaw_rate or args.stiff or args.height is not None:
+            raise ConfigError(
+                "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, nominal height, no --stiff"
+            )
+        read_json_object(args.report, "--report", "an evaluation report", keys=("main",))
+    return meta
 
 
 def main(args: PlayArgs) -> None:
-    folder = args.policy.parent if args.policy.suffix == ".onnx" else args.policy
+    meta = validate(args)
+    ks = trained_ks(meta)
+    k = args.k if args.k is not None else ks[-1]
+    variant = meta.get("training", {}).get("config", "quiet")
+    label = args.label or (f"{variant} K={k:g}" if len(ks) > 1 else variant)
     evaluation = None
     if args.report is not None:
-        name = evaluation_label(read_json(folder / "policy.json", "policy metadata"), args.k)
-        evaluation = evaluation_entry(args.report, name, args.vx)
-    result = run_sim2sim(
-        folder,
-        args.vx,
-        args.k,
-        args.seconds,
-        args.warmup_s,
-        video=args.video,
-        video_fps=args.video_fps,
-        video_size=args.video_size,
-    ).summary()
-    result["command"] = {"vx": args.vx, "k": args.k}
-    print(
-        f"C MuJoCo, vx {args.vx} m/s, K {args.k}: {result['seconds']:.1f} s, fell: {result['fell']}, "
-        f"actual vx {result['actual_vx']:.3f} m/s"
+        entries = json.loads(args.report.read_text())["main"]
+        if label not in entries:
+            raise ConfigError(
+                f"--report {args.report} has no '{label}' (it has: {', '.join(entries) or 'none'}); see --label"
+            )
+        evaluation = entries[label]
+
+    from qw_warp.evaluate import Setting, summarize
+    from qw_warp.sim2sim import VideoWriter, walk_mujoco
+
+    video = None
+    if args.video is not None:
+        from configs.env import EnvConfig
+        from configs.serialize import from_dict
+
+        stride = max(1, int(round(meta["control_rate_hz"] / args.video_fps)))
+        env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+        video = VideoWriter(env_config, stride, meta["control_rate_hz"] / stride, *args.video_size)
+    setting = Setting(vx=args.vx, vy=args.vy, yaw_rate=args.yaw_rate, height=args.height, k=k)
+    recording, _ = walk_mujoco(
+        args.policy, [setting], args.episodes, args.seconds, seed=args.seed, stiff=args.stiff, video=video
     )
-    for side in FEET:
-        r = result[side]
+    h_max = meta["env_config"]["noise_penalty"]["h_max"]
+    summary = summarize(recording, 0, args.warmup_s, tuple(meta["joint_names"]), h_max)
+    physics = "stiff-contact reference" if args.stiff else "training physics"
+    tracking = summary["tracking"]
+    print(
+        f"C MuJoCo ({physics}), {label}, command {summary['command']}: {args.episodes} episode(s) of {args.seconds:g} s, "
+        f"falls {summary['falls']}, actual vx {tracking['vx']['mean']:.3f} m/s"
+    )
+    for where in (*FEET, "both"):
+        figures = summary["impacts"][where]
+        parts = []
+        for kind in ("impacts", "touchdown", "recontact"):
+            f = figures[kind]
+            parts.append(f"{kind} {f['events']} at {f['velocity']['mean']:.3f} m/s")
         print(
-            f"  {side}: {r['touchdowns']} touchdowns, {r['touchdown_velocity_mean']:.3f} +- "
-            f"{r['touchdown_velocity_std']:.3f} m/s, mean v_max {r['v_max_mean']:.3f} m/s, "
-            f"peak force {r['peak_force']:.0f} N"
+            f"  {where}: "
+            + ", ".join(parts)
+            + f"; peak force per impact {figures['impacts']['peak_force']['mean']:.0f} N"
         )
+    result = {
+        "label": label,
+        "physics": physics,
+        "episodes": args.episodes,
+        "seconds": args.seconds,
+        **slim(summary),
+    }
     if evaluation is not None:
-        result["vs_warp"] = {"evaluation": name, **compare_with_evaluation(result, evaluation)}
-        relative = result["vs_warp"]["relative_touchdown_velocity"]
+        check = sim2sim_check(evaluation, summary)
+        result["vs_warp"] = check
+        rel = check["relative_impact_velocity"]
         print(
-            f"  vs the Warp evaluation ({name}): touchdown velocity "
-            + ", ".join(f"{side} {100 * relative[side]:+.1f} %" for side in FEET)
-            + f"; within {100 * SIM2SIM_TOLERANCE:.0f} % and no fall: "
-            + ("passed" if result["vs_warp"]["passed"] else "FAILED")
+            f"  vs the Warp evaluation ({label}): impact velocity "
+            + ", ".join(f"{side} {100 * rel[side]:+.1f} %" for side in FEET)
+            + f"; within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls: "
+            + ("passed" if check["passed"] else "FAILED")
         )
+    if video is not None and video.frames:
+        video.save(args.video)
     if args.out is not None:
         write_atomically(args.out, (json.dumps(result, indent=2) + "\n").encode())
 

@@ -1,0 +1,987 @@
+"""The evaluation report of ``scripts/evaluate.py``: which settings each policy walks, the figures and
+tables made of them, and the targets they are checked against.
+
+Per policy, in one Warp batch (``qw_warp.evaluate.record``):
+
+* the main setting, vx = 0.4 m/s at the nominal height (the paper's Tables 2-5), at every K the policy
+  was trained for: the K sweep 0, 0.25, ..., 1 for ``quiet``, 0 for ``baseline``, 1 for ``ablation``;
+* with the full protocol: a heat map of impact velocity over vx in {0.2, ..., 1.0} x K (``quiet``),
+  the paper's Table 6 speeds, base-height tracking over 0.62-0.76 m, lateral and yaw-rate tracking, and
+  100 N, 0.5 s lateral pushes from either side.
+
+Then, in C MuJoCo (``qw_warp.sim2sim``): the main setting at the training's physics (the sim-to-sim
+check against the Warp figures) and on the stiff-contact reference (peak force, impulse and the sound
+proxies). Sound levels are relative to the ``baseline`` policy of the same seed (or the first given).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from qw_warp.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
+from qw_warp.files import write_atomically
+from qw_warp.metrics import (
+    FEET,
+    SIM2SIM_TOLERANCE,
+    policy_seed,
+    relative_difference,
+    trained_ks,
+)
+from qw_warp.policy import ShippedPolicy
+from qw_warp.stats import mean_ci, relative_level_db
+
+K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)
+HEATMAP_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0)
+TABLE6_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
+HEIGHTS = (0.62, 0.66, 0.70, 0.74, 0.76)
+LATERAL = (("vy +0.3", Setting(vx=0.0, vy=0.3)), ("vy -0.3", Setting(vx=0.0, vy=-0.3)))
+YAW = (("yaw +0.5", Setting(vx=0.0, yaw_rate=0.5)), ("yaw -0.5", Setting(vx=0.0, yaw_rate=-0.5)))
+PUSHES = (("leftward", PUSH_FORCE_N), ("rightward", -PUSH_FORCE_N))
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """How much of the evaluation to run and with how many episodes."""
+
+    episodes: int = 16
+    """Episodes per main setting (vx = 0.4 m/s, each trained K) and per C MuJoCo run."""
+    sweep_episodes: int = 8
+    """Episodes per setting of the heat map, Table 6, height and velocity tracking."""
+    push_trials: int = 20
+    """Pushed episodes per side and K."""
+    warmup_s: float = 2.0
+    """Seconds left out of the statistics (the gait's start)."""
+    duration_s: float = 10.0
+    """Seconds measured after the warm-up."""
+    full: bool = True
+    """Run the heat map, Table 6, height, velocity and push settings (else the main settings only)."""
+    mujoco: bool = True
+    """Run the C MuJoCo sim-to-sim check and the stiff-contact reference."""
+    device: str = "cpu"
+    seed: int = 0
+    randomize: bool = False
+    """Randomise sole friction and added mass per episode, as in training."""
+
+
+def policy_labels(policies: list[ShippedPolicy]) -> list[str]:
+    """``quiet``, ``baseline``...; with ``sN`` appended where a variant is given with several seeds."""
+    variants = [p.variant for p in policies]
+    return [
+        f"{p.variant} s{policy_seed(p.metadata)}" if variants.count(p.variant) > 1 else p.variant
+        for p in policies
+    ]
+
+
+def k_label(label: str, policy: ShippedPolicy, k: float) -> str:
+    """``"quiet K=1"`` for a policy trained on a K range, the bare label for one trained at a fixed K."""
+    return f"{label} K={k:g}" if len(trained_ks(policy.metadata)) > 1 else label
+
+
+def plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Setting], list[int], list[tuple[str, Any]]]:
+    """The settings one policy walks, the episodes of each, and what each one is for."""
+    ks = trained_ks(policy.metadata)
+    nominal_k = ks[-1]
+    settings: list[tuple[Setting, int, tuple[str, Any]]] = []
+    for k in ks:
+        settings.append((Setting(vx=0.4, k=k), protocol.episodes, ("main", k)))
+    if protocol.full:
+        if len(ks) > 1:
+            for vx in HEATMAP_SPEEDS:
+                if vx != 0.4:
+                    settings += [
+                        (Setting(vx=vx, k=k), protocol.sweep_episodes, ("heat", (vx, k))) for k in ks
+                    ]
+            extra = [vx for vx in TABLE6_SPEEDS if vx not in HEATMAP_SPEEDS]
+            settings += [
+                (Setting(vx=vx, k=k), protocol.sweep_episodes, ("heat", (vx, k)))
+                for vx in extra
+                for k in (ks[0], ks[-1])
+            ]
+        else:
+            settings += [
+                (Setting(vx=vx, k=nominal_k), protocol.sweep_episodes, ("heat", (vx, nominal_k)))
+                for vx in TABLE6_SPEEDS
+                if vx != 0.4
+            ]
+        settings += [
+            (Setting(vx=0.4, height=h, k=nominal_k), protocol.sweep_episodes, ("height", h)) for h in HEIGHTS
+        ]
+        settings += [
+            (dataclasses.replace(s, k=nominal_k), protocol.sweep_episodes, ("velocity", name))
+            for name, s in (*LATERAL, *YAW)
+        ]
+        push_ks = (ks[0], ks[-1]) if len(ks) > 1 else ks
+        settings += [
+            (Setting(vx=0.4, k=k, push_y=force), protocol.push_trials, ("push", (side, k)))
+            for k in push_ks
+            for side, force in PUSHES
+        ]
+    return [s for s, _, _ in settings], [n for _, n, _ in settings], [w for _, _, w in settings]
+
+
+def record_plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Recording], list[tuple[str, Any]]]:
+    """Walk the plan, grouped into batches of settings with equal episode counts (one ``record`` call
+    each); returns one ``Recording`` per setting-group and, per setting, its purpose."""
+    settings, episodes, purposes = plan(policy, protocol)
+    seconds = protocol.warmup_s + protocol.duration_s
+    batches: dict[int, list[int]] = {}
+    for i, n in enumerate(episodes):
+        batches.setdefault(n, []).append(i)
+    recordings, order = [], []
+    for n, indices in batches.items():
+        recording = record(
+            policy,
+            [settings[i] for i in indices],
+            n,
+            seconds,
+            protocol.device,
+            protocol.seed,
+            protocol.randomize,
+        )
+        recordings.append(recording)
+        order += [(recording, j, purposes[i]) for j, i in enumerate(indices)]
+    return recordings, order
+
+
+def slim(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary for ``report.json``: the per-episode energy rates reduced to their mean and CI."""
+    out = dict(summary)
+    out["impacts"] = {
+        where: {
+            kind: {k: (mean_ci(v) if isinstance(v, np.ndarray) else v) for k, v in figures.items()}
+            for kind, figures in kinds.items()
+        }
+        for where, kinds in summary["impacts"].items()
+    }
+    return out
+
+
+def impact_velocity(summary: dict[str, Any], where: str = "both", kind: str = "impacts") -> float:
+    """The mean over episodes of the per-episode mean impact velocity (m/s)."""
+    return summary["impacts"][where][kind]["velocity"]["mean"]
+
+
+def evaluate_policy(policy: ShippedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
+    """Every Warp figure of one policy, keyed by purpose, plus the recordings of its main settings."""
+    leg_joints = tuple(policy.metadata["joint_names"])
+    h_max = policy.env_config.noise_penalty.h_max
+    _, order = record_plan(policy, protocol)
+    out: dict[str, Any] = {"main": {}, "heat": {}, "height": {}, "velocity": {}, "push": {}, "recordings": {}}
+    for recording, index, (purpose, key) in order:
+        summary = summarize(recording, index, protocol.warmup_s, leg_joints, h_max)
+        if purpose == "main":
+            name = k_label(label, policy, key)
+            out["main"][name] = summary
+            out["recordings"][name] = (recording, index)
+            out["heat"][(0.4, key)] = summary
+        else:
+            out[purpose][key] = summary
+    return out
+
+
+def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
+    """The main settings in C MuJoCo at the training's physics and on the stiff-contact reference."""
+    from qw_warp.sim2sim import walk_mujoco
+
+    leg_joints = tuple(policy.metadata["joint_names"])
+    h_max = policy.env_config.noise_penalty.h_max
+    seconds = protocol.warmup_s + protocol.duration_s
+    ks = trained_ks(policy.metadata)
+    ks = (ks[0], ks[-1]) if len(ks) > 1 else ks
+    settings = [Setting(vx=0.4, k=k) for k in ks]
+    out: dict[str, Any] = {"training": {}, "stiff": {}}
+    series: dict[str, np.ndarray] = {}
+    for physics, stiff in (("training", False), ("stiff", True)):
+        recording, trace = walk_mujoco(
+            policy.folder,
+            settings,
+            protocol.episodes,
+            seconds,
+            seed=protocol.seed,
+            stiff=stiff,
+            series=not stiff,
+        )
+        if not stiff:
+            series = trace
+        for i, k in enumerate(ks):
+            out[physics][k_label(label, policy, k)] = summarize(
+                recording, i, protocol.warmup_s, leg_joints, h_max
+            )
+    out["series"] = series
+    return out
+
+
+def sim2sim_check(warp: dict[str, Any], mujoco: dict[str, Any]) -> dict[str, Any]:
+    """C MuJoCo against the Warp evaluation of the same setting: the relative difference of the mean
+    impact velocity (pooled, and touchdowns alone) per foot, and ``passed`` when every pooled one lies
+    within ``SIM2SIM_TOLERANCE`` and C MuJoCo has no more falls."""
+    rel = {
+        kind: {
+            side: relative_difference(impact_velocity(mujoco, side, kind), impact_velocity(warp, side, kind))
+            for side in FEET
+        }
+        for kind in ("impacts", "touchdown")
+    }
+    within = all(abs(d) <= SIM2SIM_TOLERANCE for d in rel["impacts"].values())  # False for NaN
+    return {
+        "relative_impact_velocity": rel["impacts"],
+        "relative_touchdown_velocity": rel["touchdown"],
+        "falls": {"warp": warp["falls"], "mujoco": mujoco["falls"], "episodes": mujoco["episodes"]},
+        "passed": bool(within and mujoco["falls"] <= warp["falls"]),
+    }
+
+
+def sound_levels(summary: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
+    """Relative sound levels (dB, with 95 % intervals) of ``summary``'s walk against ``reference``'s,
+    from two proxies of the acoustic energy per second, both pooled over every impact event:
+
+    * ``velocity``: amplitude proportional to the square root of the landing foot's kinetic energy,
+      so energy proportional to ``sum v^2`` (``v`` the impact velocity; quiet-legged-robot work and the
+      paper's Section 2 take the sound to follow touchdown velocity);
+    * ``impulse``: amplitude proportional to the impact's 20 ms impulse ``J``, energy to ``sum J^2``.
+
+    Neither is a microphone: both assume equal radiation per unit of their quantity, and the floor,
+    sole and structure that turn an impact into sound are not modelled."""
+    both, ref = summary["impacts"]["both"]["impacts"], reference["impacts"]["both"]["impacts"]
+    return {
+        "velocity": relative_level_db(both["velocity_sq_per_s"], ref["velocity_sq_per_s"]),
+        "impulse": relative_level_db(both["impulse_sq_per_s"], ref["impulse_sq_per_s"]),
+    }
+
+
+def across_seeds(values: list[float]) -> dict[str, Any]:
+    """Per-seed values with their mean and 95 % interval across seeds."""
+    return {"seeds": [float(v) for v in values], **mean_ci(np.asarray(values))}
+
+
+def run_report(
+    policies: list[ShippedPolicy], protocol: Protocol, log: Any = print
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Evaluate every policy; returns ``report.json``'s contents and what the figures need."""
+    labels = policy_labels(policies)
+    results: dict[str, Any] = {
+        "protocol": dataclasses.asdict(protocol),
+        "policies": {},
+        "main": {},
+        "k_sweep": {},
+    }
+    figures: dict[str, Any] = {"recordings": {}, "heat": {}, "series": {}}
+    full: dict[str, dict[str, Any]] = {}
+    for policy, label in zip(policies, labels, strict=True):
+        training = policy.metadata.get("training", {})
+        results["policies"][label] = {
+            "folder": str(policy.folder),
+            "variant": policy.variant,
+            "seed": policy_seed(policy.metadata),
+            "trained_k": list(trained_ks(policy.metadata)),
+            "iteration": training.get("iteration"),
+            "env_steps": training.get("env_steps"),
+        }
+        figures_of = evaluate_policy(policy, label, protocol)
+        full[label] = figures_of
+        figures["recordings"].update(figures_of["recordings"])
+        for name, summary in figures_of["main"].items():
+            log(
+                f"{name}: impact velocity {impact_velocity(summary):.3f} m/s, vx "
+                f"{summary['tracking']['vx']['mean']:.3f} m/s, falls {summary['falls']}/{summary['episodes']}"
+            )
+        if len(trained_ks(policy.metadata)) > 1:
+            results["k_sweep"][label] = {
+                f"{k:g}": {
+                    "impact_velocity": figures_of["heat"][(0.4, k)]["impacts"]["both"]["impacts"]["velocity"],
+                    "touchdown_velocity": figures_of["heat"][(0.4, k)]["impacts"]["both"]["touchdown"][
+                        "velocity"
+                    ],
+                    "vx": figures_of["heat"][(0.4, k)]["tracking"]["vx"],
+                    "work_per_m": figures_of["heat"][(0.4, k)]["work_per_m"],
+                }
+                for k in trained_ks(policy.metadata)
+            }
+        if protocol.full:
+            heat = {
+                f"{vx:g}": {
+                    f"{k:g}": impact_velocity(s) for (v, k), s in figures_of["heat"].items() if v == vx
+                }
+                for vx in sorted({v for v, _ in figures_of["heat"]})
+            }
+            results.setdefault("heatmap", {})[label] = heat
+            figures["heat"][label] = heat
+            results.setdefault("height", {})[label] = {
+                f"{h:g}": {
+                    "height": s["tracking"]["height"],
+                    "rmse": s["tracking"]["height_rmse"],
+                    "falls": s["falls"],
+                }
+                for h, s in figures_of["height"].items()
+            }
+            errors = [s["tracking"]["height_rmse"]["mean"] for s in figures_of["height"].values()]
+            results["height"][label]["rmse_over_range"] = float(np.sqrt(np.mean(np.square(errors))))
+            results.setdefault("velocity", {})[label] = {
+                name: {
+                    "ratio": s["tracking"]["vy_ratio" if name.startswith("vy") else "yaw_rate_ratio"],
+                    "falls": s["falls"],
+                }
+                for name, s in figures_of["velocity"].items()
+            }
+            results.setdefault("pushes", {})[label] = {
+                f"{side} K={k:g}": {"falls": s["falls"], "trials": s["episodes"]}
+                for (side, k), s in figures_of["push"].items()
+            }
+    for label, figures_of in full.items():
+        for name, summary in figures_of["main"].items():
+            results["main"][name] = slim(summary)
+    if protocol.mujoco:
+        results["sim2sim"], results["stiff"] = {}, {}
+        stiff_summaries: dict[str, dict[str, Any]] = {}
+        for policy, label in zip(policies, labels, strict=True):
+            figures_of = mujoco_figures(policy, label, protocol)
+            if figures_of["series"] and policy.variant == "baseline" and "baseline" not in figures["series"]:
+                figures["series"]["baseline"] = figures_of["series"]
+            for name, summary in figures_of["training"].items():
+                check = sim2sim_check(full[label]["main"][name], summary)
+                results["sim2sim"][name] = {"mujoco": slim(summary)["impacts"], **check}
+                log(
+                    f"{name}: C MuJoCo {'passed' if check['passed'] else 'FAILED'} {check['relative_impact_velocity']}"
+                )
+            for name, summary in figures_of["stiff"].items():
+                stiff_summaries[name] = summary
+                results["stiff"][name] = {
+                    "impacts": slim(summary)["impacts"],
+                    "falls": summary["falls"],
+                    "episodes": summary["episodes"],
+                }
+        sound_reference(results, policies, labels, full, stiff_summaries)
+    results["seeds"] = seed_table(results)
+    results["targets"] = check_targets(results)
+    return results, figures
+
+
+def sound_reference(
+    results: dict[str, Any],
+    policies: list[ShippedPolicy],
+    labels: list[str],
+    full: dict[str, dict[str, Any]],
+    stiff: dict[str, dict[str, Any]],
+) -> None:
+    """``results["sound"]``: each main setting against the baseline of the same seed (or the first)."""
+    baselines = {
+        policy_seed(p.metadata): label
+        for p, label in zip(policies, labels, strict=True)
+        if p.variant == "baseline"
+    }
+    if not baselines:
+        return
+    results["sound"] = {}
+    for policy, label in zip(policies, labels, strict=True):
+        reference = baselines.get(policy_seed(policy.metadata), next(iter(baselines.values())))
+        for name, summary in full[label]["main"].items():
+            entry = {
+                "reference": reference,
+                "training": sound_levels(summary, full[reference]["main"][reference]),
+            }
+            if name in stiff and reference in stiff:
+                entry["stiff"] = sound_levels(stiff[name], stiff[reference])
+            results["sound"][name] = entry
+
+
+def seed_table(results: dict[str, Any]) -> dict[str, Any]:
+    """The headline figures of every main setting by variant and K, one value per seed, with the mean
+    and interval across seeds."""
+    groups: dict[str, list[str]] = {}
+    for name in results["main"]:
+        label, _, k = name.partition(" K=")
+        variant = label.split(" s")[0]
+        groups.setdefault(f"{variant} K={k}" if k else variant, []).append(name)
+    table = {}
+    for group, names in groups.items():
+        mains = [results["main"][n] for n in names]
+        table[group] = {
+            "runs": names,
+            "impact_velocity_left": across_seeds(
+                [m["impacts"]["left"]["impacts"]["velocity"]["mean"] for m in mains]
+            ),
+            "impact_velocity_right": across_seeds(
+                [m["impacts"]["right"]["impacts"]["velocity"]["mean"] for m in mains]
+            ),
+            "touchdown_velocity": across_seeds(
+                [m["impacts"]["both"]["touchdown"]["velocity"]["mean"] for m in mains]
+            ),
+            "vx": across_seeds([m["tracking"]["vx"]["mean"] for m in mains]),
+            "falls": [m["falls"] for m in mains],
+        }
+        if "sound" in results:
+            table[group]["impulse_db_stiff"] = across_seeds(
+                [results["sound"][n].get("stiff", {}).get("impulse", {}).get("db", math.nan) for n in names]
+            )
+    return table
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def fmt_ci(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> str:
+    """``mean +- half-width`` of a ``mean_ci`` dict (the half-width omitted when undefined)."""
+    mean, half = scale * stats["mean"], scale * stats["ci95"]
+    return _fmt(mean, digits) if math.isnan(half) else f"{_fmt(mean, digits)} +- {_fmt(half, digits)}"
+
+
+def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """Every target of the issues as ``(target, measured, met)`` for the policies present; a seeded
+    label is checked per seed. ``met`` is a Python bool (``json`` cannot write numpy's)."""
+    main, checks = results["main"], []
+    for name, s in main.items():
+        ratio = s["tracking"]["vx"]["mean"] / 0.4
+        checks.append(
+            (
+                f"{name} walks: >= 90 % of 0.4 m/s, no falls",
+                f"{ratio:.2f}, {s['falls']}/{s['episodes']} falls",
+                ratio >= 0.9 and s["falls"] == 0,
+            )
+        )
+    baselines = {n: s for n, s in main.items() if n.split(" s")[0] == "baseline"}
+    for name, s in main.items():
+        if not name.endswith("K=1") or not name.startswith("quiet"):
+            continue
+        seed = name.split(" K=")[0].partition(" s")[2]
+        baseline = next(
+            (b for n, b in baselines.items() if n.partition(" s")[2] == seed),
+            next(iter(baselines.values()), None),
+        )
+        v = [impact_velocity(s, side) for side in FEET]
+        checks.append(
+            (
+                f"{name} impact velocity <= 0.25 m/s, both feet (every impact)",
+                f"{_fmt(v[0])} / {_fmt(v[1])} m/s",
+                all(x <= 0.25 for x in v),
+            )
+        )
+        if baseline is not None:
+            drop = 1.0 - impact_velocity(s) / impact_velocity(baseline)
+            checks.append(
+                (
+                    f"{name} impact velocity >= 60 % below the baseline's",
+                    f"{100 * drop:.0f} % below",
+                    drop >= 0.6,
+                )
+            )
+        vx = s["tracking"]["vx"]["mean"]
+        checks.append((f"{name} actual speed >= 0.36 m/s", f"{_fmt(vx)} m/s", vx >= 0.36))
+        sound = results.get("sound", {}).get(name, {}).get("stiff")
+        if sound is not None:
+            db = sound["impulse"]["db"]
+            checks.append(
+                (
+                    f"{name} impulse sound proxy (stiff contact) >= 5 dB under the baseline",
+                    f"{db:+.2f} dB [{sound['impulse']['low']:+.2f}, {sound['impulse']['high']:+.2f}]",
+                    db <= -5.0,
+                )
+            )
+    for label, sweep in results.get("k_sweep", {}).items():
+        values = [sweep[k]["impact_velocity"] for k in sorted(sweep, key=float)]
+        strictly = all(
+            b["mean"] + b["ci95"] < a["mean"] - a["ci95"] for a, b in zip(values, values[1:], strict=False)
+        )
+        checks.append(
+            (
+                f"{label}: impact velocity falls over K = 0, 0.25, ..., 1, each step beyond its CI",
+                " > ".join(_fmt(v["mean"]) for v in values),
+                strictly,
+            )
+        )
+        drop = 1.0 - values[-1]["mean"] / values[0]["mean"]
+        checks.append(
+            (
+                f"{label}: impact velocity at K = 1 >= 30 % below K = 0",
+                f"{100 * drop:.0f} % below",
+                drop >= 0.3,
+            )
+        )
+    for label, heights in results.get("height", {}).items():
+        rmse = heights["rmse_over_range"]
+        checks.append(
+            (
+                f"{label}: base height RMSE <= 0.02 m over 0.62-0.76 m at 0.4 m/s",
+                f"{rmse:.3f} m",
+                rmse <= 0.02,
+            )
+        )
+    for label, velocity in results.get("velocity", {}).items():
+        for axis, name in (("vy", "lateral"), ("yaw", "yaw rate")):
+            ratios = [v["ratio"]["mean"] for key, v in velocity.items() if key.startswith(axis)]
+            worst = min(ratios) if ratios else math.nan
+            checks.append(
+                (
+                    f"{label}: {name} >= 90 % of the command, both ways",
+                    f"{_fmt(worst, 2)} (worse way)",
+                    worst >= 0.9,
+                )
+            )
+    pushes = results.get("pushes", {})
+    for label, trials in pushes.items():
+        if not label.startswith("quiet"):
+            continue
+        worst = max(t["falls"] for t in trials.values())
+        n = next(iter(trials.values()))["trials"]
+        checks.append(
+            (
+                f"{label}: falls under 100 N x 0.5 s pushes <= 1 of {n}, each side and K",
+                ", ".join(f"{k} {t['falls']}" for k, t in trials.items()),
+                worst <= 1,
+            )
+        )
+        seed = label.partition(" s")[2]
+        baseline = next(
+            (t for b, t in pushes.items() if b.startswith("baseline") and b.partition(" s")[2] == seed), None
+        )
+        if baseline is not None:
+            quiet_falls = sum(t["falls"] for t in trials.values()) / len(trials)
+            base_falls = sum(t["falls"] for t in baseline.values()) / len(baseline)
+            checks.append(
+                (
+                    f"{label}: no less push-robust than the baseline",
+                    f"{quiet_falls:.1f} vs {base_falls:.1f} falls per {n}",
+                    quiet_falls <= base_falls,
+                )
+            )
+    for name, check in results.get("sim2sim", {}).items():
+        rel = check["relative_impact_velocity"]
+        checks.append(
+            (
+                f"{name}: C MuJoCo within {100 * SIM2SIM_TOLERANCE:.0f} % of Warp, no more falls",
+                " / ".join(f"{100 * rel[s]:+.1f} %" for s in FEET),
+                check["passed"],
+            )
+        )
+    return [(target, measured, bool(met)) for target, measured, met in checks]
+
+
+def markdown_table(title: str, header: list[str], rows: list[list[str]], note: str = "") -> list[str]:
+    """Report lines of one section: a blank line, ``## title``, an optional paragraph, the table."""
+    lines = ["", f"## {title}", ""]
+    if note:
+        lines += [note, ""]
+    lines += ["| " + " | ".join(header) + " |", "| --- |" + " --- |" * (len(header) - 1)]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+def markdown_report(results: dict[str, Any]) -> str:
+    p = results["protocol"]
+    main = results["main"]
+    lines = [
+        "# Evaluation report",
+        "",
+        f"Flat ground at the nominal base height, {p['episodes']} independent episodes per main setting "
+        f"({p['warmup_s']:g} s warm-up, then {p['duration_s']:g} s measured), each with its own initial "
+        "joint noise, observation noise as in training and its own random numbers"
+        + (", sole friction and added mass randomised" if p["randomize"] else ", no domain randomisation")
+        + f", on {p['device']}. Figures are means over episodes with their 95 % confidence intervals "
+        "(Student's t across episodes); event figures are averaged within each episode first. An impact is "
+        "every contact onset of a foot: a touchdown after a swing, or a re-contact within stance (the sole "
+        "slapping back after a gap shorter than 10 ms). Foot quantities at the physics rate, from the four "
+        "sole corners.",
+    ]
+    lines += markdown_table(
+        "Policies",
+        ["Policy", "variant", "seed", "trained K", "PPO iterations", "env steps"],
+        [
+            [
+                n,
+                e["variant"],
+                str(e["seed"]),
+                ", ".join(f"{k:g}" for k in e["trained_k"]) if len(e["trained_k"]) < 3 else "U[0, 1]",
+                str(e["iteration"]),
+                f"{e['env_steps']:,}" if e["env_steps"] else "-",
+            ]
+            for n, e in results["policies"].items()
+        ],
+    )
+    lines += markdown_table(
+        "Impacts at 0.4 m/s: every event (the headline), m/s",
+        [
+            "Setting",
+            "impact velocity L",
+            "impact velocity R",
+            "impacts/s per foot",
+            "touchdown velocity",
+            "re-contacts/s per foot",
+            "re-contact velocity",
+            "falls",
+        ],
+        [
+            [
+                name,
+                *(fmt_ci(s["impacts"][side]["impacts"]["velocity"]) for side in FEET),
+                fmt_ci(s["impacts"]["both"]["impacts"]["rate_per_s"], 2),
+                fmt_ci(s["impacts"]["both"]["touchdown"]["velocity"]),
+                fmt_ci(s["impacts"]["both"]["recontact"]["rate_per_s"], 2),
+                fmt_ci(s["impacts"]["both"]["recontact"]["velocity"]),
+                f"{s['falls']}/{s['episodes']}",
+            ]
+            for name, s in main.items()
+        ],
+        note="Paper (Table 2, touchdown velocity L / R): baseline 0.751 / 0.504, ablation 0.908 / 0.581, "
+        "K = 0 0.396 / 0.251, K = 1 0.406 / 0.229.",
+    )
+    lines += markdown_table(
+        "Table 2: mean largest downward corner velocity v_max (m/s)",
+        ["Setting", "v_max L", "v_max R"],
+        [[name, *(fmt_ci(s[side]["v_max_mean"]) for side in FEET)] for name, s in main.items()],
+        note="Paper: baseline 0.292 / 0.248, ablation 0.407 / 0.240, K = 0 0.208 / 0.102, K = 1 0.202 / 0.092.",
+    )
+    lines += markdown_table(
+        "Impact forces at the training's physics (5 ms step, 20 ms contact time constant)",
+        [
+            "Setting",
+            "peak force per impact (N)",
+            "impulse per impact (N s)",
+            "Table 3: per-step forces > 330 N, mean L / R",
+            "peak L / R",
+        ],
+        [
+            [
+                name,
+                fmt_ci(s["impacts"]["both"]["impacts"]["peak_force"], 0),
+                fmt_ci(s["impacts"]["both"]["impacts"]["impulse"], 2),
+                " / ".join(_fmt(s[side]["impact_force"]["mean"], 0) for side in FEET),
+                " / ".join(_fmt(s[side]["impact_force"]["max"], 0) for side in FEET),
+            ]
+            for name, s in main.items()
+        ],
+        note="Paper (Table 3, average / peak of forces above 330 N, L and R): baseline 486 / 511, 1402 / 2161; "
+        "ablation 425 / 688, 1998 / 2779; K = 0 425 / 407, 827 / 802; K = 1 401 / 397, 615 / 612. MuJoCo's "
+        "default soft contact spreads a landing's force over its 20 ms time constant, so these forces look "
+        "like weight acceptance; the stiff-contact reference below shows the impacts.",
+    )
+    if "stiff" in results:
+        sound = results.get("sound", {})
+        lines += markdown_table(
+            "Stiff-contact reference (C MuJoCo, 1 ms step, PD at 1 kHz, 3 ms contact time constant)",
+            [
+                "Setting",
+                "impact velocity",
+                "peak force per impact (N)",
+                "impulse per impact (N s)",
+                "velocity proxy (dB)",
+                "impulse proxy (dB)",
+                "falls",
+            ],
+            [
+                [
+                    name,
+                    fmt_ci(s["impacts"]["both"]["impacts"]["velocity"]),
+                    fmt_ci(s["impacts"]["both"]["impacts"]["peak_force"], 0),
+                    fmt_ci(s["impacts"]["both"]["impacts"]["impulse"], 2),
+                    _db(sound.get(name, {}).get("stiff", {}).get("velocity")),
+                    _db(sound.get(name, {}).get("stiff", {}).get("impulse")),
+                    f"{s['falls']}/{s['episodes']}",
+                ]
+                for name, s in results["stiff"].items()
+            ],
+            note="Sound proxies, each relative to the baseline of the same seed, from the acoustic energy per "
+            "second of all impacts: velocity proxy 10 log10(sum v^2), assuming amplitude proportional to the "
+            "square root of the landing foot's kinetic energy; impulse proxy 10 log10(sum J^2) with J the "
+            "20 ms impulse, assuming amplitude proportional to the impulse. Bracketed: 95 % bootstrap "
+            "intervals over episodes. Neither is a microphone; the paper measured -4.88 dB (average) on the "
+            "robot.",
+        )
+    if "sim2sim" in results:
+        lines += markdown_table(
+            "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp",
+            [
+                "Setting",
+                "impact velocity L / R (C MuJoCo)",
+                "vs Warp L / R",
+                "touchdowns vs Warp L / R",
+                "falls Warp / C",
+                "check",
+            ],
+            [
+                [
+                    name,
+                    " / ".join(fmt_ci(c["mujoco"][side]["impacts"]["velocity"]) for side in FEET),
+                    " / ".join(f"{100 * c['relative_impact_velocity'][side]:+.1f} %" for side in FEET),
+                    " / ".join(f"{100 * c['relative_touchdown_velocity'][side]:+.1f} %" for side in FEET),
+                    f"{c['falls']['warp']} / {c['falls']['mujoco']}",
+                    "passed" if c["passed"] else "**failed**",
+                ]
+                for name, c in results["sim2sim"].items()
+            ],
+            note=f"The same protocol in both (independent episodes, not the same trajectories); passed: every "
+            f"foot's mean impact velocity within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo.",
+        )
+    if results.get("k_sweep"):
+        for label, sweep in results["k_sweep"].items():
+            lines += markdown_table(
+                f"K sweep ({label}, 0.4 m/s): what quietness costs",
+                ["K", "impact velocity", "touchdown velocity", "actual vx (m/s)", "leg work per metre (J/m)"],
+                [
+                    [
+                        k,
+                        fmt_ci(s["impact_velocity"]),
+                        fmt_ci(s["touchdown_velocity"]),
+                        fmt_ci(s["vx"]),
+                        fmt_ci(s["work_per_m"], 1),
+                    ]
+                    for k, s in sweep.items()
+                ],
+            )
+    if "heatmap" in results:
+        for label, heat in results["heatmap"].items():
+            ks = sorted({k for row in heat.values() for k in row}, key=float)
+            lines += markdown_table(
+                f"Impact velocity over commanded speed and K ({label}, m/s; Table 6 and the heat map)",
+                ["vx (m/s)", *(f"K = {k}" for k in ks)],
+                [[vx, *(_fmt(row.get(k, math.nan)) for k in ks)] for vx, row in heat.items()],
+            )
+    if "height" in results:
+        lines += markdown_table(
+            "Base-height tracking at 0.4 m/s (pelvis height, m)",
+            [
+                "Policy",
+                *(f"cmd {h}" for h in next(iter(results["height"].values())) if h != "rmse_over_range"),
+                "RMSE over the range",
+            ],
+            [
+                [
+                    label,
+                    *(fmt_ci(v["height"]) for h, v in heights.items() if h != "rmse_over_range"),
+                    _fmt(heights["rmse_over_range"]),
+                ]
+                for label, heights in results["height"].items()
+            ],
+        )
+    if "velocity" in results:
+        names = list(next(iter(results["velocity"].values())))
+        lines += markdown_table(
+            "Lateral and yaw-rate tracking (actual / commanded, vx = 0)",
+            ["Policy", *names],
+            [[label, *(fmt_ci(v[n]["ratio"], 2) for n in names)] for label, v in results["velocity"].items()],
+        )
+    if "pushes" in results:
+        lines += markdown_table(
+            "Pushes: 100 N at the pelvis for 0.5 s, 4 s into a walk at 0.4 m/s (falls / trials)",
+            ["Policy", "pushes"],
+            [
+                [label, ", ".join(f"{k}: {t['falls']}/{t['trials']}" for k, t in trials.items())]
+                for label, trials in results["pushes"].items()
+            ],
+        )
+    ankle = {
+        "velocity_pos": "velocity +",
+        "velocity_neg": "velocity -",
+        "torque_pos": "torque +",
+        "torque_neg": "torque -",
+    }
+    lines += markdown_table(
+        "Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
+        ["Setting", "foot", *ankle.values()],
+        [
+            [name, side, *(_fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
+            for name, s in main.items()
+            for side in FEET
+        ],
+    )
+    lines += markdown_table(
+        "Table 5: peak |torque| per leg joint (N m)",
+        ["Joint", *main],
+        [
+            [joint, *(_fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
+            for joint in next(iter(main.values()))["joints"]
+        ],
+    )
+    if len({g.split(" K=")[0] for g in results["seeds"]}) and any(
+        len(t["runs"]) > 1 for t in results["seeds"].values()
+    ):
+        lines += markdown_table(
+            "Seeds side by side (mean and 95 % interval across seeds)",
+            [
+                "Variant",
+                "runs",
+                "impact velocity L",
+                "impact velocity R",
+                "touchdown velocity",
+                "vx",
+                "falls",
+            ],
+            [
+                [
+                    g,
+                    ", ".join(t["runs"]),
+                    *(
+                        f"{' / '.join(_fmt(v) for v in t[key]['seeds'])} ({fmt_ci(t[key])})"
+                        for key in (
+                            "impact_velocity_left",
+                            "impact_velocity_right",
+                            "touchdown_velocity",
+                            "vx",
+                        )
+                    ),
+                    ", ".join(map(str, t["falls"])),
+                ]
+                for g, t in results["seeds"].items()
+            ],
+        )
+    lines += markdown_table(
+        "Targets",
+        ["Target", "Measured", "Met"],
+        [[t, m, "yes" if ok else "**no**"] for t, m, ok in results["targets"]],
+    )
+    lines += [
+        "",
+        "Figures: fig4_left_foot_velocity.png, fig5_tracking.png, fig6_right_foot_force.png, k_sweep.png, heatmap.png, recontact.png.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _db(level: dict[str, float] | None) -> str:
+    if not level or math.isnan(level["db"]):
+        return "-"
+    return f"{level['db']:+.2f} [{level['low']:+.2f}, {level['high']:+.2f}]"
+
+
+def save_figure(fig: Any, path: pathlib.Path) -> None:
+    """A matplotlib figure as PNG, written atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    write_atomically(path, buffer.getvalue())
+
+
+def write_figures(
+    results: dict[str, Any], figures: dict[str, Any], out: pathlib.Path, warmup_s: float
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    window = 3.0
+    recordings = figures["recordings"]
+    for filename, title, ylabel, series in (
+        (
+            "fig4_left_foot_velocity.png",
+            "Left foot vertical velocity (mean of the 4 corners), swing shaded",
+            "v_z (m/s)",
+            lambda r, w: r.corner_vel[:, w, 0, :, 2].mean(-1),
+        ),
+        (
+            "fig5_tracking.png",
+            "Forward velocity tracking (episode 0)",
+            "v_x (m/s)",
+            lambda r, w: r.base_lin_vel[:, w, 0],
+        ),
+        (
+            "fig6_right_foot_force.png",
+            "Right foot normal contact force (episode 0, last substep of each step)",
+            "force (N)",
+            lambda r, w: r.foot_force[:, w, 1],
+        ),
+    ):
+        fig, axes = plt.subplots(
+            len(recordings), 1, figsize=(8, 2.0 * len(recordings)), sharex=True, squeeze=False
+        )
+        for ax, (name, (r, index)) in zip(axes[:, 0], recordings.items(), strict=True):
+            w = r.worlds(index)[0]
+            start = int(round(warmup_s / r.control_dt))
+            stop = min(len(r.done), start + int(round(window / r.control_dt)))
+            t = np.arange(stop - start) * r.control_dt
+            ax.plot(t, series(r, w)[start:stop], lw=1.0)
+            if filename.startswith("fig4"):
+                swing = r.foot_contact[start:stop, w, 0] < 0.5
+                ax.fill_between(
+                    t, 0, 1, where=swing, color="0.85", transform=ax.get_xaxis_transform(), step="mid"
+                )
+            if filename.startswith("fig5"):
+                ax.axhline(0.4, color="k", ls="--", lw=0.8)
+            if filename.startswith("fig6"):
+                ax.axhline(330.0, color="r", ls=":", lw=0.8)
+            ax.set_ylabel(ylabel)
+            ax.set_title(name, fontsize=9)
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        save_figure(fig, out / filename)
+        plt.close(fig)
+    if results.get("k_sweep"):
+        fig, ax = plt.subplots(figsize=(5.5, 3.4))
+        for label, sweep in results["k_sweep"].items():
+            ks = [float(k) for k in sweep]
+            mean = [s["impact_velocity"]["mean"] for s in sweep.values()]
+            ci = [s["impact_velocity"]["ci95"] for s in sweep.values()]
+            ax.errorbar(ks, mean, yerr=ci, marker="o", capsize=3, label=label)
+        for name, s in results["main"].items():
+            if name.startswith("baseline"):
+                ax.axhline(impact_velocity(s), ls="--", color="r", lw=0.8, label=name)
+        ax.set_xlabel("K")
+        ax.set_ylabel("impact velocity (m/s)")
+        ax.set_title("Quietness command sweep at 0.4 m/s (every impact, 95 % CI)", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        save_figure(fig, out / "k_sweep.png")
+        plt.close(fig)
+    if figures["heat"]:
+        labels = [label for label in figures["heat"] if len(next(iter(figures["heat"][label].values()))) > 1]
+        if labels:
+            fig, axes = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.4), squeeze=False)
+            for ax, label in zip(axes[0], labels, strict=True):
+                heat = figures["heat"][label]
+                speeds = [vx for vx in heat if float(vx) in HEATMAP_SPEEDS]
+                ks = sorted(heat[speeds[0]], key=float)
+                grid = np.array([[heat[vx][k] for k in ks] for vx in speeds])
+                image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+                ax.set_xticks(range(len(ks)), ks)
+                ax.set_yticks(range(len(speeds)), speeds)
+                ax.set_xlabel("K")
+                ax.set_ylabel("commanded vx (m/s)")
+                ax.set_title(f"{label}: impact velocity (m/s)", fontsize=9)
+                for i in range(grid.shape[0]):
+                    for j in range(grid.shape[1]):
+                        ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="w")
+                fig.colorbar(image, ax=ax)
+            fig.tight_layout()
+            save_figure(fig, out / "heatmap.png")
+            plt.close(fig)
+    series = figures["series"].get("baseline")
+    if series is not None and len(series["time"]):
+        recontact_figure(series, out, warmup_s, plt)
+
+
+def recontact_figure(series: dict[str, np.ndarray], out: pathlib.Path, warmup_s: float, plt: Any) -> None:
+    """One stance of the baseline's left foot in C MuJoCo at the physics rate: sole force and fastest
+    corner speed, with the impact events marked (a re-contact is an onset after a short gap)."""
+    t, force, speed = series["time"], series["force"][:, 0], series["speed"][:, 0]
+    contact = force > 1.0
+    onsets = np.flatnonzero(contact[1:] & ~contact[:-1]) + 1
+    onsets = onsets[t[onsets] > warmup_s]
+    if onsets.size < 2:
+        return
+    # The first stance after the warm-up that holds a re-contact (an onset within 10 ms of contact).
+    dt = t[1] - t[0]
+    chosen = onsets[0]
+    for onset in onsets:
+        before = contact[max(0, onset - int(round(0.01 / dt))) : onset]
+        if before.any():
+            chosen = onset
+            break
+    start = max(0, chosen - int(round(0.45 / dt)))
+    stop = min(len(t), chosen + int(round(0.25 / dt)))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
+    top.plot(t[start:stop], force[start:stop], lw=1.0)
+    top.set_ylabel("left sole force (N)")
+    bottom.plot(t[start:stop], speed[start:stop], lw=1.0, color="C1")
+    bottom.set_ylabel("fastest corner down (m/s)")
+    for onset in onsets[(onsets >= start) & (onsets < stop)]:
+        for ax in (top, bottom):
+            ax.axvline(t[onset], color="r", ls=":", lw=0.8)
+    bottom.set_xlabel("time (s)")
+    top.set_title("Baseline, left foot in C MuJoCo at 200 Hz: contact onsets (red) in one stance", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, out / "recontact.png")
+    plt.close(fig)
