@@ -924,6 +924,7 @@ def simulation_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
             "iterations": int(mjm.opt.iterations),
             "ls_iterations": int(mjm.opt.ls_iterations),
             "tolerance": float(mjm.opt.tolerance),
+            "ls_tolerance": float(mjm.opt.ls_tolerance),
             "eulerdamp": not bool(mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP),
         },
         "actuators": actuators,

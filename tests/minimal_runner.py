@@ -66,8 +66,7 @@ def build_model(meta: dict, menagerie_root: str | None = None) -> mujoco.MjModel
     spec.option.iterations = option["iterations"]
     spec.option.ls_iterations = option["ls_iterations"]
     spec.option.tolerance = option["tolerance"]
-    if "ls_tolerance" in option:
-        spec.option.ls_tolerance = option["ls_tolerance"]
+    spec.option.ls_tolerance = option["ls_tolerance"]
     if not option["eulerdamp"]:
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
 

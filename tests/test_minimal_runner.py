@@ -219,11 +219,6 @@ def test_runner_model_equals_the_project_model(tmp_path, collisions: str) -> Non
     assert_same_model(minimal_runner.build_model(meta), build_model(project_config)[0])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="qw_warp/env.py simulation_metadata: 'option' omits ls_tolerance, which build_spec writes "
-    "from SimConfig.ls_tolerance, so a runner built from policy.json keeps MuJoCo's default 0.01",
-)
 def test_policy_json_carries_a_configured_line_search_tolerance(tmp_path) -> None:
     base = quiet_test_config()
     config = dataclasses.replace(base, sim=dataclasses.replace(base.sim, ls_tolerance=0.05))

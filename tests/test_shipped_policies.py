@@ -10,8 +10,9 @@ import numpy as np
 import onnxruntime
 import pytest
 
+from qw_warp.evaluate import Setting, summarize
 from qw_warp.policy import load_policy
-from qw_warp.sim2sim import run_sim2sim
+from qw_warp.sim2sim import walk_mujoco
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = sorted(path.parent for path in (ROOT / "policies").glob("*/policy.onnx"))
@@ -35,7 +36,9 @@ def test_shipped_policy_loads_and_matches_its_onnx(folder: pathlib.Path) -> None
 
 
 def test_shipped_quiet_policy_walks_in_c_mujoco() -> None:
-    result = run_sim2sim(ROOT / "policies" / "quiet", vx=0.4, k=1.0, seconds=4.0, warmup_s=1.0).summary()
-    assert not result["fell"]
-    assert result["actual_vx"] > 0.3  # 0.43 m/s over 22 s (docs/RESULTS.md)
-    assert all(result[side]["touchdowns"] >= 2 for side in ("left", "right"))
+    policy = ROOT / "policies" / "quiet"
+    recording, _ = walk_mujoco(policy, [Setting(vx=0.4, k=1.0)], episodes=2, seconds=4.0)
+    summary = summarize(recording, 0, 1.0, tuple(f"j{j}" for j in range(12)), 0.1)
+    assert summary["falls"] == 0
+    assert summary["tracking"]["vx"]["mean"] > 0.3
+    assert all(summary["impacts"][side]["touchdown"]["events"] >= 4 for side in ("left", "right"))

@@ -1,6 +1,13 @@
-"""Sim-to-sim: the C MuJoCo runner builds the same observation as the Warp env and runs a policy."""
+"""Sim-to-sim: the C MuJoCo runner builds the same observation as the Warp env, measures the feet with
+MuJoCo's API into the same event definitions, and its script refuses bad input in one line."""
 
 from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
 
 import jax
 import mujoco
@@ -13,17 +20,22 @@ from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import init_normalizer
 from qw_warp.env import QuietWalkEnv
-from qw_warp.export import policy_to_onnx, write_policy
-from qw_warp.sim2sim import PolicyRunner, run_sim2sim
+from qw_warp.evaluate import Setting, summarize
+from qw_warp.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.report import sim2sim_check
+from qw_warp.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
+
+PLAY = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
 
 
-def write_untrained_policy(folder) -> None:
+def write_untrained_policy(folder: pathlib.Path, env: QuietWalkEnv | None = None) -> None:
     """A small untrained ``quiet`` policy for the test env, exported into ``folder``."""
-    env = QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
+    env = env or QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
     networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
     params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
     model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
-    write_policy(folder, model, {**env.deployment_metadata(), "training": {"config": "quiet"}})
+    metadata = {"format": POLICY_FORMAT, "onnx": {"file": "policy.onnx"}, "training": {"config": "quiet"}}
+    write_policy(folder, model, {**metadata, **env.deployment_metadata()})
 
 
 @pytest.mark.parametrize("gait_clock", [False, True])
@@ -35,33 +47,36 @@ def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: boo
     for _ in range(3):
         out = env.step(actions)
     assert env.num_obs == 47 + 2 * gait_clock
-    networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
-    params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
-    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
-    metadata = {**env.deployment_metadata(), "training": {"config": "quiet"}}
-    write_policy(tmp_path, model, metadata)
-
-    runner = PolicyRunner(tmp_path, env.mj_model)
-    data = mujoco.MjData(env.mj_model)
+    write_untrained_policy(tmp_path, env)
+    runner = PolicyRunner(tmp_path, env.mj_model, walks=3)
+    datas = [mujoco.MjData(env.mj_model) for _ in range(3)]
     qpos, qvel = env.d.qpos.numpy(), env.d.qvel.numpy()
-    for w in range(3):
+    for w, data in enumerate(datas):
         data.qpos[:], data.qvel[:] = qpos[w], qvel[w]
-        runner.last_action = env.action.numpy()[w]
-        runner.history = None
-        runner.episode_step = int(env.episode_step.numpy()[w])
-        obs = runner.observe(data, env.command.numpy()[w])
-        np.testing.assert_allclose(obs, np.asarray(out.obs)[w], rtol=1e-5, atol=1e-5)
+    runner.last_action = env.action.numpy()
+    runner.episode_step = int(env.episode_step.numpy()[0])
+    obs = runner.observe(datas, env.command.numpy())
+    np.testing.assert_allclose(obs, np.asarray(out.obs), rtol=1e-5, atol=1e-5)
+    assert runner.history.shape == (3, env.history_length, env.num_obs)
+    np.testing.assert_allclose(runner.history[:, 0], obs)  # filled with the first observation
 
-    # The whole loop runs and reports the metrics (an untrained policy falls; that is not the point).
-    result = run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=1.0, warmup_s=0.2).summary()
-    assert set(result) >= {"left", "right", "fell", "actual_vx"}
-    assert result["seconds"] > 0.0
+
+def test_walk_runs_every_setting_and_the_stiff_reference_changes_only_the_contact(tmp_path) -> None:
+    write_untrained_policy(tmp_path)
+    settings = [Setting(vx=0.4, k=1.0), Setting(vx=0.0, k=0.0, push_y=100.0, push_start_s=0.1)]
+    recording, series = walk_mujoco(tmp_path, settings, episodes=2, seconds=0.4, series=True)
+    assert recording.info.shape[:2] == (20, 4) and recording.commands[2, 4] == 0.0
+    assert series["force"].shape == (80, 2) and series["time"][1] == pytest.approx(0.005)
+    summary = summarize(recording, 0, 0.0, tuple(f"j{j}" for j in range(12)), 0.1)
+    assert summary["episodes"] == 2 and set(summary["impacts"]) == {"left", "right", "both"}
+    config, solref = stiff_contact_config(quiet_test_config())
+    assert config.sim.timestep == pytest.approx(0.001) and config.sim.substeps == 20
+    assert config.sim.control_dt == pytest.approx(0.02) and solref[0] == pytest.approx(0.003)
+    _, stiff = walk_mujoco(tmp_path, settings[:1], episodes=1, seconds=0.1, stiff=True, series=True)
+    assert stiff["force"].shape == (100, 2) and stiff["time"][1] == pytest.approx(0.001)
 
 
 def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
-    import os
-
-    import pytest
     from PIL import Image
 
     from qw_warp.errors import ConfigError
@@ -69,82 +84,74 @@ def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
     if os.environ.get("MUJOCO_GL") is None:
         pytest.skip("set MUJOCO_GL=egl (or osmesa) to test offscreen rendering")
     write_untrained_policy(tmp_path)
-    video = tmp_path / "walk.gif"
+    path = tmp_path / "walk.gif"
     try:
-        run_sim2sim(tmp_path, vx=0.4, k=1.0, seconds=0.4, warmup_s=0.0, video=video)
+        video = VideoWriter(quiet_test_config(), stride=2, fps=25.0)
     except ConfigError as err:
         pytest.skip(str(err))
-    frames = Image.open(video)
+    walk_mujoco(tmp_path, [Setting()], episodes=1, seconds=0.4, video=video)
+    video.save(path)
+    frames = Image.open(path)
     assert frames.n_frames == 10 and frames.size == (480, 360) and frames.info["duration"] == 40
 
-    # A smaller, slower video: every 4th control step (12.5 frames/s, 80 ms each) at 240 x 180.
-    run_sim2sim(
-        tmp_path, vx=0.4, k=1.0, seconds=0.4, warmup_s=0.0, video=video, video_fps=12.5, video_size=(240, 180)
+
+def test_sim2sim_check_is_within_2_percent_per_foot_and_no_more_falls() -> None:
+    def summary(left: float, right: float, falls: int = 0) -> dict:
+        def figures(v: float) -> dict:
+            return {kind: {"velocity": {"mean": v}} for kind in ("impacts", "touchdown")}
+
+        return {"impacts": {"left": figures(left), "right": figures(right)}, "falls": falls, "episodes": 16}
+
+    warp = summary(0.5, 0.3)
+    close = sim2sim_check(warp, summary(0.509, 0.295))  # +1.8 %, -1.7 %
+    assert close["passed"] and close["relative_impact_velocity"]["left"] == pytest.approx(0.018)
+    assert not sim2sim_check(warp, summary(0.515, 0.3))["passed"]  # +3 % on the left
+    assert not sim2sim_check(warp, summary(0.5, 0.3, falls=1))["passed"]
+    assert not sim2sim_check(warp, summary(float("nan"), 0.3))["passed"]  # no impact
+
+
+def play(*args: str | pathlib.Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(PLAY), *map(str, args)], capture_output=True, text=True, timeout=300
     )
-    frames = Image.open(video)
-    assert frames.n_frames == 5 and frames.size == (240, 180) and frames.info["duration"] == 80
 
 
-def test_video_settings_out_of_range_are_refused_before_anything_runs(tmp_path) -> None:
-    import pytest
-
-    from qw_warp.errors import ConfigError
-
+def test_play_mujoco_walks_and_compares_with_a_report(tmp_path) -> None:
     write_untrained_policy(tmp_path)
-    for fps, size, message in (
-        (0.0, (480, 360), "fps"),
-        (100.0, (480, 360), "fps"),
-        (25.0, (8, 360), "too small"),
-    ):
-        with pytest.raises(ConfigError, match=message):
-            run_sim2sim(
-                tmp_path, vx=0.4, k=1.0, seconds=0.4, video=tmp_path / "w.gif", video_fps=fps, video_size=size
-            )
-    assert not (tmp_path / "w.gif").exists()
-
-
-def _summary(left: float, right: float, fell: bool = False) -> dict:
-    foot = lambda td: {"touchdown_velocity_mean": td}  # noqa: E731
-    return {"fell": fell, "left": foot(left), "right": foot(right)}
-
-
-def test_sim2sim_check_is_within_25_percent_per_foot_and_no_fall() -> None:
-    from qw_warp.metrics import compare_with_evaluation, evaluation_label
-
-    warp = {side: {"touchdown_velocity": {"mean": 0.5}} for side in ("left", "right")}
-    close = compare_with_evaluation(_summary(0.6, 0.4), warp)  # +20 %, -20 %
-    assert close["passed"] and close["relative_touchdown_velocity"]["left"] == pytest.approx(0.2)
-    assert not compare_with_evaluation(_summary(0.64, 0.5), warp)["passed"]  # +28 % on the left
-    assert not compare_with_evaluation(_summary(0.5, 0.5, fell=True), warp)["passed"]
-    assert not compare_with_evaluation(_summary(float("nan"), 0.5), warp)["passed"]  # no touchdown
-    uniform = {"training": {"config": "quiet"}, "env_config": {"noise_penalty": {"k_mode": "uniform"}}}
-    fixed = {"training": {"config": "ablation"}, "env_config": {"noise_penalty": {"k_mode": "fixed"}}}
-    assert evaluation_label(uniform, 1.0) == "quiet K=1" and evaluation_label(uniform, 0.25) == "quiet K=0.25"
-    assert evaluation_label(fixed, 1.0) == "ablation"
-
-
-def test_play_mujoco_report_errors_are_one_line(tmp_path) -> None:
-    import json
-    import pathlib
-    import subprocess
-    import sys
-
-    write_untrained_policy(tmp_path)
+    out = tmp_path / "summary.json"
+    result = play(tmp_path, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--out", out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    summary = json.loads(out.read_text())
+    assert summary["label"] == "quiet K=1" and summary["episodes"] == 2 and "impacts" in summary
     report = tmp_path / "report.json"
-    report.write_text(json.dumps({"vx_0.4": {"baseline": {}}}))
-    play = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
-    for flags, message in (
-        (["--report", str(report)], "has no 'quiet K=1' (it has: baseline)"),
-        (["--report", str(report), "--vx", "0.3"], "not --vx 0.3"),
-        (["--report", str(tmp_path / "missing.json")], "missing.json"),
-    ):
-        command = [sys.executable, str(play), str(tmp_path), "--seconds", "0.1", *flags]
-        result = subprocess.run(command, capture_output=True, text=True)
-        assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
-        assert "Traceback" not in result.stderr
+    report.write_text(json.dumps({"main": {"quiet K=1": {**summary, "falls": 2}}}))
+    compared = play(tmp_path, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--report", report)
+    assert compared.returncode == 0 and "vs the Warp evaluation (quiet K=1)" in compared.stdout
+
+
+def test_play_mujoco_bad_input_is_one_line_and_writes_nothing(tmp_path) -> None:
+    policy = tmp_path / "policy"
+    policy.mkdir()
+    write_untrained_policy(policy)
+    report = tmp_path / "report.json"
+    report.write_text(json.dumps({"main": {"baseline": {}}}))
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "policy.json").write_text("{not json")
-    command = [sys.executable, str(play), str(broken), "--report", str(report)]
-    result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode == 2 and "policy metadata" in result.stderr and "Traceback" not in result.stderr
+    (broken / "policy.onnx").write_bytes(b"")
+    for args, message in (
+        ((policy, "--report", report), "has no 'quiet K=1' (it has: baseline)"),
+        ((policy, "--report", report, "--vx", "0.3"), "--report compares the report's main setting"),
+        ((policy, "--report", tmp_path / "missing.json"), "missing.json"),
+        ((policy, "--k", "nan"), "--k must be"),
+        ((policy, "--seconds", "-1"), "--seconds must be"),
+        ((policy, "--video-fps", "0", "--video", tmp_path / "w.gif"), "--video-fps must be"),
+        ((policy, "--out", tmp_path / "no" / "such" / "dir.json"), "--out"),
+        ((broken,), "policy.json"),
+    ):
+        before = sorted(tmp_path.rglob("*"))
+        result = play(*args)
+        errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+        assert result.returncode == 2 and len(errors) == 1 and message in errors[0], result.stderr[-2000:]
+        assert "Traceback" not in result.stderr
+        assert sorted(tmp_path.rglob("*")) == before
