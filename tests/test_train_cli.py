@@ -28,36 +28,11 @@ OPEN_GATE = [  # the K curriculum on, its gate always open, episodes short enoug
 ]
 
 
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["--num-envs", "0"], "--num-envs must be an integer >= 1, got 0"),
-        (["--config", "loud"], "unknown --config 'loud'"),
-        (["--device", "tpu"], "unknown --device 'tpu'"),
-        (["--env.rewards.loudness", "1"], "unknown option(s) --env.rewards.loudness"),
-        (["--device", "cuda"], "--device cuda was requested"),
-        (["--ppo.num-minibatches", "7"], "must divide"),
-        (["--iterations", "0"], "--iterations must be an integer >= 1, got 0"),
-        (["--max-minutes", "0"], "--max-minutes must be a finite number > 0"),
-    ],
-)
-def test_invalid_input_is_one_line_and_writes_nothing(
-    tmp_path: pathlib.Path, args: list[str], message: str
-) -> None:
-    out = tmp_path / "run"
-    defaults = ["--device", "cpu", "--num-envs", "8"]
-    result = run(TRAIN, *defaults, "--out", out, *args, cwd=tmp_path)
-    assert message in error_line(result)
-    assert not out.exists()
-    assert not (tmp_path / "runs").exists()
-
-
-def test_unwritable_output_folder(tmp_path: pathlib.Path) -> None:
-    blocker = tmp_path / "a_file"
-    blocker.write_text("not a folder")
-    result = run(TRAIN, *SMALL, "--out", blocker / "run", cwd=tmp_path)
-    assert "a_file is a file, not a folder" in error_line(result)
-    assert blocker.read_text() == "not a folder"
+def test_absent_cuda_is_one_line_and_writes_nothing(tmp_path: pathlib.Path) -> None:
+    """On a machine without CUDA (every other bad input: tests/test_bad_inputs.py)."""
+    result = run(TRAIN, "--device", "cuda", "--num-envs", "8", "--out", "run", cwd=tmp_path)
+    assert "--device cuda was requested" in error_line(result)
+    assert not any(tmp_path.iterdir())
 
 
 def _params(run_dir: pathlib.Path, step: int | None = None) -> dict[str, np.ndarray]:
