@@ -237,6 +237,9 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "feet_phase": FINITE,
         "termination": FINITE,
         "tracking_sigma": POSITIVE,
+        "lateral_tracking_sigma": POSITIVE,
+        "yaw_tracking_sigma": POSITIVE,
+        "height_tracking_sigma": POSITIVE,
         "air_time_target": NON_NEGATIVE,
         "deviation_joints": Each(Name(), min_length=0, unique=True),
     },
@@ -254,6 +257,7 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "k_fixed": UNIT,
         "contact_force_threshold": NON_NEGATIVE,
         "touchdown_min_air_s": NON_NEGATIVE,
+        "impact_window_s": POSITIVE,
         "k_curriculum_step": Number(low=0.0, high=1.0, low_open=True),
         "k_curriculum_tracking": UNIT,
         "k_curriculum_fall_rate": UNIT,
@@ -263,6 +267,7 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "vy": Interval(FINITE),
         "yaw_rate": Interval(FINITE),
         "base_height": Interval(POSITIVE),
+        "nominal_base_height": POSITIVE,
         "resample_interval_s": POSITIVE,
         "standing_probability": UNIT,
     },
@@ -270,6 +275,8 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "friction_range": Interval(NON_NEGATIVE),
         "added_mass_range": Interval(FINITE),
         "push_interval_s": POSITIVE,
+        "push_force": NON_NEGATIVE,
+        "push_duration_s": Interval(NON_NEGATIVE),
         "push_velocity": NON_NEGATIVE,
         "init_joint_noise": NON_NEGATIVE,
     },
@@ -296,6 +303,7 @@ ORDERED: tuple[tuple[type, str, str], ...] = (
     (PPOConfig, "init_action_std", "max_action_std"),
     (NoisePenaltyConfig, "k_min", "k_max"),
     (EnvConfig, "termination.min_base_height", "robot.standing_height"),
+    (EnvConfig, "termination.min_base_height", "commands.nominal_base_height"),
 )
 """Fields of one config (dotted paths below it) whose values must not decrease in this order."""
 
