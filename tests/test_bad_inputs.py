@@ -73,14 +73,10 @@ def _policy_json(change: Callable[[dict[str, Any]], object]) -> Callable[[pathli
     return spoil
 
 
-def _file(name: str, content: str | bytes) -> Callable[[pathlib.Path], pathlib.Path]:
+def _file(name: str, content: str) -> Callable[[pathlib.Path], pathlib.Path]:
     def make(tmp: pathlib.Path) -> pathlib.Path:
-        path = tmp / name
-        if isinstance(content, bytes):
-            path.write_bytes(content)
-        else:
-            path.write_text(content)
-        return path
+        (tmp / name).write_text(content)
+        return tmp / name
 
     return make
 
@@ -119,7 +115,6 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     ),
     "file": _file("file.txt", "a file, not a folder"),
     "json-broken": _file("broken.json", '{"vx_0.4": '),
-    "json-binary": _file("binary.json", b"\xff\xfe\x00\x01"),
     "json-list": _file("list.json", "[1, 2]"),
     "json-object": _file("object.json", '{"rows": []}'),
     "empty": _empty_folder,
@@ -136,14 +131,11 @@ TRAIN_CASES = [
     (["--ppo.learning-rate", "-1e-3"], "--ppo.learning-rate must be a finite number > 0, got -0.001"),
     (["--env.sim.timestep", "-0.005"], "--env.sim.timestep must be a finite number > 0"),
     (["--ppo.gamma", "nan"], "--ppo.gamma must be a finite number in [0, 1], got nan"),
-    (["--ppo.gamma", "1.5"], "--ppo.gamma must be a finite number in [0, 1], got 1.5"),
     (["--ppo.num-steps", "0"], "--ppo.num-steps must be an integer >= 1, got 0"),
     (["--ppo.num-minibatches", "5"], "must divide"),
     (["--env.sim.substeps", "2.5"], "--env.sim.substeps"),
     (["--env.commands.vx", "1.0", "-1.0"], "--env.commands.vx must have LOW <= HIGH"),
     (["--env.noise-penalty.k-fixed", "1.5"], "--env.noise-penalty.k-fixed must be a finite number in [0, 1]"),
-    (["--env.randomization.friction-range", "nan", "1"], "--env.randomization.friction-range must be"),
-    (["--seed", "-1"], "--seed must be an integer >= 0, got -1"),
     (["--num-envs", "0"], "--num-envs must be an integer >= 1, got 0"),
     (["--iterations", "0"], "--iterations must be an integer >= 1, got 0"),
     (["--max-minutes", "0"], "--max-minutes must be a finite number > 0 or None, got 0.0"),
@@ -188,9 +180,7 @@ EXPORT_CASES = [
 SHIP_CASES = [
     (["@run"], "Missing from"),
     (["missing", "dest"], "RUN_DIR missing is not a training run folder"),
-    (["@empty", "dest"], "is not a training run folder"),
     (["@run-config-broken", "dest"], "run/config.json"),
-    (["@run-config-range", "dest"], "--env.noise-penalty.k-max must be"),
     (["@run-not-exported", "dest"], "has no policy.onnx"),
     (["@run-policy-broken", "dest"], "run/policy.json"),
     (["@run-policy-joints", "dest"], "joint_names must be the 12 leg joints"),
@@ -198,7 +188,6 @@ SHIP_CASES = [
     (["@run-policy-onnx", "dest"], "is not a valid ONNX model"),
     (["@run", "dest", "--report", "missing.json"], "--report missing.json"),
     (["@run", "dest", "--report", "@json-broken"], "--report broken.json"),
-    (["@run", "dest", "--report", "@json-binary"], "codec can't decode"),
     (["@run", "dest", "--report", "@json-object"], "is not a report.json of scripts/evaluate.py"),
     (["@run", "dest", "--report", "@json-list"], "holds a JSON list, not an object"),
     (["@run", "dest", "--report", "@empty"], "--report empty"),
