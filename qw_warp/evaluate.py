@@ -71,13 +71,18 @@ class Setting:
         return [self.vx, self.vy, self.yaw_rate, height, self.k]
 
 
-def evaluation_config(base: EnvConfig, seconds: float, randomize: bool = False) -> EnvConfig:
+def evaluation_config(
+    base: EnvConfig, seconds: float, randomize: bool = False, noise: bool = True
+) -> EnvConfig:
     """``base`` for evaluation: flat ground, commands held for the whole run (``QuietWalkEnv.reset``
     sets them per world), the env's own pushes off (settings push on their own), the training's initial
-    joint noise and observation noise on, friction and added mass randomised only with ``randomize``,
-    and ``v_max`` measured at the corners (the ablation's reward used the foot centre of mass)."""
+    joint noise and observation noise on (off without ``noise``: every world then walks one trajectory,
+    the paired reference of the sim-to-sim check), friction and added mass randomised only with
+    ``randomize``, and ``v_max`` measured at the corners (the ablation's reward used the foot centre of
+    mass)."""
     return dataclasses.replace(
         base,
+        observations=dataclasses.replace(base.observations, noise=noise and base.observations.noise),
         commands=dataclasses.replace(base.commands, resample_interval_s=1e6, standing_probability=0.0),
         noise_penalty=dataclasses.replace(base.noise_penalty, velocity_source="corners"),
         randomization=RandomizationConfig(
@@ -86,7 +91,7 @@ def evaluation_config(base: EnvConfig, seconds: float, randomize: bool = False) 
             added_mass=randomize and base.randomization.added_mass,
             added_mass_range=base.randomization.added_mass_range,
             push=False,
-            init_joint_noise=base.randomization.init_joint_noise,
+            init_joint_noise=base.randomization.init_joint_noise if noise else 0.0,
         ),
         termination=TerminationConfig(
             episode_length_s=seconds + 1.0,
@@ -137,14 +142,16 @@ def record(
     device: str = "cpu",
     seed: int = 0,
     randomize: bool = False,
+    noise: bool = True,
 ) -> Recording:
-    """Walk ``policy`` (mean actions) for ``seconds`` in ``episodes`` worlds per setting, one batch.
+    """Walk ``policy`` (mean actions) for ``seconds`` in ``episodes`` worlds per setting, one batch
+    (``noise``: see ``evaluation_config``).
 
     The rollout is a Python loop over jitted control steps (as training's), so that pushes can be
     applied between steps. Raises ``SimulationError`` if any world overflowed MuJoCo Warp's buffers.
     """
     base = policy.env_config
-    config = evaluation_config(base, seconds, randomize)
+    config = evaluation_config(base, seconds, randomize, noise)
     height = nominal_height(base)
     commands = np.repeat(np.array([s.command(height) for s in settings], np.float32), episodes, axis=0)
     env = QuietWalkEnv(config, num_envs=len(commands), device=device, seed=seed)

@@ -186,7 +186,13 @@ def evaluate_policy(policy: ShippedPolicy, label: str, protocol: Protocol) -> di
 
 
 def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
-    """The main settings in C MuJoCo at the training's physics and on the stiff-contact reference."""
+    """C MuJoCo against MuJoCo Warp, and the stiff-contact reference, at the ends of the trained K range.
+
+    The sim-to-sim check is paired: both simulators walk one trajectory from the standing pose itself
+    with noise-free observations (``noise=False``), so that what differs is the simulator alone, not the
+    draw of episodes (whose own spread, several per cent for a baseline's impacts over 16 episodes, would
+    swamp a 2 % check). The stiff-contact reference walks ``protocol.episodes`` independent episodes.
+    """
     from qw_warp.sim2sim import walk_mujoco
 
     leg_joints = tuple(policy.metadata["joint_names"])
@@ -195,32 +201,35 @@ def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dic
     ks = trained_ks(policy.metadata)
     ks = (ks[0], ks[-1]) if len(ks) > 1 else ks
     settings = [Setting(vx=0.4, k=k) for k in ks]
-    out: dict[str, Any] = {"training": {}, "stiff": {}}
-    series: dict[str, np.ndarray] = {}
-    for physics, stiff in (("training", False), ("stiff", True)):
-        recording, trace = walk_mujoco(
-            policy.folder,
-            settings,
-            protocol.episodes,
-            seconds,
-            seed=protocol.seed,
-            stiff=stiff,
-            series=not stiff,
-        )
-        if not stiff:
-            series = trace
-        for i, k in enumerate(ks):
-            out[physics][k_label(label, policy, k)] = summarize(
-                recording, i, protocol.warmup_s, leg_joints, h_max
-            )
-    out["series"] = series
-    return out
+    names = [k_label(label, policy, k) for k in ks]
+
+    def summaries(recording: Recording) -> dict[str, dict[str, Any]]:
+        return {
+            name: summarize(recording, i, protocol.warmup_s, leg_joints, h_max)
+            for i, name in enumerate(names)
+        }
+
+    warp = record(
+        policy, settings, 1, seconds, protocol.device, protocol.seed, protocol.randomize, noise=False
+    )
+    mujoco, series = walk_mujoco(
+        policy.folder, settings, 1, seconds, seed=protocol.seed, series=True, noise=False
+    )
+    stiff, _ = walk_mujoco(
+        policy.folder, settings, protocol.episodes, seconds, seed=protocol.seed, stiff=True
+    )
+    return {
+        "warp": summaries(warp),
+        "training": summaries(mujoco),
+        "stiff": summaries(stiff),
+        "series": series,
+    }
 
 
 def sim2sim_check(warp: dict[str, Any], mujoco: dict[str, Any]) -> dict[str, Any]:
-    """C MuJoCo against the Warp evaluation of the same setting: the relative difference of the mean
-    impact velocity (pooled, and touchdowns alone) per foot, and ``passed`` when every pooled one lies
-    within ``SIM2SIM_TOLERANCE`` and C MuJoCo has no more falls."""
+    """C MuJoCo against MuJoCo Warp on the same setting: the relative difference of the mean impact
+    velocity (pooled, and touchdowns alone) per foot, and ``passed`` when every pooled one lies within
+    ``SIM2SIM_TOLERANCE`` and C MuJoCo has no more falls."""
     rel = {
         kind: {
             side: relative_difference(impact_velocity(mujoco, side, kind), impact_velocity(warp, side, kind))
@@ -333,7 +342,7 @@ def run_report(
                 f"{side} K={k:g}": {"falls": s["falls"], "trials": s["episodes"]}
                 for (side, k), s in figures_of["push"].items()
             }
-    for label, figures_of in full.items():
+    for figures_of in full.values():
         for name, summary in figures_of["main"].items():
             results["main"][name] = slim(summary)
     if protocol.mujoco:
@@ -344,10 +353,15 @@ def run_report(
             if figures_of["series"] and policy.variant == "baseline" and "baseline" not in figures["series"]:
                 figures["series"]["baseline"] = figures_of["series"]
             for name, summary in figures_of["training"].items():
-                check = sim2sim_check(full[label]["main"][name], summary)
-                results["sim2sim"][name] = {"mujoco": slim(summary)["impacts"], **check}
+                check = sim2sim_check(figures_of["warp"][name], summary)
+                results["sim2sim"][name] = {
+                    "warp": slim(figures_of["warp"][name])["impacts"],
+                    "mujoco": slim(summary)["impacts"],
+                    **check,
+                }
                 log(
-                    f"{name}: C MuJoCo {'passed' if check['passed'] else 'FAILED'} {check['relative_impact_velocity']}"
+                    f"{name}: C MuJoCo {'passed' if check['passed'] else 'FAILED'} "
+                    f"{check['relative_impact_velocity']}"
                 )
             for name, summary in figures_of["stiff"].items():
                 stiff_summaries[name] = summary
@@ -633,7 +647,8 @@ def markdown_report(results: dict[str, Any]) -> str:
         "Table 2: mean largest downward corner velocity v_max (m/s)",
         ["Setting", "v_max L", "v_max R"],
         [[name, *(fmt_ci(s[side]["v_max_mean"]) for side in FEET)] for name, s in main.items()],
-        note="Paper: baseline 0.292 / 0.248, ablation 0.407 / 0.240, K = 0 0.208 / 0.102, K = 1 0.202 / 0.092.",
+        note="Paper: baseline 0.292 / 0.248, ablation 0.407 / 0.240, K = 0 0.208 / 0.102, "
+        "K = 1 0.202 / 0.092.",
     )
     lines += markdown_table(
         "Impact forces at the training's physics (5 ms step, 20 ms contact time constant)",
@@ -654,7 +669,8 @@ def markdown_report(results: dict[str, Any]) -> str:
             ]
             for name, s in main.items()
         ],
-        note="Paper (Table 3, average / peak of forces above 330 N, L and R): baseline 486 / 511, 1402 / 2161; "
+        note="Paper (Table 3, average / peak of forces above 330 N, L and R): baseline 486 / 511, "
+        "1402 / 2161; "
         "ablation 425 / 688, 1998 / 2779; K = 0 425 / 407, 827 / 802; K = 1 401 / 397, 615 / 612. MuJoCo's "
         "default soft contact spreads a landing's force over its 20 ms time constant, so these forces look "
         "like weight acceptance; the stiff-contact reference below shows the impacts.",
@@ -684,7 +700,8 @@ def markdown_report(results: dict[str, Any]) -> str:
                 ]
                 for name, s in results["stiff"].items()
             ],
-            note="Sound proxies, each relative to the baseline of the same seed, from the acoustic energy per "
+            note="Sound proxies, each relative to the baseline of the same seed, from the acoustic energy "
+            "per "
             "second of all impacts: velocity proxy 10 log10(sum v^2), assuming amplitude proportional to the "
             "square root of the landing foot's kinetic energy; impulse proxy 10 log10(sum J^2) with J the "
             "20 ms impulse, assuming amplitude proportional to the impulse. Bracketed: 95 % bootstrap "
@@ -693,28 +710,29 @@ def markdown_report(results: dict[str, Any]) -> str:
         )
     if "sim2sim" in results:
         lines += markdown_table(
-            "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp",
+            "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp (paired)",
             [
                 "Setting",
-                "impact velocity L / R (C MuJoCo)",
+                "impact velocity L / R: Warp",
+                "C MuJoCo",
                 "vs Warp L / R",
-                "touchdowns vs Warp L / R",
-                "falls Warp / C",
+                "touchdowns vs Warp",
                 "check",
             ],
             [
                 [
                     name,
-                    " / ".join(fmt_ci(c["mujoco"][side]["impacts"]["velocity"]) for side in FEET),
+                    " / ".join(_fmt(c["warp"][side]["impacts"]["velocity_pooled"]) for side in FEET),
+                    " / ".join(_fmt(c["mujoco"][side]["impacts"]["velocity_pooled"]) for side in FEET),
                     " / ".join(f"{100 * c['relative_impact_velocity'][side]:+.1f} %" for side in FEET),
                     " / ".join(f"{100 * c['relative_touchdown_velocity'][side]:+.1f} %" for side in FEET),
-                    f"{c['falls']['warp']} / {c['falls']['mujoco']}",
                     "passed" if c["passed"] else "**failed**",
                 ]
                 for name, c in results["sim2sim"].items()
             ],
-            note=f"The same protocol in both (independent episodes, not the same trajectories); passed: every "
-            f"foot's mean impact velocity within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo.",
+            note="One trajectory in each simulator from the standing pose itself, with noise-free "
+            "observations, so that only the simulator differs. Passed: every foot's mean impact velocity "
+            f"within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo.",
         )
     if results.get("k_sweep"):
         for label, sweep in results["k_sweep"].items():
@@ -835,7 +853,8 @@ def markdown_report(results: dict[str, Any]) -> str:
     )
     lines += [
         "",
-        "Figures: fig4_left_foot_velocity.png, fig5_tracking.png, fig6_right_foot_force.png, k_sweep.png, heatmap.png, recontact.png.",
+        "Figures (PNG): fig4_left_foot_velocity, fig5_tracking, fig6_right_foot_force, k_sweep, heatmap, "
+        "recontact.",
         "",
     ]
     return "\n".join(lines)

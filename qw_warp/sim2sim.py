@@ -348,12 +348,15 @@ def walk_mujoco(
     stiff: bool = False,
     video: VideoWriter | None = None,
     series: bool = False,
+    noise: bool = True,
 ) -> tuple[Recording, dict[str, np.ndarray]]:
     """Walk the policy in ``folder`` in C MuJoCo, ``episodes`` walks per setting in lockstep.
 
     As the Warp evaluation does: each walk starts from the standing pose with uniform joint noise
     (``randomization.init_joint_noise``) drawn from its own seed, sees the training's observation noise,
-    and is pushed as its setting says; a walk that falls stops there. With ``stiff`` the physics is
+    and is pushed as its setting says; a walk that falls stops there. Without ``noise`` every walk starts
+    from the standing pose itself and observes without noise, as the Warp evaluation's paired reference
+    does (``qw_warp.evaluate.evaluation_config``). With ``stiff`` the physics is
     ``stiff_contact_config``'s. ``video`` renders walk 0. With ``series``, also returns walk 0's
     per-substep sole forces and fastest corner speeds (``force``, ``speed`` ``[S, 2]``, ``time`` ``[S]``).
 
@@ -376,18 +379,18 @@ def walk_mujoco(
     walks = len(commands)
     rng = np.random.default_rng(seed)
     datas = []
-    noise = env_config.randomization.init_joint_noise
+    joint_noise = env_config.randomization.init_joint_noise if noise else 0.0
     for _ in range(walks):
         data = mujoco.MjData(model)
         data.qpos[:] = layout.qpos_stand
-        data.qpos[layout.leg_qpos_adr] += rng.uniform(-noise, noise, size=12)
+        data.qpos[layout.leg_qpos_adr] += rng.uniform(-joint_noise, joint_noise, size=12)
         data.ctrl[:] = layout.ctrl_stand
         mujoco.mj_forward(model, data)
         datas.append(data)
     obs = env_config.observations
     levels = (
         [obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise]
-        if obs.noise
+        if obs.noise and noise
         else [0.0] * 4
     )
     runner = PolicyRunner(folder, model, walks, np.asarray(levels), seed=seed + 1)

@@ -98,7 +98,8 @@ def validate(args: PlayArgs) -> dict:
     if args.report is not None:
         if abs(args.vx - 0.4) > 1e-9 or args.vy or args.yaw_rate or args.stiff or args.height is not None:
             raise ConfigError(
-                "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, nominal height, no --stiff"
+                "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, the nominal "
+                "height, no --stiff"
             )
         read_json_object(args.report, "--report", "an evaluation report", keys=("main",))
     return meta
@@ -115,7 +116,8 @@ def main(args: PlayArgs) -> None:
         entries = json.loads(args.report.read_text())["main"]
         if label not in entries:
             raise ConfigError(
-                f"--report {args.report} has no '{label}' (it has: {', '.join(entries) or 'none'}); see --label"
+                f"--report {args.report} has no '{label}' (it has: {', '.join(entries) or 'none'}); "
+                "see --label"
             )
         evaluation = entries[label]
 
@@ -139,7 +141,8 @@ def main(args: PlayArgs) -> None:
     physics = "stiff-contact reference" if args.stiff else "training physics"
     tracking = summary["tracking"]
     print(
-        f"C MuJoCo ({physics}), {label}, command {summary['command']}: {args.episodes} episode(s) of {args.seconds:g} s, "
+        f"C MuJoCo ({physics}), {label}, command {summary['command']}: {args.episodes} episode(s) of "
+        f"{args.seconds:g} s, "
         f"falls {summary['falls']}, actual vx {tracking['vx']['mean']:.3f} m/s"
     )
     for where in (*FEET, "both"):

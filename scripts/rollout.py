@@ -152,7 +152,8 @@ def bare_env(args: RolloutArgs) -> None:
     env.check_overflow(info)
     seconds = args.steps * env.control_dt
     print(
-        f"{args.config}, {args.actions} actions: {args.num_envs} worlds x {args.steps} steps ({seconds:.1f} s) on {args.device}"
+        f"{args.config}, {args.actions} actions: {args.num_envs} worlds x {args.steps} steps "
+        f"({seconds:.1f} s) on {args.device}"
     )
     print(f"{'reward term':<18} {'per step':>12} {'per second':>12}")
     for i, name in enumerate(REWARD_TERMS):
