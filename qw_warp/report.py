@@ -34,7 +34,7 @@ from qw_warp.metrics import (
     trained_ks,
 )
 from qw_warp.policy import ShippedPolicy
-from qw_warp.stats import mean_ci, relative_level_db
+from qw_warp.stats import fmt, fmt_ci, mean_ci, relative_level_db
 
 K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)
 HEATMAP_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0)
@@ -436,16 +436,6 @@ def seed_table(results: dict[str, Any]) -> dict[str, Any]:
     return table
 
 
-def _fmt(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
-
-
-def fmt_ci(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> str:
-    """``mean +- half-width`` of a ``mean_ci`` dict (the half-width omitted when undefined)."""
-    mean, half = scale * stats["mean"], scale * stats["ci95"]
-    return _fmt(mean, digits) if math.isnan(half) else f"{_fmt(mean, digits)} +- {_fmt(half, digits)}"
-
-
 def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
     """Every target of the issues as ``(target, measured, met)`` for the policies present; a seeded
     label is checked per seed. ``met`` is a Python bool (``json`` cannot write numpy's)."""
@@ -472,7 +462,7 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
         checks.append(
             (
                 f"{name} impact velocity <= 0.25 m/s, both feet (every impact)",
-                f"{_fmt(v[0])} / {_fmt(v[1])} m/s",
+                f"{fmt(v[0])} / {fmt(v[1])} m/s",
                 all(x <= 0.25 for x in v),
             )
         )
@@ -486,7 +476,7 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
                 )
             )
         vx = s["tracking"]["vx"]["mean"]
-        checks.append((f"{name} actual speed >= 0.36 m/s", f"{_fmt(vx)} m/s", vx >= 0.36))
+        checks.append((f"{name} actual speed >= 0.36 m/s", f"{fmt(vx)} m/s", vx >= 0.36))
         sound = results.get("sound", {}).get(name, {}).get("stiff")
         if sound is not None:
             db = sound["impulse"]["db"]
@@ -505,7 +495,7 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
         checks.append(
             (
                 f"{label}: impact velocity falls over K = 0, 0.25, ..., 1, each step beyond its CI",
-                " > ".join(_fmt(v["mean"]) for v in values),
+                " > ".join(fmt(v["mean"]) for v in values),
                 strictly,
             )
         )
@@ -533,7 +523,7 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
             checks.append(
                 (
                     f"{label}: {name} >= 90 % of the command, both ways",
-                    f"{_fmt(worst, 2)} (worse way)",
+                    f"{fmt(worst, 2)} (worse way)",
                     worst >= 0.9,
                 )
             )
@@ -664,8 +654,8 @@ def markdown_report(results: dict[str, Any]) -> str:
                 name,
                 fmt_ci(s["impacts"]["both"]["impacts"]["peak_force"], 0),
                 fmt_ci(s["impacts"]["both"]["impacts"]["impulse"], 2),
-                " / ".join(_fmt(s[side]["impact_force"]["mean"], 0) for side in FEET),
-                " / ".join(_fmt(s[side]["impact_force"]["max"], 0) for side in FEET),
+                " / ".join(fmt(s[side]["impact_force"]["mean"], 0) for side in FEET),
+                " / ".join(fmt(s[side]["impact_force"]["max"], 0) for side in FEET),
             ]
             for name, s in main.items()
         ],
@@ -722,8 +712,8 @@ def markdown_report(results: dict[str, Any]) -> str:
             [
                 [
                     name,
-                    " / ".join(_fmt(c["warp"][side]["impacts"]["velocity_pooled"]) for side in FEET),
-                    " / ".join(_fmt(c["mujoco"][side]["impacts"]["velocity_pooled"]) for side in FEET),
+                    " / ".join(fmt(c["warp"][side]["impacts"]["velocity_pooled"]) for side in FEET),
+                    " / ".join(fmt(c["mujoco"][side]["impacts"]["velocity_pooled"]) for side in FEET),
                     " / ".join(f"{100 * c['relative_impact_velocity'][side]:+.1f} %" for side in FEET),
                     " / ".join(f"{100 * c['relative_touchdown_velocity'][side]:+.1f} %" for side in FEET),
                     "passed" if c["passed"] else "**failed**",
@@ -756,7 +746,7 @@ def markdown_report(results: dict[str, Any]) -> str:
             lines += markdown_table(
                 f"Impact velocity over commanded speed and K ({label}, m/s; Table 6 and the heat map)",
                 ["vx (m/s)", *(f"K = {k}" for k in ks)],
-                [[vx, *(_fmt(row.get(k, math.nan)) for k in ks)] for vx, row in heat.items()],
+                [[vx, *(fmt(row.get(k, math.nan)) for k in ks)] for vx, row in heat.items()],
             )
     if "height" in results:
         lines += markdown_table(
@@ -770,7 +760,7 @@ def markdown_report(results: dict[str, Any]) -> str:
                 [
                     label,
                     *(fmt_ci(v["height"]) for h, v in heights.items() if h != "rmse_over_range"),
-                    _fmt(heights["rmse_over_range"]),
+                    fmt(heights["rmse_over_range"]),
                 ]
                 for label, heights in results["height"].items()
             ],
@@ -801,7 +791,7 @@ def markdown_report(results: dict[str, Any]) -> str:
         "Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
         ["Setting", "foot", *ankle.values()],
         [
-            [name, side, *(_fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
+            [name, side, *(fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
             for name, s in main.items()
             for side in FEET
         ],
@@ -810,7 +800,7 @@ def markdown_report(results: dict[str, Any]) -> str:
         "Table 5: peak |torque| per leg joint (N m)",
         ["Joint", *main],
         [
-            [joint, *(_fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
+            [joint, *(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
             for joint in next(iter(main.values()))["joints"]
         ],
     )
@@ -833,7 +823,7 @@ def markdown_report(results: dict[str, Any]) -> str:
                     g,
                     ", ".join(t["runs"]),
                     *(
-                        f"{' / '.join(_fmt(v) for v in t[key]['seeds'])} ({fmt_ci(t[key])})"
+                        f"{' / '.join(fmt(v) for v in t[key]['seeds'])} ({fmt_ci(t[key])})"
                         for key in (
                             "impact_velocity_left",
                             "impact_velocity_right",

@@ -1,5 +1,5 @@
-"""Confidence intervals and relative levels for the evaluation's statistics (numpy only, so that the
-C MuJoCo runner can use them without Warp or JAX)."""
+"""Confidence intervals, relative levels and their printed form for the evaluation's statistics
+(numpy only: the model cards and the report tables import them without Warp or JAX)."""
 
 from __future__ import annotations
 
@@ -86,3 +86,14 @@ def relative_level_db(
         "low": float(low),
         "high": float(high),
     }
+
+
+def fmt(x: float | None, digits: int = 3) -> str:
+    """``x`` with ``digits`` decimals, ``-`` for a missing or NaN value."""
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def fmt_ci(stats: dict[str, float], digits: int = 3, scale: float = 1.0) -> str:
+    """``mean +- half-width`` of a ``mean_ci`` dict (the half-width omitted when undefined)."""
+    mean, half = scale * stats["mean"], scale * stats["ci95"]
+    return fmt(mean, digits) if math.isnan(half) else f"{fmt(mean, digits)} +- {fmt(half, digits)}"

@@ -1,12 +1,12 @@
 """Copy a trained run's policy into a shippable folder with a model card.
 
-    python scripts/ship_policy.py runs/quiet policies/quiet --report docs/results/report.json \
-        --sim2sim docs/results/sim2sim_quiet_k1.json
+    python scripts/ship_policy.py runs/quiet_s0 policies/quiet --report docs/results/report.json
 
 DEST gets ``policy.onnx``, ``policy.json`` (as exported) and ``MODEL_CARD.md``: what the policy is,
 how it was trained (variant, reward changes, iterations, env steps, training time and the cards
-from ``sessions.jsonl``), with ``--report`` its evaluation at vx = 0.4 m/s and the targets it meets or
-misses, and with ``--sim2sim`` its runs in plain C MuJoCo. Every input is checked (RUN_DIR a run
+from ``sessions.jsonl``), with ``--report`` its evaluation at vx = 0.4 m/s (every training seed the
+report holds, the sim-to-sim check in C MuJoCo, the sound proxies) and the targets it meets or misses.
+Every input is checked (RUN_DIR a run
 folder with an exported policy, the JSON files what they claim to be, DEST writable) before anything
 is written.
 """
@@ -24,15 +24,15 @@ import tyro
 from qw_warp.checks import check_output_dir, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.files import read_json, write_atomically
-from qw_warp.metrics import FEET
 from qw_warp.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
+from qw_warp.stats import fmt_ci
 
 DESCRIPTIONS = {
     "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "
     "K ~ U[0, 1] per episode, so K is a command at run time",
-    "baseline": "HOMIE-style walking without the noise penalty (K is ignored)",
-    "ablation": "the noise penalty on the foot's centre-of-mass velocity instead of the corners, "
-    "K fixed at 1",
+    "baseline": "HOMIE-style walking without the noise penalty, trained and deployed with K = 0",
+    "ablation": "the noise penalty on the foot's centre-of-mass velocity and height instead of the "
+    "corners', K fixed at 1 from the first iteration",
 }
 
 
@@ -44,49 +44,72 @@ class ShipArgs:
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
     """report.json of scripts/evaluate.py to quote in the card."""
-    sim2sim: tuple[pathlib.Path, ...] = ()
-    """Summaries of scripts/play_mujoco.py (``--out``, with ``--report`` for the check) to quote."""
+
+
+def _rows(report: dict[str, Any], variant: str) -> dict[str, Any]:
+    """The report's main settings of ``variant`` (every seed, every K)."""
+    return {n: s for n, s in report["main"].items() if n.split(" ")[0] == variant}
 
 
 def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
-    rows = {n: s for n, s in report["vx_0.4"].items() if n == variant or n.startswith(f"{variant} K=")}
+    rows = _rows(report, variant)
     if not rows:
         return []
+    sound = report.get("sound", {})
     lines = [
-        "## Evaluation (flat ground, commanded vx = 0.4 m/s, `scripts/evaluate.py`)",
+        "## Evaluation (flat ground, 0.4 m/s, `scripts/evaluate.py`, means over episodes with 95 % CIs)",
         "",
-        "| Setting | touchdown L (m/s) | touchdown R (m/s) | peak impact force (N) | actual vx (m/s) "
-        "| falls | dB vs baseline |",
+        "| Setting | impact velocity L (m/s) | impact velocity R (m/s) | re-contacts/s per foot "
+        "| actual vx (m/s) | falls | impulse sound proxy vs baseline (stiff contact, dB) |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, s in rows.items():
-        td = [s[f]["touchdown_velocity"]["mean"] for f in FEET]
-        peak = max(
-            (s[f]["impact_force"]["max"] for f in FEET if not math.isnan(s[f]["impact_force"]["max"])),
-            default=math.nan,
-        )
-        db = s.get("sound_db_vs_baseline", math.nan)
+        impacts = s["impacts"]
+        db = sound.get(name, {}).get("stiff", {}).get("impulse", {}).get("db", math.nan)
         lines.append(
-            f"| {name} | {td[0]:.3f} | {td[1]:.3f} | {peak:.0f} | {s['tracking']['actual_vx']:.3f} | "
-            f"{s['falls']}/{s['worlds']} | {db:+.2f} |"
+            f"| {name} | {fmt_ci(impacts['left']['impacts']['velocity'])} | "
+            f"{fmt_ci(impacts['right']['impacts']['velocity'])} | "
+            f"{fmt_ci(impacts['both']['recontact']['rate_per_s'], 2)} | {fmt_ci(s['tracking']['vx'])} | "
+            f"{s['falls']}/{s['episodes']} | {db:+.2f} |"
         )
+    seeds = {g: t for g, t in report.get("seeds", {}).items() if g.split(" ")[0] == variant}
+    if any(len(t["runs"]) > 1 for t in seeds.values()):
+        lines += [
+            "",
+            "Every training seed (the shipped one is chosen by a rule fixed before training: seed 0):",
+            "",
+        ]
+        lines += [
+            "| Setting | runs | impact velocity L | impact velocity R | vx |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for group, t in seeds.items():
+            cells = [
+                " / ".join(f"{v:.3f}" for v in t[key]["seeds"])
+                for key in ("impact_velocity_left", "impact_velocity_right", "vx")
+            ]
+            lines.append(f"| {group} | {', '.join(t['runs'])} | {' | '.join(cells)} |")
+    checks = {n: c for n, c in report.get("sim2sim", {}).items() if n in rows}
+    if checks:
+        lines += ["", "Sim-to-sim (C MuJoCo at the training's physics, same protocol):", ""]
+        lines += ["| Setting | vs Warp L | vs Warp R | check |", "| --- | --- | --- | --- |"]
+        for name, c in checks.items():
+            rel = c["relative_impact_velocity"]
+            verdict = "passed" if c["passed"] else "**failed**"
+            lines.append(f"| {name} | {100 * rel['left']:+.1f} % | {100 * rel['right']:+.1f} % | {verdict} |")
     return [*lines, ""]
 
 
 def _targets(report: dict[str, Any], variant: str) -> list[str]:
-    """The report's targets that concern ``variant`` (its own rows; for ``quiet`` also the K sweep's),
-    with a one-line verdict, so that a card never presents a policy as better than it measured."""
-    rows = [
-        (target, measured, met)
-        for target, measured, met in report.get("targets", [])
-        if target.startswith(f"{variant} ") or (variant == "quiet" and "K sweep" in target)
-    ]
+    """The report's targets that concern ``variant`` (its own settings), with a one-line verdict, so
+    that a card never presents a policy as better than it measured."""
+    rows = [(t, m, ok) for t, m, ok in report.get("targets", []) if t.split(" ")[0].rstrip(":") == variant]
     if not rows:
         return []
     missed = sum(not met for _, _, met in rows)
     verdict = f"misses {missed} of the {len(rows)} targets below" if missed else "meets every target below"
     return [
-        "## Targets (issue 4)",
+        "## Targets",
         "",
         f"This policy {verdict}.",
         "",
@@ -97,36 +120,7 @@ def _targets(report: dict[str, Any], variant: str) -> list[str]:
     ]
 
 
-def _sim2sim(summaries: list[dict[str, Any]]) -> list[str]:
-    """The sim-to-sim runs in plain C MuJoCo, each against the Warp evaluation when it was compared."""
-    if not summaries:
-        return []
-    lines = [
-        "## Sim-to-sim (plain C MuJoCo, `scripts/play_mujoco.py`)",
-        "",
-        "| vx (m/s) | K | simulated s | fell | actual vx (m/s) | touchdown L (m/s) | touchdown R (m/s) "
-        "| vs Warp L | vs Warp R | check |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for s in summaries:
-        td = [s[f]["touchdown_velocity_mean"] for f in FEET]
-        compared = s.get("vs_warp")
-        if compared is None:
-            vs, check = ["-", "-"], "-"
-        else:
-            vs = [f"{100 * compared['relative_touchdown_velocity'][f]:+.0f} %" for f in FEET]
-            check = "passed" if compared["passed"] else "**failed**"
-        lines.append(
-            f"| {s['command']['vx']:g} | {s['command']['k']:g} | {s['seconds']:.1f} | "
-            f"{'**yes**' if s['fell'] else 'no'} | {s['actual_vx']:.3f} | {td[0]:.3f} | {td[1]:.3f} | "
-            f"{vs[0]} | {vs[1]} | {check} |"
-        )
-    return [*lines, "", "Check: touchdown velocity within 25 % of the Warp evaluation per foot, no fall.", ""]
-
-
-def model_card(
-    run_dir: pathlib.Path, report: dict[str, Any] | None, sim2sim: list[dict[str, Any]] | None = None
-) -> str:
+def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
     config = load_config(run_dir)
     metadata = read_json(run_dir / "policy.json", "policy metadata")
     metrics, sessions = read_jsonl(run_dir / METRICS_FILE), read_jsonl(run_dir / SESSIONS_FILE)
@@ -145,10 +139,11 @@ def model_card(
         "`policy.onnx` maps the observation history `[batch, "
         f"{metadata['history_length']}, obs]` (layout in `policy.json`) to 12 leg actions at "
         f"{metadata['control_rate_hz']} Hz over {metadata['pd_rate_hz']} Hz PD. "
-        "Check it in plain MuJoCo first:",
+        f"Feed it {metadata['trained_k']['feed']}; the nominal command (vx, vy, yaw rate, height, K) is "
+        f"{metadata['nominal_command']}. Check it in plain MuJoCo first:",
         "",
         "```bash",
-        "python scripts/play_mujoco.py THIS_FOLDER --vx 0.4 --k 1.0 --seconds 20",
+        f"python scripts/play_mujoco.py THIS_FOLDER --k {metadata['nominal_command'][4]:g} --episodes 8",
         "```",
         "",
         "## Training",
@@ -164,7 +159,7 @@ def model_card(
         f"- K curriculum: {'on' if env.noise_penalty.k_curriculum else 'off'}"
         + (f", level {metrics[-1].get('command/k_level', math.nan):.2f} at the end" if metrics else ""),
         f"- gait clock: {'on, period ' + str(env.gait.period_s) + ' s' if env.gait.clock else 'off'}"
-        + (f", K relief {env.gait.k_relief}" if env.gait.clock else "")
+        + (f", free descent {env.gait.free_descent}, K relief {env.gait.k_relief}" if env.gait.clock else "")
         + f"; action std {config.ppo.init_action_std} at the start, capped at {config.ppo.max_action_std}",
         f"- rewards beyond Table 1: feet air time {env.rewards.feet_air_time} (Table 1: 0.05), action rate "
         f"{env.rewards.action_rate}, hip deviation {env.rewards.hip_deviation}"
@@ -180,7 +175,6 @@ def model_card(
     ]
     if report is not None:
         lines += _evaluation(report, config.config) + _targets(report, config.config)
-    lines += _sim2sim(sim2sim or [])
     return "\n".join(lines)
 
 
@@ -189,15 +183,11 @@ def main(args: ShipArgs) -> None:
     report = (
         None
         if args.report is None
-        else read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["vx_0.4"])
+        else read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["main"])
     )
-    sim2sim = [
-        read_json_object(path, "--sim2sim", "a summary of scripts/play_mujoco.py --out", ["command"])
-        for path in args.sim2sim
-    ]
     check_output_dir(args.dest, "DEST")
     check_policy_folder(args.run_dir, "RUN_DIR")  # the slowest check (it loads onnx) comes last
-    card = model_card(args.run_dir, report, sim2sim)
+    card = model_card(args.run_dir, report)
     args.dest.mkdir(parents=True, exist_ok=True)
     for name in ("policy.onnx", "policy.json"):
         tmp = args.dest / f".{name}.tmp"

@@ -1,4 +1,5 @@
-"""The model card quotes the evaluation's targets that concern its own variant."""
+"""The model card quotes the evaluation of its own variant: every seed, the sim-to-sim check, the sound
+proxy and the targets that concern it, and never a better figure than the report holds."""
 
 from __future__ import annotations
 
@@ -17,46 +18,69 @@ def _ship_module():
     return module
 
 
+def _main(left: float, right: float) -> dict:
+    def stats(mean: float) -> dict:
+        return {"mean": mean, "ci95": 0.01}
+
+    impacts = {side: {"impacts": {"velocity": stats(v)}} for side, v in (("left", left), ("right", right))}
+    impacts["both"] = {"recontact": {"rate_per_s": stats(0.5)}}
+    return {"impacts": impacts, "tracking": {"vx": stats(0.41)}, "falls": 0, "episodes": 16}
+
+
 REPORT = {
+    "main": {
+        "quiet s0 K=1": _main(0.2, 0.21),
+        "quiet s1 K=1": _main(0.23, 0.22),
+        "baseline s0": _main(0.7, 0.6),
+    },
+    "sound": {"quiet s0 K=1": {"stiff": {"impulse": {"db": -6.0}}}},
+    "seeds": {
+        "quiet K=1": {
+            "runs": ["quiet s0 K=1", "quiet s1 K=1"],
+            **{
+                key: {"seeds": [0.2, 0.23]} for key in ("impact_velocity_left", "impact_velocity_right", "vx")
+            },
+        }
+    },
+    "sim2sim": {
+        "quiet s0 K=1": {"relative_impact_velocity": {"left": 0.012, "right": -0.004}, "passed": True},
+        "baseline s0": {"relative_impact_velocity": {"left": 0.031, "right": 0.0}, "passed": False},
+    },
     "targets": [
-        ["baseline walks: tracks >= 90 % of 0.4 m/s, no falls", "0.74, 0/16 falls", False],
-        ["quiet K=0 walks: tracks >= 90 % of 0.4 m/s, no falls", "0.92, 0/16 falls", True],
-        ["quiet K=1 touchdown velocity <= 0.25 m/s, both feet", "0.765 / 0.553 m/s", False],
-        ["touchdown velocity falls monotonically over the K sweep", "0.5 > 0.6", False],
-        ["quiet K=0 quieter than the baseline (touchdown velocity)", "0.51 vs 0.60 m/s", True],
-    ]
+        ["baseline s0 walks: >= 90 % of 0.4 m/s, no falls", "0.74, 0/16 falls", False],
+        ["quiet s0 K=1 walks: >= 90 % of 0.4 m/s, no falls", "1.02, 0/16 falls", True],
+        ["quiet s0 K=1 impact velocity <= 0.25 m/s, both feet (every impact)", "0.200 / 0.210 m/s", True],
+        ["quiet s0: impact velocity at K = 1 >= 30 % below K = 0", "12 % below", False],
+    ],
 }
 
 
 def test_card_lists_its_own_targets_and_counts_the_missed_ones() -> None:
     ship = _ship_module()
     quiet = "\n".join(ship._targets(REPORT, "quiet"))
-    assert "misses 2 of the 4 targets below" in quiet
-    assert "| quiet K=1 touchdown velocity <= 0.25 m/s, both feet | 0.765 / 0.553 m/s | **no** |" in quiet
-    assert "over the K sweep" in quiet and "baseline walks" not in quiet
+    assert "misses 1 of the 3 targets below" in quiet
+    assert "| quiet s0: impact velocity at K = 1 >= 30 % below K = 0 | 12 % below | **no** |" in quiet
+    assert "baseline" not in quiet
     baseline = "\n".join(ship._targets(REPORT, "baseline"))
-    assert "misses 1 of the 1 targets below" in baseline and "quiet K=1" not in baseline
+    assert "misses 1 of the 1 targets below" in baseline and "quiet" not in baseline
     assert ship._targets(REPORT, "ablation") == []  # no target row names it
-    met = {"targets": [["baseline walks: tracks >= 90 % of 0.4 m/s, no falls", "0.95", True]]}
+    met = {"targets": [["baseline walks: >= 90 % of 0.4 m/s, no falls", "0.95", True]]}
     assert "meets every target below" in "\n".join(ship._targets(met, "baseline"))
 
 
-def test_card_quotes_the_sim2sim_runs_and_their_check() -> None:
+def test_card_quotes_every_seed_the_sound_proxy_and_the_sim2sim_check() -> None:
     ship = _ship_module()
-    foot = lambda td: {"touchdown_velocity_mean": td}  # noqa: E731
-    walked = {
-        "command": {"vx": 0.4, "k": 1.0},
-        "seconds": 22.0,
-        "fell": False,
-        "actual_vx": 0.429,
-        "left": foot(0.631),
-        "right": foot(0.503),
-        "vs_warp": {"relative_touchdown_velocity": {"left": -0.175, "right": -0.09}, "passed": True},
-    }
-    fell = walked | {"fell": True, "seconds": 3.8, "vs_warp": walked["vs_warp"] | {"passed": False}}
-    unchecked = {key: value for key, value in walked.items() if key != "vs_warp"}
-    lines = ship._sim2sim([walked, fell, unchecked])
-    assert "| 0.4 | 1 | 22.0 | no | 0.429 | 0.631 | 0.503 | -18 % | -9 % | passed |" in lines
-    assert "| 0.4 | 1 | 3.8 | **yes** | 0.429 | 0.631 | 0.503 | -18 % | -9 % | **failed** |" in lines
-    assert "| 0.4 | 1 | 22.0 | no | 0.429 | 0.631 | 0.503 | - | - | - |" in lines
-    assert ship._sim2sim([]) == []
+    quiet = ship._evaluation(REPORT, "quiet")
+    assert (
+        "| quiet s0 K=1 | 0.200 +- 0.010 | 0.210 +- 0.010 | 0.50 +- 0.01 | 0.410 +- 0.010 | 0/16 | -6.00 |"
+        in quiet
+    )
+    assert any(line.startswith("| quiet s1 K=1 |") for line in quiet)
+    assert (
+        "| quiet K=1 | quiet s0 K=1, quiet s1 K=1 | 0.200 / 0.230 | 0.200 / 0.230 | 0.200 / 0.230 |" in quiet
+    )
+    assert "| quiet s0 K=1 | +1.2 % | -0.4 % | passed |" in quiet
+    baseline = ship._evaluation(REPORT, "baseline")
+    assert "| baseline s0 | +3.1 % | +0.0 % | **failed** |" in baseline
+    assert not any("quiet" in line for line in baseline)
+    assert ship._evaluation(REPORT, "ablation") == []
