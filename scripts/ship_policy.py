@@ -21,11 +21,11 @@ from typing import Annotated, Any
 
 import tyro
 
+from qw_warp.cards import evaluation_section, targets_section
 from qw_warp.checks import check_output_dir, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.files import read_json, write_atomically
 from qw_warp.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
-from qw_warp.stats import fmt_ci
 
 DESCRIPTIONS = {
     "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "
@@ -44,80 +44,6 @@ class ShipArgs:
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
     """report.json of scripts/evaluate.py to quote in the card."""
-
-
-def _rows(report: dict[str, Any], variant: str) -> dict[str, Any]:
-    """The report's main settings of ``variant`` (every seed, every K)."""
-    return {n: s for n, s in report["main"].items() if n.split(" ")[0] == variant}
-
-
-def _evaluation(report: dict[str, Any], variant: str) -> list[str]:
-    rows = _rows(report, variant)
-    if not rows:
-        return []
-    sound = report.get("sound", {})
-    lines = [
-        "## Evaluation (flat ground, 0.4 m/s, `scripts/evaluate.py`, means over episodes with 95 % CIs)",
-        "",
-        "| Setting | impact velocity L (m/s) | impact velocity R (m/s) | re-contacts/s per foot "
-        "| actual vx (m/s) | falls | impulse sound proxy vs baseline (stiff contact, dB) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for name, s in rows.items():
-        impacts = s["impacts"]
-        db = sound.get(name, {}).get("stiff", {}).get("impulse", {}).get("db", math.nan)
-        lines.append(
-            f"| {name} | {fmt_ci(impacts['left']['impacts']['velocity'])} | "
-            f"{fmt_ci(impacts['right']['impacts']['velocity'])} | "
-            f"{fmt_ci(impacts['both']['recontact']['rate_per_s'], 2)} | {fmt_ci(s['tracking']['vx'])} | "
-            f"{s['falls']}/{s['episodes']} | {db:+.2f} |"
-        )
-    seeds = {g: t for g, t in report.get("seeds", {}).items() if g.split(" ")[0] == variant}
-    if any(len(t["runs"]) > 1 for t in seeds.values()):
-        lines += [
-            "",
-            "Every training seed (the shipped one is chosen by a rule fixed before training: seed 0):",
-            "",
-        ]
-        lines += [
-            "| Setting | runs | impact velocity L | impact velocity R | vx |",
-            "| --- | --- | --- | --- | --- |",
-        ]
-        for group, t in seeds.items():
-            cells = [
-                " / ".join(f"{v:.3f}" for v in t[key]["seeds"])
-                for key in ("impact_velocity_left", "impact_velocity_right", "vx")
-            ]
-            lines.append(f"| {group} | {', '.join(t['runs'])} | {' | '.join(cells)} |")
-    checks = {n: c for n, c in report.get("sim2sim", {}).items() if n in rows}
-    if checks:
-        lines += ["", "Sim-to-sim (C MuJoCo at the training's physics, same protocol):", ""]
-        lines += ["| Setting | vs Warp L | vs Warp R | check |", "| --- | --- | --- | --- |"]
-        for name, c in checks.items():
-            rel = c["relative_impact_velocity"]
-            verdict = "passed" if c["passed"] else "**failed**"
-            lines.append(f"| {name} | {100 * rel['left']:+.1f} % | {100 * rel['right']:+.1f} % | {verdict} |")
-    return [*lines, ""]
-
-
-def _targets(report: dict[str, Any], variant: str) -> list[str]:
-    """The report's targets that concern ``variant`` (its own settings), with a one-line verdict, so
-    that a card never presents a policy as better than it measured."""
-    rows = [(t, m, ok) for t, m, ok in report.get("targets", []) if t.split(" ")[0].rstrip(":") == variant]
-    if not rows:
-        return []
-    missed = sum(not met for _, _, met in rows)
-    verdict = f"misses {missed} of the {len(rows)} targets below" if missed else "meets every target below"
-    return [
-        "## Targets",
-        "",
-        f"This policy {verdict}.",
-        "",
-        "| Target | Measured | Met |",
-        "| --- | --- | --- |",
-        *(f"| {target} | {measured} | {'yes' if met else '**no**'} |" for target, measured, met in rows),
-        "",
-    ]
 
 
 def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
@@ -174,7 +100,7 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         "",
     ]
     if report is not None:
-        lines += _evaluation(report, config.config) + _targets(report, config.config)
+        lines += evaluation_section(report, config.config) + targets_section(report, config.config)
     return "\n".join(lines)
 
 

@@ -3,19 +3,7 @@ proxy and the targets that concern it, and never a better figure than the report
 
 from __future__ import annotations
 
-import importlib.util
-import pathlib
-import sys
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def _ship_module():
-    spec = importlib.util.spec_from_file_location("ship_policy_script", ROOT / "scripts" / "ship_policy.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["ship_policy_script"] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+from qw_warp.cards import evaluation_section, targets_section
 
 
 def _main(left: float, right: float) -> dict:
@@ -56,21 +44,19 @@ REPORT = {
 
 
 def test_card_lists_its_own_targets_and_counts_the_missed_ones() -> None:
-    ship = _ship_module()
-    quiet = "\n".join(ship._targets(REPORT, "quiet"))
+    quiet = "\n".join(targets_section(REPORT, "quiet"))
     assert "misses 1 of the 3 targets below" in quiet
     assert "| quiet s0: impact velocity at K = 1 >= 30 % below K = 0 | 12 % below | **no** |" in quiet
     assert "baseline" not in quiet
-    baseline = "\n".join(ship._targets(REPORT, "baseline"))
+    baseline = "\n".join(targets_section(REPORT, "baseline"))
     assert "misses 1 of the 1 targets below" in baseline and "quiet" not in baseline
-    assert ship._targets(REPORT, "ablation") == []  # no target row names it
+    assert targets_section(REPORT, "ablation") == []  # no target row names it
     met = {"targets": [["baseline walks: >= 90 % of 0.4 m/s, no falls", "0.95", True]]}
-    assert "meets every target below" in "\n".join(ship._targets(met, "baseline"))
+    assert "meets every target below" in "\n".join(targets_section(met, "baseline"))
 
 
 def test_card_quotes_every_seed_the_sound_proxy_and_the_sim2sim_check() -> None:
-    ship = _ship_module()
-    quiet = ship._evaluation(REPORT, "quiet")
+    quiet = evaluation_section(REPORT, "quiet")
     assert (
         "| quiet s0 K=1 | 0.200 +- 0.010 | 0.210 +- 0.010 | 0.50 +- 0.01 | 0.410 +- 0.010 | 0/16 | -6.00 |"
         in quiet
@@ -80,7 +66,7 @@ def test_card_quotes_every_seed_the_sound_proxy_and_the_sim2sim_check() -> None:
         "| quiet K=1 | quiet s0 K=1, quiet s1 K=1 | 0.200 / 0.230 | 0.200 / 0.230 | 0.200 / 0.230 |" in quiet
     )
     assert "| quiet s0 K=1 | +1.2 % | -0.4 % | passed |" in quiet
-    baseline = ship._evaluation(REPORT, "baseline")
+    baseline = evaluation_section(REPORT, "baseline")
     assert "| baseline s0 | +3.1 % | +0.0 % | **failed** |" in baseline
     assert not any("quiet" in line for line in baseline)
-    assert ship._evaluation(REPORT, "ablation") == []
+    assert evaluation_section(REPORT, "ablation") == []

@@ -1,0 +1,87 @@
+"""The evaluation sections of a model card, from ``scripts/evaluate.py``'s report: written by
+``scripts/ship_policy.py`` for a new policy and by ``scripts/upgrade_policy.py`` for a shipped one."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from qw_warp.stats import fmt_ci
+
+
+def variant_settings(report: dict[str, Any], variant: str) -> dict[str, Any]:
+    """The report's main settings of ``variant`` (every seed, every K)."""
+    return {n: s for n, s in report["main"].items() if n.split(" ")[0] == variant}
+
+
+def evaluation_section(report: dict[str, Any], variant: str) -> list[str]:
+    rows = variant_settings(report, variant)
+    if not rows:
+        return []
+    sound = report.get("sound", {})
+    lines = [
+        "## Evaluation (flat ground, 0.4 m/s, `scripts/evaluate.py`, means over episodes with 95 % CIs)",
+        "",
+        "| Setting | impact velocity L (m/s) | impact velocity R (m/s) | re-contacts/s per foot "
+        "| actual vx (m/s) | falls | impulse sound proxy vs baseline (stiff contact, dB) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in rows.items():
+        impacts = s["impacts"]
+        db = sound.get(name, {}).get("stiff", {}).get("impulse", {}).get("db", math.nan)
+        lines.append(
+            f"| {name} | {fmt_ci(impacts['left']['impacts']['velocity'])} | "
+            f"{fmt_ci(impacts['right']['impacts']['velocity'])} | "
+            f"{fmt_ci(impacts['both']['recontact']['rate_per_s'], 2)} | {fmt_ci(s['tracking']['vx'])} | "
+            f"{s['falls']}/{s['episodes']} | {'-' if math.isnan(db) else f'{db:+.2f}'} |"
+        )
+    seeds = {g: t for g, t in report.get("seeds", {}).items() if g.split(" ")[0] == variant}
+    if any(len(t["runs"]) > 1 for t in seeds.values()):
+        lines += [
+            "",
+            "Every training seed (the shipped one is chosen by a rule fixed before training: seed 0):",
+            "",
+        ]
+        lines += [
+            "| Setting | runs | impact velocity L | impact velocity R | vx |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for group, t in seeds.items():
+            cells = [
+                " / ".join(f"{v:.3f}" for v in t[key]["seeds"])
+                for key in ("impact_velocity_left", "impact_velocity_right", "vx")
+            ]
+            lines.append(f"| {group} | {', '.join(t['runs'])} | {' | '.join(cells)} |")
+    checks = {n: c for n, c in report.get("sim2sim", {}).items() if n in rows}
+    if checks:
+        lines += [
+            "",
+            "Sim-to-sim (C MuJoCo against MuJoCo Warp at the training's physics, one paired noise-free walk each):",
+            "",
+        ]
+        lines += ["| Setting | vs Warp L | vs Warp R | check |", "| --- | --- | --- | --- |"]
+        for name, c in checks.items():
+            rel = c["relative_impact_velocity"]
+            verdict = "passed" if c["passed"] else "**failed**"
+            lines.append(f"| {name} | {100 * rel['left']:+.1f} % | {100 * rel['right']:+.1f} % | {verdict} |")
+    return [*lines, ""]
+
+
+def targets_section(report: dict[str, Any], variant: str) -> list[str]:
+    """The report's targets that concern ``variant`` (its own settings), with a one-line verdict, so
+    that a card never presents a policy as better than it measured."""
+    rows = [(t, m, ok) for t, m, ok in report.get("targets", []) if t.split(" ")[0].rstrip(":") == variant]
+    if not rows:
+        return []
+    missed = sum(not met for _, _, met in rows)
+    verdict = f"misses {missed} of the {len(rows)} targets below" if missed else "meets every target below"
+    return [
+        "## Targets",
+        "",
+        f"This policy {verdict}.",
+        "",
+        "| Target | Measured | Met |",
+        "| --- | --- | --- |",
+        *(f"| {target} | {measured} | {'yes' if met else '**no**'} |" for target, measured, met in rows),
+        "",
+    ]

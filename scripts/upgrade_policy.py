@@ -1,0 +1,80 @@
+"""Bring a shipped policy folder written by an earlier version up to date, without its training run.
+
+    python scripts/upgrade_policy.py policies/quiet --report docs/results/report.json
+
+``policy.json`` is rewritten in today's format (``qw_warp.export.POLICY_FORMAT``) from the env config it
+holds: the deployment fields and the ``simulation`` section a runner needs are derived from that config
+exactly as an export would derive them, while ``onnx`` and ``training`` are kept. ``policy.onnx`` is
+not touched. With ``--report``, ``MODEL_CARD.md``'s evaluation and targets (everything from its
+``## Evaluation`` heading on) are replaced by the report's figures for the policy's variant, as
+``scripts/ship_policy.py`` writes them. Both files are written atomically, after every check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Annotated, Any
+
+import tyro
+
+from qw_warp.checks import check_policy_folder, read_json_object
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+from qw_warp.files import write_atomically
+
+CARD = "MODEL_CARD.md"
+
+
+@dataclasses.dataclass(frozen=True)
+class UpgradeArgs:
+    folder: tyro.conf.Positional[Annotated[pathlib.Path, tyro.conf.arg(metavar="POLICY")]]
+    """Policy folder (policy.onnx + policy.json, and MODEL_CARD.md with --report)."""
+    report: pathlib.Path | None = None
+    """report.json of scripts/evaluate.py whose figures replace the card's evaluation."""
+
+
+def upgraded_metadata(metadata: dict[str, Any]) -> dict[str, Any]:
+    """``metadata`` in today's format: every field derived from its ``env_config`` regenerated."""
+    from configs.env import EnvConfig
+    from configs.serialize import from_dict
+    from qw_warp.env import deployment_metadata
+    from qw_warp.export import POLICY_FORMAT
+    from qw_warp.model import build_model
+
+    config = from_dict(EnvConfig, metadata["env_config"], where="policy.json env_config")
+    derived = deployment_metadata(config, *build_model(config))
+    return {"format": POLICY_FORMAT, "onnx": metadata["onnx"], "training": metadata["training"], **derived}
+
+
+def refreshed_card(card: str, report: dict[str, Any], variant: str) -> str:
+    """``card`` up to its ``## Evaluation`` heading, then the report's evaluation and targets."""
+    from qw_warp.cards import evaluation_section, targets_section
+
+    head = card.split("\n## Evaluation")[0].rstrip("\n")
+    return "\n".join([head, "", *evaluation_section(report, variant), *targets_section(report, variant)])
+
+
+def main(args: UpgradeArgs) -> None:
+    metadata = check_policy_folder(args.folder, "POLICY")
+    report = None
+    if args.report is not None:
+        report = read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["main"])
+        if not (args.folder / CARD).is_file():
+            raise ConfigError(f"POLICY {args.folder} has no {CARD} to refresh")
+    upgraded = upgraded_metadata(metadata)
+    card = None
+    if report is not None:
+        card = refreshed_card((args.folder / CARD).read_text(), report, metadata["training"]["config"])
+    write_atomically(args.folder / "policy.json", (json.dumps(upgraded, indent=2) + "\n").encode())
+    if card is not None:
+        write_atomically(args.folder / CARD, card.encode())
+    print(
+        f"{args.folder}: policy.json in format {upgraded['format']!r}"
+        + (", model card refreshed" if card else "")
+    )
+
+
+if __name__ == "__main__":
+    run(main, UpgradeArgs, description=__doc__)
