@@ -56,7 +56,8 @@ def evaluation_section(report: dict[str, Any], variant: str) -> list[str]:
     if checks:
         lines += [
             "",
-            "Sim-to-sim (C MuJoCo against MuJoCo Warp at the training's physics, one paired noise-free walk each):",
+            "Sim-to-sim (C MuJoCo against MuJoCo Warp at the training's physics, one paired noise-free "
+            "walk in each):",
             "",
         ]
         lines += ["| Setting | vs Warp L | vs Warp R | check |", "| --- | --- | --- | --- |"]
