@@ -40,3 +40,48 @@ def test_unknown_field_is_a_clear_error() -> None:
     saved["rewards"]["loudness"] = 1.0
     with pytest.raises(ConfigError, match=r"config.rewards: unknown field\(s\) loudness"):
         from_dict(EnvConfig, saved)
+
+
+def test_the_variants_differ_in_eq12_and_its_input_alone() -> None:
+    """The paper's controlled comparison: the same rewards, observations, commands, randomisation,
+    physics and termination; only Eq. 12's scale and the noise penalty's velocity source and K differ."""
+    from configs.variants import VARIANTS
+
+    configs = {name: to_dict(make()) for name, make in VARIANTS.items()}
+    quiet = configs["quiet"]
+    for name, config in configs.items():
+        for section, value in config.items():
+            if section == "noise_penalty":
+                continue
+            if section == "rewards":
+                rest = {k: v for k, v in value.items() if k != "noise_penalty"}
+                assert rest == {k: v for k, v in quiet["rewards"].items() if k != "noise_penalty"}, name
+            else:
+                assert value == quiet[section], (name, section)
+        penalty = {
+            k: v
+            for k, v in config["noise_penalty"].items()
+            if k not in ("velocity_source", "k_mode", "k_fixed")
+        }
+        assert penalty == {
+            k: v
+            for k, v in quiet["noise_penalty"].items()
+            if k not in ("velocity_source", "k_mode", "k_fixed")
+        }
+    assert configs["baseline"]["rewards"]["noise_penalty"] == 0.0
+    assert (
+        configs["baseline"]["noise_penalty"]["k_mode"] == "fixed"
+        and configs["baseline"]["noise_penalty"]["k_fixed"] == 0.0
+    )
+    ablation = configs["ablation"]["noise_penalty"]
+    assert (
+        ablation["velocity_source"] == "com" and ablation["k_mode"] == "fixed" and ablation["k_fixed"] == 1.0
+    )
+    assert not ablation["k_curriculum"]  # K = 1 from the first iteration
+    assert (
+        quiet["noise_penalty"]["velocity_source"] == "corners"
+        and quiet["noise_penalty"]["k_mode"] == "uniform"
+    )
+    assert (
+        quiet["gait"]["k_relief"] == 0.0 and quiet["gait"]["free_descent"]
+    )  # K reaches the reward only via Eq. 12
