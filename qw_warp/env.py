@@ -987,19 +987,21 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
                 }
             )
     if pen.k_mode == "uniform":
-        trained_k = {
-            "mode": "uniform per episode",
-            "range": [pen.k_min, pen.k_max],
-            "feed": "any K in the range",
-        }
+        trained_k: dict[str, Any] = {"mode": "uniform per episode", "range": [pen.k_min, pen.k_max]}
+        trained_k["feed"] = "any K in the range"
         nominal_k = pen.k_max
     else:
         trained_k = {
             "mode": "fixed",
             "value": pen.k_fixed,
-            "feed": f"K = {pen.k_fixed:g} (the only K it saw)",
+            "feed": f"K = {pen.k_fixed:g}, the K it was trained at",
         }
         nominal_k = pen.k_fixed
+    trained_k["curriculum"] = (
+        "the K range opened from 0 during training (NoisePenaltyConfig.k_curriculum)"
+        if pen.k_curriculum
+        else "none"
+    )
     commands = config.commands
     return {
         "robot": f"{robot.robot}/{robot.entry}",

@@ -401,6 +401,10 @@ def sound_reference(
             }
             if name in stiff and reference in stiff:
                 entry["stiff"] = sound_levels(stiff[name], stiff[reference])
+                proxy = max(
+                    entry["stiff"], key=lambda key: entry["stiff"][key]["db"]
+                )  # the smaller reduction
+                entry["headline"] = {"proxy": proxy, **entry["stiff"][proxy]}
             results["sound"][name] = entry
 
 
@@ -698,6 +702,19 @@ def markdown_report(results: dict[str, Any]) -> str:
             "intervals over episodes. Neither is a microphone; the paper measured -4.88 dB (average) on the "
             "robot.",
         )
+    headlines = {
+        n: e["headline"]
+        for n, e in results.get("sound", {}).items()
+        if "headline" in e and n != e["reference"]
+    }
+    if headlines:
+        lines += markdown_table(
+            "Headline sound estimate against the baseline (the more conservative proxy)",
+            ["Setting", "relative level (dB) [95 % interval]", "proxy"],
+            [[n, _db(h), h["proxy"]] for n, h in headlines.items()],
+            note="Of the two proxies on the stiff-contact reference (below), the one that claims the smaller "
+            "reduction. Not a microphone measurement; the paper measured -4.88 dB (average) on the robot.",
+        )
     if "sim2sim" in results:
         lines += markdown_table(
             "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp (paired)",
@@ -964,21 +981,18 @@ def write_figures(
 
 def recontact_figure(series: dict[str, np.ndarray], out: pathlib.Path, warmup_s: float, plt: Any) -> None:
     """One stance of the baseline's left foot in C MuJoCo at the physics rate: sole force and fastest
-    corner speed, with the impact events marked (a re-contact is an onset after a short gap)."""
+    corner speed, with its impact events marked (green: the touchdown after the swing; red: a
+    re-contact, an onset after less than 10 ms without contact)."""
     t, force, speed = series["time"], series["force"][:, 0], series["speed"][:, 0]
+    dt = t[1] - t[0]
     contact = force > 1.0
     onsets = np.flatnonzero(contact[1:] & ~contact[:-1]) + 1
-    onsets = onsets[t[onsets] > warmup_s]
-    if onsets.size < 2:
+    short = int(round(0.01 / dt))
+    recontact = np.array([contact[max(0, i - short) : i].any() for i in onsets], bool)
+    after = (t[onsets] > warmup_s) & recontact
+    if not after.any():
         return
-    # The first stance after the warm-up that holds a re-contact (an onset within 10 ms of contact).
-    dt = t[1] - t[0]
-    chosen = onsets[0]
-    for onset in onsets:
-        before = contact[max(0, onset - int(round(0.01 / dt))) : onset]
-        if before.any():
-            chosen = onset
-            break
+    chosen = onsets[after][0]
     start = max(0, chosen - int(round(0.45 / dt)))
     stop = min(len(t), chosen + int(round(0.25 / dt)))
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
@@ -986,11 +1000,15 @@ def recontact_figure(series: dict[str, np.ndarray], out: pathlib.Path, warmup_s:
     top.set_ylabel("left sole force (N)")
     bottom.plot(t[start:stop], speed[start:stop], lw=1.0, color="C1")
     bottom.set_ylabel("fastest corner down (m/s)")
-    for onset in onsets[(onsets >= start) & (onsets < stop)]:
-        for ax in (top, bottom):
-            ax.axvline(t[onset], color="r", ls=":", lw=0.8)
+    for onset, again in zip(onsets, recontact, strict=True):
+        if start <= onset < stop:
+            for ax in (top, bottom):
+                ax.axvline(t[onset], color="r" if again else "g", ls=":", lw=1.0)
     bottom.set_xlabel("time (s)")
-    top.set_title("Baseline, left foot in C MuJoCo at 200 Hz: contact onsets (red) in one stance", fontsize=9)
+    top.set_title(
+        f"Baseline, left foot in C MuJoCo at {1 / dt:.0f} Hz: touchdown (green) and re-contact (red)",
+        fontsize=9,
+    )
     fig.tight_layout()
     save_figure(fig, out / "recontact.png")
     plt.close(fig)
