@@ -9,6 +9,24 @@ from typing import Any
 from qw_warp.stats import fmt_ci
 
 
+def use_section(metadata: dict[str, Any]) -> list[str]:
+    """The card's ``## Use``: what the ONNX file maps, the K to feed, the nominal command, a first check."""
+    return [
+        "## Use",
+        "",
+        "`policy.onnx` maps the observation history `[batch, "
+        f"{metadata['history_length']}, obs]` (layout in `policy.json`) to 12 leg actions at "
+        f"{metadata['control_rate_hz']} Hz over {metadata['pd_rate_hz']} Hz PD. "
+        f"Feed it {metadata['trained_k']['feed']}; the nominal command (vx, vy, yaw rate, height, K) is "
+        f"{metadata['nominal_command']}. Check it in plain MuJoCo first:",
+        "",
+        "```bash",
+        f"python scripts/play_mujoco.py THIS_FOLDER --k {metadata['nominal_command'][4]:g} --episodes 8",
+        "```",
+        "",
+    ]
+
+
 def variant_settings(report: dict[str, Any], variant: str) -> dict[str, Any]:
     """The report's main settings of ``variant`` (every seed, every K)."""
     return {n: s for n, s in report["main"].items() if n.split(" ")[0] == variant}

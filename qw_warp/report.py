@@ -712,7 +712,7 @@ def markdown_report(results: dict[str, Any]) -> str:
             "Headline sound estimate against the baseline (the more conservative proxy)",
             ["Setting", "relative level (dB) [95 % interval]", "proxy"],
             [[n, _db(h), h["proxy"]] for n, h in headlines.items()],
-            note="Of the two proxies on the stiff-contact reference (below), the one that claims the smaller "
+            note="Of the two proxies on the stiff-contact reference (above), the one that claims the smaller "
             "reduction. Not a microphone measurement; the paper measured -4.88 dB (average) on the robot.",
         )
     if "sim2sim" in results:

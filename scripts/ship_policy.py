@@ -21,7 +21,7 @@ from typing import Annotated, Any
 
 import tyro
 
-from qw_warp.cards import evaluation_section, targets_section
+from qw_warp.cards import evaluation_section, targets_section, use_section
 from qw_warp.checks import check_output_dir, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.files import read_json, write_atomically
@@ -60,18 +60,7 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         "",
         f"Variant `{config.config}`: {DESCRIPTIONS[config.config]}.",
         "",
-        "## Use",
-        "",
-        "`policy.onnx` maps the observation history `[batch, "
-        f"{metadata['history_length']}, obs]` (layout in `policy.json`) to 12 leg actions at "
-        f"{metadata['control_rate_hz']} Hz over {metadata['pd_rate_hz']} Hz PD. "
-        f"Feed it {metadata['trained_k']['feed']}; the nominal command (vx, vy, yaw rate, height, K) is "
-        f"{metadata['nominal_command']}. Check it in plain MuJoCo first:",
-        "",
-        "```bash",
-        f"python scripts/play_mujoco.py THIS_FOLDER --k {metadata['nominal_command'][4]:g} --episodes 8",
-        "```",
-        "",
+        *use_section(metadata),
         "## Training",
         "",
         f"- PPO iterations {training['iteration']}, env steps {training['env_steps']:,}, "

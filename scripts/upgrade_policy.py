@@ -5,8 +5,9 @@
 ``policy.json`` is rewritten in today's format (``qw_warp.export.POLICY_FORMAT``) from the env config it
 holds: the deployment fields and the ``simulation`` section a runner needs are derived from that config
 exactly as an export would derive them, while ``onnx`` and ``training`` are kept. ``policy.onnx`` is
-not touched. With ``--report``, ``MODEL_CARD.md``'s evaluation and targets (everything from its
-``## Evaluation`` heading on) are replaced by the report's figures for the policy's variant, as
+not touched. With ``--report``, ``MODEL_CARD.md`` is refreshed: its description (from the policy's own
+env config) and ``## Use`` (the K to feed, the nominal command) are rewritten, its training section is
+kept, and its evaluation and targets are replaced by the report's figures for the policy's variant, as
 ``scripts/ship_policy.py`` writes them. Both files are written atomically, after every check.
 """
 
@@ -48,12 +49,42 @@ def upgraded_metadata(metadata: dict[str, Any]) -> dict[str, Any]:
     return {"format": POLICY_FORMAT, "onnx": metadata["onnx"], "training": metadata["training"], **derived}
 
 
-def refreshed_card(card: str, report: dict[str, Any], variant: str) -> str:
-    """``card`` up to its ``## Evaluation`` heading, then the report's evaluation and targets."""
-    from qw_warp.cards import evaluation_section, targets_section
+def recorded_recipe(metadata: dict[str, Any]) -> str:
+    """What the policy's own env config says of Eq. 12 and K (the config of its training)."""
+    penalty, gait = metadata["env_config"]["noise_penalty"], metadata["env_config"]["gait"]
+    scale = metadata["env_config"]["rewards"]["noise_penalty"]
+    k = "K ~ U[0, 1] per episode" if penalty["k_mode"] == "uniform" else f"K fixed at {penalty['k_fixed']:g}"
+    source = "sole corners" if penalty["velocity_source"] == "corners" else "foot centre of mass"
+    parts = [
+        f"Eq. 12 with scale {scale:g} on the {source}" if scale else "no Eq. 12 (scale 0)",
+        k,
+        "behind a K curriculum" if penalty["k_curriculum"] else "no K curriculum",
+        f"gait-clock K relief {gait.get('k_relief', 0.0):g}",
+    ]
+    return "; ".join(parts)
 
-    head = card.split("\n## Evaluation")[0].rstrip("\n")
-    return "\n".join([head, "", *evaluation_section(report, variant), *targets_section(report, variant)])
+
+def refreshed_card(card: str, metadata: dict[str, Any], report: dict[str, Any] | None) -> str:
+    """``card`` with its description and ``## Use`` written from today's ``metadata``, its training
+    section kept, and (with ``report``) its evaluation and targets replaced by the report's."""
+    from qw_warp.cards import evaluation_section, targets_section, use_section
+
+    variant = metadata["training"]["config"]
+    title = card.splitlines()[0]
+    training = "## Training" + card.split("## Training", 1)[1].split("\n## Evaluation")[0].rstrip("\n")
+    lines = [
+        title,
+        "",
+        f"Variant `{variant}`, as its training recorded it: {recorded_recipe(metadata)}. Trained before the "
+        "controlled comparison of the variants (docs/RESULTS.md says what differs).",
+        "",
+        *use_section(metadata),
+        training,
+        "",
+    ]
+    if report is not None:
+        lines += [*evaluation_section(report, variant), *targets_section(report, variant)]
+    return "\n".join(lines)
 
 
 def main(args: UpgradeArgs) -> None:
@@ -66,7 +97,7 @@ def main(args: UpgradeArgs) -> None:
     upgraded = upgraded_metadata(metadata)
     card = None
     if report is not None:
-        card = refreshed_card((args.folder / CARD).read_text(), report, metadata["training"]["config"])
+        card = refreshed_card((args.folder / CARD).read_text(), upgraded, report)
     write_atomically(args.folder / "policy.json", (json.dumps(upgraded, indent=2) + "\n").encode())
     if card is not None:
         write_atomically(args.folder / CARD, card.encode())
