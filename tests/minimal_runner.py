@@ -121,8 +121,6 @@ class Controller:
         meta: dict,
         model: mujoco.MjModel,
         command: np.ndarray,
-        noise: np.ndarray | None = None,
-        rng: np.random.Generator | None = None,
     ):
         import onnxruntime
 
@@ -143,9 +141,6 @@ class Controller:
         self.control_dt = 1.0 / meta["control_rate_hz"]
         self.period = meta["gait"]["period_s"] if meta["gait"].get("clock") else None
         self.command = np.asarray(command, float)
-        self.noise = None if noise is None else np.asarray(noise, float)
-        """Uniform noise levels of base angular velocity, gravity, joint positions and velocities."""
-        self.rng = rng
         self.last_action = np.zeros(len(joints))
         self.history: np.ndarray | None = None
         self.steps = 0
@@ -158,11 +153,6 @@ class Controller:
         ang_vel = data.qvel[3:6]  # the free joint's, in the pelvis frame
         joint_pos = data.qpos[self.qpos_adr] - self.stand
         joint_vel = data.qvel[self.dof_adr]
-        if self.noise is not None:  # as training measured them: uniform noise before scaling
-            ang_vel, gravity, joint_pos, joint_vel = (
-                x + self.rng.uniform(-1.0, 1.0, x.size) * level
-                for x, level in zip((ang_vel, gravity, joint_pos, joint_vel), self.noise, strict=True)
-            )
         s = self.scales
         parts = {
             "base_ang_vel": ang_vel * s["base_ang_vel"],
@@ -297,48 +287,29 @@ class Walk:
         return float(np.mean(velocities)) if velocities else math.nan
 
 
-def mean_impact_velocity(walks: list[Walk], after_s: float = 0.0) -> float:
-    """The mean over walks of each walk's mean impact velocity (every event from ``after_s`` on)."""
-    return float(np.mean([w.impact_velocity(after_s) for w in walks]))
-
-
 def walk(
     folder: pathlib.Path,
     seconds: float,
     vx: float | None = None,
     k: float | None = None,
     min_height: float = 0.45,
-    noise_seed: int | None = None,
 ) -> Walk:
     """Walk the policy in ``folder`` from ``simulation.initial_qpos`` for ``seconds`` at its
     ``nominal_command`` (``vx`` and ``k`` replace the forward speed and K). Stops early when the pelvis
-    drops below ``min_height`` (m).
-
-    With ``noise_seed``, the walk starts with the training's uniform joint noise on the policy's joints
-    and sees its observation noise (``env_config.randomization.init_joint_noise`` and
-    ``env_config.observations`` of ``policy.json``), drawn from that seed; without, it starts exactly at
-    ``initial_qpos`` and observes exact values."""
+    drops below ``min_height`` (m). It starts exactly at ``initial_qpos`` and observes exact values
+    (a robot's sensors bring their own noise)."""
     folder = pathlib.Path(folder)
     meta = load_metadata(folder)
     model = build_model(meta)
     data = mujoco.MjData(model)
     data.qpos[:] = meta["simulation"]["initial_qpos"]
-    noise, rng = None, None
-    if noise_seed is not None:
-        rng = np.random.default_rng(noise_seed)
-        joints = [model.joint(j).qposadr[0] for j in meta["joint_names"]]
-        level = meta["env_config"]["randomization"]["init_joint_noise"]
-        data.qpos[joints] += rng.uniform(-level, level, len(joints))
-        obs = meta["env_config"]["observations"]
-        names = ("ang_vel_noise", "gravity_noise", "joint_pos_noise", "joint_vel_noise")
-        noise = np.array([obs[n] if obs["noise"] else 0.0 for n in names])
     mujoco.mj_forward(model, data)
     command = np.asarray(meta["nominal_command"], float)
     if vx is not None:
         command[0] = vx
     if k is not None:
         command[4] = k
-    controller = Controller(folder, meta, model, command, noise, rng)
+    controller = Controller(folder, meta, model, command)
     feet = Feet(model, meta)
     substeps = round(meta["pd_rate_hz"] / meta["control_rate_hz"])
     steps = round(seconds * meta["control_rate_hz"])

@@ -303,49 +303,23 @@ def test_walk_and_impacts_equal_walk_mujoco(which: str, quiet_format2: pathlib.P
 
 
 # ---------------------------------------------------------------------------------- the shipped policy
-def shipped_policy_or_skip() -> tuple[dict, dict]:
-    meta = json.loads((SHIPPED_QUIET / "policy.json").read_text())
-    if "simulation" not in meta:
-        pytest.skip(
-            f"policies/quiet/policy.json is {meta.get('format')!r} without a 'simulation' section; the "
-            "minimal runner needs format 'qw-warp policy 2' (the retrained policies ship it)"
-        )
-    report = json.loads(REPORT.read_text())
-    try:
-        report["main"]["quiet K=1"]["impacts"]["both"]["impacts"]["velocity"]["mean"]
-    except (KeyError, TypeError):
-        pytest.skip("docs/results/report.json has no main['quiet K=1'] impact velocity (an older report)")
-    return meta, report
-
-
 def test_shipped_quiet_policy_lands_as_the_warp_evaluation_says() -> None:
-    """The shipped quiet policy in the minimal runner at vx 0.4 m/s, K = 1. From the nominal start,
-    exactly: no fall over the evaluation's warm-up and measured span. Then as the Warp evaluation walks
-    it (``report.protocol``: that many episodes from the nominal start with the training's joint and
-    observation noise, statistics after the warm-up): no fall, and the mean over walks of each walk's
-    pooled mean impact velocity (every event of both feet, touchdowns and re-contacts) within 2 % of
-    ``report["main"]["quiet K=1"]``'s.
-
-    Why noisy walks and not just the exact one: one walk is one sample. For the policy shipped before
-    format 2 (evaluated with this code on the CPU: 0.3035 m/s, 16 episodes, std 0.011 across episodes)
-    the exact walk landed at 0.289 m/s (-4.6 %), 16 noisy walks at 0.302 m/s (-0.4 %)."""
-    _, report = shipped_policy_or_skip()
-    protocol = report.get("protocol", {})
-    warmup, duration = protocol.get("warmup_s", 2.0), protocol.get("duration_s", 10.0)
-    episodes = protocol.get("episodes", 16)
-    exact = minimal_runner.walk(SHIPPED_QUIET, seconds=warmup + duration, vx=0.4, k=1.0)
-    assert not exact.fell and exact.qpos[:, 2].min() > 0.45
-    walks = [
-        minimal_runner.walk(SHIPPED_QUIET, seconds=warmup + duration, vx=0.4, k=1.0, noise_seed=seed)
-        for seed in range(episodes)
-    ]
-    assert not any(w.fell for w in walks)
-    warp = report["main"]["quiet K=1"]["impacts"]["both"]["impacts"]["velocity"]["mean"]
-    ours = minimal_runner.mean_impact_velocity(walks, after_s=warmup)
-    assert ours == pytest.approx(warp, rel=0.02), (
-        f"minimal runner {ours:.4f} m/s over {episodes} walks (exact start: "
-        f"{exact.impact_velocity(warmup):.4f}), Warp evaluation {warp:.4f} m/s"
-    )
+    """The shipped quiet policy in the minimal runner at vx 0.4 m/s, K = 1, from the standing pose with
+    noise-free observations: no fall over the evaluation's warm-up and measured span, and its pooled
+    mean impact velocity (every event of both feet after the warm-up) within 2 % of the Warp
+    evaluation's paired walk of the same setting (``report["sim2sim"]["quiet K=1"]["warp"]``, the
+    walk the project's C MuJoCo runner is checked against). One walk each, not episodes: the paired
+    walks differ only by the simulator and the runner, while 16 noisy episodes spread by about 2 %."""
+    meta = json.loads((SHIPPED_QUIET / "policy.json").read_text())
+    assert meta["format"] == POLICY_FORMAT and "simulation" in meta
+    report = json.loads(REPORT.read_text())
+    protocol = report["protocol"]
+    warmup, duration = protocol["warmup_s"], protocol["duration_s"]
+    walk = minimal_runner.walk(SHIPPED_QUIET, seconds=warmup + duration, vx=0.4, k=1.0)
+    assert not walk.fell and walk.qpos[:, 2].min() > 0.45
+    warp = report["sim2sim"]["quiet K=1"]["warp"]["both"]["impacts"]["velocity"]["mean"]
+    ours = walk.impact_velocity(warmup)
+    assert ours == pytest.approx(warp, rel=0.02), f"minimal runner {ours:.4f} m/s, Warp {warp:.4f} m/s"
 
 
 def test_gait_clock_phase_and_terms_follow_policy_json(untrained: pathlib.Path) -> None:
