@@ -43,10 +43,11 @@ from qw_warp.kernels.foot_contact import (
     EVENT_KINDS,
     EVENT_STATS,
     NUM_CORNERS,
-    NUM_EVENT_STATS,
     NUM_FEET,
+    FootBuffers,
     foot_contact_forces,
     foot_substep,
+    make_foot_buffers,
     track_budgets,
 )
 from qw_warp.kernels.joint_extremes import joint_extremes
@@ -63,6 +64,8 @@ from qw_warp.model import RobotLayout, build_model
 from qw_warp.transition import EnvStep
 
 NUM_ACTIONS = 12
+FOOT_BUFFERS = tuple(FootBuffers.vars)
+"""The arrays of ``foot_contact.FootBuffers``, by name."""
 # Overflows that mean lost contacts or constraints (results are wrong); solver iteration limits are not.
 SERIOUS_OVERFLOW = int(
     mjw.OverflowType.NEFC
@@ -242,12 +245,11 @@ class QuietWalkEnv:
         self.episode_step = zeros(n, dtype=int)
         self.episode_return = zeros(n)
         self.air_time = zeros(n, NUM_FEET)
-        self.in_contact = zeros(n, NUM_FEET, dtype=int)
-        self.airborne_substeps = zeros(n, NUM_FEET, dtype=int)
-        self.window_left = zeros(n, NUM_FEET, dtype=int)
-        self.window_kind = zeros(n, NUM_FEET, dtype=int)
-        self.window_peak = zeros(n, NUM_FEET)
-        self.window_impulse = zeros(n, NUM_FEET)
+        self.feet = make_foot_buffers(n)
+        """Contact state and per-step foot statistics (``foot_contact.FootBuffers``); its arrays are
+        also this env's attributes of the same names (checkpoints, resets and rewards use them)."""
+        for name in FOOT_BUFFERS:
+            setattr(self, name, getattr(self.feet, name))
         self.push_timer = zeros(n, dtype=int)
         self.push_left = zeros(n, dtype=int)
         self.push_vector = zeros(n, dtype=wp.vec3)
@@ -256,10 +258,6 @@ class QuietWalkEnv:
         self.added_mass = zeros(n)
         self.history = zeros(n, self.history_length, self.num_obs)
         # per control step
-        self.v_max = zeros(n, NUM_FEET)
-        self.h_at_v_max = zeros(n, NUM_FEET)
-        self.event_stats = zeros(n, NUM_FEET, NUM_EVENT_STATS)
-        self.peak_force = zeros(n, NUM_FEET)
         self.floor_contacts = zeros(n, dtype=int)
         self.leg_work = zeros(n)
         self.fell = zeros(n)
@@ -402,16 +400,7 @@ class QuietWalkEnv:
                     d.cvel,
                     d.subtree_com,
                     self.foot_force,
-                    self.in_contact,
-                    self.airborne_substeps,
-                    self.window_left,
-                    self.window_kind,
-                    self.window_peak,
-                    self.window_impulse,
-                    self.v_max,
-                    self.h_at_v_max,
-                    self.peak_force,
-                    self.event_stats,
+                    self.feet,
                 ],
                 outputs=[self.corner_pos, self.corner_vel, self.foot_vel, self.foot_height],
             )

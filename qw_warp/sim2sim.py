@@ -35,7 +35,7 @@ from configs.serialize import from_dict
 from qw_warp.env import INFO_FIELDS, event_fields
 from qw_warp.errors import ConfigError
 from qw_warp.evaluate import PUSH_DURATION_S, Recording, Setting, nominal_height
-from qw_warp.kernels.foot_contact import NUM_EVENT_STATS, foot_statistics_substep
+from qw_warp.kernels.foot_contact import foot_statistics_substep, make_foot_buffers
 from qw_warp.kernels.joint_extremes import joint_extremes
 from qw_warp.metrics import FEET, foot_event_substeps
 from qw_warp.model import RobotLayout, build_model
@@ -244,19 +244,14 @@ class FootMeter:
         self.leg_dof = wp.array(layout.leg_dof_adr, dtype=int, device=self.device)
         z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype, device=self.device)  # noqa: E731
         n = walks
-        self.in_contact = wp.ones((n, 2), dtype=int, device=self.device)
-        self.airborne = z(n, 2, dtype=int)
-        self.window_left, self.window_kind = z(n, 2, dtype=int), z(n, 2, dtype=int)
-        self.window_peak, self.window_impulse = z(n, 2), z(n, 2)
-        self.v_max, self.h_at_v_max, self.peak_force = z(n, 2), z(n, 2), z(n, 2)
-        self.event_stats = z(n, 2, NUM_EVENT_STATS)
+        self.feet = make_foot_buffers(n, self.device)
         self.torque_max, self.torque_min = z(n, 12), z(n, 12)
         self.velocity_max, self.velocity_min = z(n, 12), z(n, 12)
         self.leg_work = z(n)
         self.walks = n
 
     def start_step(self) -> None:
-        for buffer in (self.event_stats, self.peak_force, self.leg_work):
+        for buffer in (self.feet.event_stats, self.feet.peak_force, self.leg_work):
             buffer.zero_()
 
     def substep(
@@ -284,18 +279,7 @@ class FootMeter:
                 array(height),
                 array(force),
             ],
-            outputs=[
-                self.in_contact,
-                self.airborne,
-                self.window_left,
-                self.window_kind,
-                self.window_peak,
-                self.window_impulse,
-                self.v_max,
-                self.h_at_v_max,
-                self.peak_force,
-                self.event_stats,
-            ],
+            outputs=[self.feet],
             device=self.device,
         )
         wp.launch(
@@ -321,14 +305,14 @@ class FootMeter:
             row[:, INFO_FIELDS.index(name)] = values
 
         for foot, side in enumerate(FEET):
-            put(f"v_max_{side}", self.v_max.numpy()[:, foot])
-            put(f"h_at_v_max_{side}", self.h_at_v_max.numpy()[:, foot])
-            put(f"peak_force_{side}", self.peak_force.numpy()[:, foot])
+            put(f"v_max_{side}", self.feet.v_max.numpy()[:, foot])
+            put(f"h_at_v_max_{side}", self.feet.h_at_v_max.numpy()[:, foot])
+            put(f"peak_force_{side}", self.feet.peak_force.numpy()[:, foot])
             put(f"foot_height_{side}", foot_height[:, foot])
         put("k", k)
         put("fell", fell)
         put("leg_work", self.leg_work.numpy())
-        events = self.event_stats.numpy().reshape(self.walks, -1)
+        events = self.feet.event_stats.numpy().reshape(self.walks, -1)
         for i, name in enumerate(event_fields()):
             put(name, events[:, i])
         for j in range(12):

@@ -28,10 +28,11 @@ from qw_warp.env import QuietWalkEnv
 from qw_warp.kernels.foot_contact import (
     EVENT_KINDS,
     EVENT_STATS,
-    NUM_EVENT_STATS,
     STATS_PER_KIND,
+    FootBuffers,
     foot_statistics_substep,
     foot_substep,
+    make_foot_buffers,
 )
 from qw_warp.kernels.noise_penalty import noise_penalty_cost
 from qw_warp.model import build_model
@@ -44,32 +45,19 @@ H_MAX = 0.1
 
 
 class FootState:
-    """The per-(world, foot) buffers ``foot_substep`` / ``foot_statistics_substep`` read and write,
-    carried across launches. The contact state starts as after a reset (feet on the ground)."""
+    """``foot_contact.FootBuffers`` of ``nworld`` worlds carried across launches, with its arrays as
+    attributes. The contact state starts as after a reset (feet on the ground) unless told otherwise."""
 
     def __init__(self, nworld: int, in_contact: int = 1, airborne: int = 0):
-        z = lambda dtype=float: wp.zeros((nworld, 2), dtype=dtype)  # noqa: E731
         self.nworld = nworld
-        self.in_contact = wp.array(np.full((nworld, 2), in_contact, np.int32), dtype=int)
-        self.airborne = wp.array(np.full((nworld, 2), airborne, np.int32), dtype=int)
-        self.window_left, self.window_kind = z(int), z(int)
-        self.window_peak, self.window_impulse = z(), z()
-        self.v_max, self.h_at_v_max, self.peak_force = z(), z(), z()
-        self.event_stats = wp.zeros((nworld, 2, NUM_EVENT_STATS), dtype=float)
+        self.buffers = make_foot_buffers(nworld)
+        self.buffers.in_contact.fill_(in_contact)
+        self.buffers.airborne_substeps.fill_(airborne)
+        for name in FootBuffers.vars:
+            setattr(self, name, getattr(self.buffers, name))
 
-    def io(self) -> list[wp.array]:
-        return [
-            self.in_contact,
-            self.airborne,
-            self.window_left,
-            self.window_kind,
-            self.window_peak,
-            self.window_impulse,
-            self.v_max,
-            self.h_at_v_max,
-            self.peak_force,
-            self.event_stats,
-        ]
+    def io(self) -> list:
+        return [self.buffers]
 
     def stats(self) -> np.ndarray:
         """``[world, foot, kind, stat]`` event sums."""

@@ -44,6 +44,42 @@ TOUCHDOWN_COUNT = wp.constant(0)
 NUM_EVENT_STATS = len(EVENT_KINDS) * len(EVENT_STATS)
 
 
+@wp.struct
+class FootBuffers:
+    """The per-(world, foot) buffers of ``foot_statistics``, ``[nworld, 2]`` (``event_stats``
+    ``[nworld, 2, NUM_EVENT_STATS]``). The first six carry the contact state across control steps
+    (cleared by a world's reset); the last four accumulate over one control step (``v_max`` and
+    ``h_at_v_max`` restart at substep 0; the caller zeroes ``peak_force`` and ``event_stats``)."""
+
+    in_contact: wp.array2d[int]
+    airborne_substeps: wp.array2d[int]
+    window_left: wp.array2d[int]
+    window_kind: wp.array2d[int]
+    window_peak: wp.array2d[float]
+    window_impulse: wp.array2d[float]
+    v_max: wp.array2d[float]
+    h_at_v_max: wp.array2d[float]
+    peak_force: wp.array2d[float]
+    event_stats: wp.array3d[float]
+
+
+def make_foot_buffers(nworld: int, device: wp.context.Device | str | None = None) -> FootBuffers:
+    """Zeroed ``FootBuffers`` of ``nworld`` worlds, the feet in contact (as after a reset)."""
+    buffers = FootBuffers()
+    zeros = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
+    buffers.in_contact = wp.ones((nworld, NUM_FEET), dtype=int, device=device)
+    buffers.airborne_substeps = zeros(nworld, NUM_FEET, dtype=int)
+    buffers.window_left = zeros(nworld, NUM_FEET, dtype=int)
+    buffers.window_kind = zeros(nworld, NUM_FEET, dtype=int)
+    buffers.window_peak = zeros(nworld, NUM_FEET)
+    buffers.window_impulse = zeros(nworld, NUM_FEET)
+    buffers.v_max = zeros(nworld, NUM_FEET)
+    buffers.h_at_v_max = zeros(nworld, NUM_FEET)
+    buffers.peak_force = zeros(nworld, NUM_FEET)
+    buffers.event_stats = zeros(nworld, NUM_FEET, NUM_EVENT_STATS)
+    return buffers
+
+
 @wp.func
 def point_velocity(cvel: wp.spatial_vector, subtree_com_root: wp.vec3, point: wp.vec3) -> wp.vec3:
     """World velocity (m/s) of a point rigidly attached to a body.
@@ -123,23 +159,15 @@ def foot_contact_forces(
 
 
 @wp.func
-def close_impact_window(
-    worldid: int,
-    foot: int,
-    window_kind_in: wp.array2d[int],
-    window_peak_in: wp.array2d[float],
-    window_impulse_in: wp.array2d[float],
-    event_stats_io: wp.array3d[float],
-):
+def close_impact_window(worldid: int, foot: int, feet: FootBuffers):
     """Add the open force window's peak force and impulse to its event kind's sums."""
-    base = window_kind_in[worldid, foot] * STATS_PER_KIND
-    impulse = window_impulse_in[worldid, foot]
-    event_stats_io[worldid, foot, base + 3] = event_stats_io[worldid, foot, base + 3] + 1.0
-    event_stats_io[worldid, foot, base + 4] = (
-        event_stats_io[worldid, foot, base + 4] + window_peak_in[worldid, foot]
-    )
-    event_stats_io[worldid, foot, base + 5] = event_stats_io[worldid, foot, base + 5] + impulse
-    event_stats_io[worldid, foot, base + 6] = event_stats_io[worldid, foot, base + 6] + impulse * impulse
+    base = feet.window_kind[worldid, foot] * STATS_PER_KIND
+    impulse = feet.window_impulse[worldid, foot]
+    stats = feet.event_stats
+    stats[worldid, foot, base + 3] = stats[worldid, foot, base + 3] + 1.0
+    stats[worldid, foot, base + 4] = stats[worldid, foot, base + 4] + feet.window_peak[worldid, foot]
+    stats[worldid, foot, base + 5] = stats[worldid, foot, base + 5] + impulse
+    stats[worldid, foot, base + 6] = stats[worldid, foot, base + 6] + impulse * impulse
 
 
 @wp.func
@@ -155,18 +183,7 @@ def foot_statistics(
     min_air_substeps: int,
     window_substeps: int,
     timestep: float,
-    # In/out (contact state carried across control steps):
-    in_contact_io: wp.array2d[int],
-    airborne_substeps_io: wp.array2d[int],
-    window_left_io: wp.array2d[int],
-    window_kind_io: wp.array2d[int],
-    window_peak_io: wp.array2d[float],
-    window_impulse_io: wp.array2d[float],
-    # In/out (per control step accumulators; ``event_stats`` and ``peak_force`` zeroed by the caller):
-    v_max_io: wp.array2d[float],
-    h_at_v_max_io: wp.array2d[float],
-    peak_force_io: wp.array2d[float],
-    event_stats_io: wp.array3d[float],
+    feet: FootBuffers,
 ):
     """One substep of one foot: Eq. 12's inputs, the contact state and the impact events.
 
@@ -191,48 +208,43 @@ def foot_statistics(
         onset closes an open window early. An episode's end drops an open window;
       * ``peak_force``: the largest foot normal force (N).
     """
-    if substep == 0 or eq12_speed > v_max_io[worldid, foot]:
-        v_max_io[worldid, foot] = eq12_speed
-        h_at_v_max_io[worldid, foot] = eq12_height
+    if substep == 0 or eq12_speed > feet.v_max[worldid, foot]:
+        feet.v_max[worldid, foot] = eq12_speed
+        feet.h_at_v_max[worldid, foot] = eq12_height
 
     contact = int(0)
     if force > contact_threshold:
         contact = 1
-    airborne = airborne_substeps_io[worldid, foot]
+    airborne = feet.airborne_substeps[worldid, foot]
     if contact == 1 and airborne > 0:
-        if window_left_io[worldid, foot] > 0:
-            close_impact_window(
-                worldid, foot, window_kind_io, window_peak_io, window_impulse_io, event_stats_io
-            )
+        if feet.window_left[worldid, foot] > 0:
+            close_impact_window(worldid, foot, feet)
         kind = int(1)
         if airborne >= min_air_substeps:
             kind = 0
         base = kind * STATS_PER_KIND
-        event_stats_io[worldid, foot, base] = event_stats_io[worldid, foot, base] + 1.0
-        event_stats_io[worldid, foot, base + 1] = event_stats_io[worldid, foot, base + 1] + corner_speed
-        event_stats_io[worldid, foot, base + 2] = (
-            event_stats_io[worldid, foot, base + 2] + corner_speed * corner_speed
-        )
-        window_left_io[worldid, foot] = window_substeps
-        window_kind_io[worldid, foot] = kind
-        window_peak_io[worldid, foot] = 0.0
-        window_impulse_io[worldid, foot] = 0.0
-    left = window_left_io[worldid, foot]
+        stats = feet.event_stats
+        stats[worldid, foot, base] = stats[worldid, foot, base] + 1.0
+        stats[worldid, foot, base + 1] = stats[worldid, foot, base + 1] + corner_speed
+        stats[worldid, foot, base + 2] = stats[worldid, foot, base + 2] + corner_speed * corner_speed
+        feet.window_left[worldid, foot] = window_substeps
+        feet.window_kind[worldid, foot] = kind
+        feet.window_peak[worldid, foot] = 0.0
+        feet.window_impulse[worldid, foot] = 0.0
+    left = feet.window_left[worldid, foot]
     if left > 0:
-        window_peak_io[worldid, foot] = wp.max(window_peak_io[worldid, foot], force)
-        window_impulse_io[worldid, foot] = window_impulse_io[worldid, foot] + force * timestep
-        window_left_io[worldid, foot] = left - 1
+        feet.window_peak[worldid, foot] = wp.max(feet.window_peak[worldid, foot], force)
+        feet.window_impulse[worldid, foot] = feet.window_impulse[worldid, foot] + force * timestep
+        feet.window_left[worldid, foot] = left - 1
         if left == 1:
-            close_impact_window(
-                worldid, foot, window_kind_io, window_peak_io, window_impulse_io, event_stats_io
-            )
+            close_impact_window(worldid, foot, feet)
 
     if contact == 1:
-        airborne_substeps_io[worldid, foot] = 0
+        feet.airborne_substeps[worldid, foot] = 0
     elif airborne < 1000000:
-        airborne_substeps_io[worldid, foot] = airborne + 1
-    in_contact_io[worldid, foot] = contact
-    peak_force_io[worldid, foot] = wp.max(peak_force_io[worldid, foot], force)
+        feet.airborne_substeps[worldid, foot] = airborne + 1
+    feet.in_contact[worldid, foot] = contact
+    feet.peak_force[worldid, foot] = wp.max(feet.peak_force[worldid, foot], force)
 
 
 @wp.kernel
@@ -255,16 +267,7 @@ def foot_substep(
     subtree_com_in: wp.array2d[wp.vec3],
     foot_force_in: wp.array2d[float],
     # In/out (see ``foot_statistics``):
-    in_contact_io: wp.array2d[int],
-    airborne_substeps_io: wp.array2d[int],
-    window_left_io: wp.array2d[int],
-    window_kind_io: wp.array2d[int],
-    window_peak_io: wp.array2d[float],
-    window_impulse_io: wp.array2d[float],
-    v_max_io: wp.array2d[float],
-    h_at_v_max_io: wp.array2d[float],
-    peak_force_io: wp.array2d[float],
-    event_stats_io: wp.array3d[float],
+    feet: FootBuffers,
     # Out (this substep):
     corner_pos_out: wp.array3d[wp.vec3],
     corner_vel_out: wp.array3d[wp.vec3],
@@ -320,16 +323,7 @@ def foot_substep(
         min_air_substeps,
         window_substeps,
         timestep,
-        in_contact_io,
-        airborne_substeps_io,
-        window_left_io,
-        window_kind_io,
-        window_peak_io,
-        window_impulse_io,
-        v_max_io,
-        h_at_v_max_io,
-        peak_force_io,
-        event_stats_io,
+        feet,
     )
 
 
@@ -344,16 +338,7 @@ def foot_statistics_substep(
     corner_height_in: wp.array2d[float],
     foot_force_in: wp.array2d[float],
     # In/out (see ``foot_statistics``):
-    in_contact_io: wp.array2d[int],
-    airborne_substeps_io: wp.array2d[int],
-    window_left_io: wp.array2d[int],
-    window_kind_io: wp.array2d[int],
-    window_peak_io: wp.array2d[float],
-    window_impulse_io: wp.array2d[float],
-    v_max_io: wp.array2d[float],
-    h_at_v_max_io: wp.array2d[float],
-    peak_force_io: wp.array2d[float],
-    event_stats_io: wp.array3d[float],
+    feet: FootBuffers,
 ):
     """``foot_statistics`` from corner speeds, lowest-corner heights and sole forces measured elsewhere
     (the C MuJoCo runner: ``mj_jac`` at the corner points, ``mj_contactForce``); one thread per
@@ -372,16 +357,7 @@ def foot_statistics_substep(
         min_air_substeps,
         window_substeps,
         timestep,
-        in_contact_io,
-        airborne_substeps_io,
-        window_left_io,
-        window_kind_io,
-        window_peak_io,
-        window_impulse_io,
-        v_max_io,
-        h_at_v_max_io,
-        peak_force_io,
-        event_stats_io,
+        feet,
     )
 
 
