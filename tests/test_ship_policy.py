@@ -70,3 +70,39 @@ def test_card_quotes_every_seed_the_sound_proxy_and_the_sim2sim_check() -> None:
     assert "| baseline s0 | +3.1 % | +0.0 % | **failed** |" in baseline
     assert not any("quiet" in line for line in baseline)
     assert evaluation_section(REPORT, "ablation") == []
+
+
+def test_upgrade_brings_a_format_1_policy_to_todays_format_and_refreshes_its_card(tmp_path) -> None:
+    import json
+    import pathlib
+    import shutil
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    folder = tmp_path / "quiet"
+    shutil.copytree(root / "policies" / "quiet", folder)
+    today = json.loads((folder / "policy.json").read_text())
+    old = {
+        k: v
+        for k, v in today.items()
+        if k not in ("simulation", "pd", "history_at_start", "observation_noise")
+    }
+    for key in ("velocity_estimate", "nominal_command", "trained_k"):
+        old.pop(key)
+    old["format"] = "qw-warp policy 1"
+    (folder / "policy.json").write_text(json.dumps(old))
+    (folder / "MODEL_CARD.md").write_text(
+        "# Model card: `quiet`\n\nold text\n\n## Training\n\n- kept\n\n## Evaluation\n\nold\n"
+    )
+    report = tmp_path / "report.json"
+    report.write_text(json.dumps(REPORT))
+    script = root / "scripts" / "upgrade_policy.py"
+    result = subprocess.run(
+        [sys.executable, str(script), str(folder), "--report", str(report)], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((folder / "policy.json").read_text()) == today  # derived as the shipped file was
+    card = (folder / "MODEL_CARD.md").read_text()
+    assert "old text" not in card and "- kept" in card and "Feed it any K in the range" in card
+    assert "| quiet s0 K=1 | 0.200 +- 0.010 |" in card and "## Targets" in card
