@@ -54,22 +54,26 @@ import subprocess
 import sys
 import time
 import typing
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import jax
-import mujoco_warp as mjw
 import numpy as np
-import warp as wp
-from mujoco_warp._src.warp_util import EventTracer
 
 from configs.env import EnvConfig, SimConfig
-from configs.serialize import to_dict
+from configs.serialize import from_dict, to_dict
+from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields, validate
+from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv, resolve_device
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
-from qw_warp.model import build_model
-from qw_warp.policy import ShippedPolicy, load_policy
+
+# JAX, Warp, MuJoCo Warp and the env load in seconds: each function imports what it needs, so that bad
+# input is refused (``validate_args``) before any of them loads.
+if TYPE_CHECKING:
+    import mujoco_warp as mjw
+    import warp as wp
+
+    from qw_warp.env import QuietWalkEnv
+    from qw_warp.policy import ShippedPolicy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -146,12 +150,28 @@ class BenchArgs:
     machine receives a copy of the working tree without git)."""
 
 
+RULES = {
+    "num_envs": Each(COUNT),
+    "settings": NAMES,
+    "states": NAMES,
+    "warmup_steps": Number(low=0, integer=True),
+    "window_steps": COUNT,
+    "repeats": COUNT,
+    "trace_steps": Number(low=0, integer=True),
+    "random_action_std": NON_NEGATIVE,
+    "recommend_margin": Number(low=1.0),
+    "seed": Number(low=0, high=2**32 - 1, integer=True),
+}
+"""Range rules of ``BenchArgs`` (``configs.validation``)."""
+
+
 # ---------------------------------------------------------------------------------------- settings
 def parse_setting(text: str) -> SimConfig:
     """``PRESET`` or ``PRESET:field=value,field=value`` as a ``SimConfig``.
 
     Raises:
-        ConfigError: on an unknown preset or field, or a value that is not of the field's type.
+        ConfigError: on an unknown preset or field, a value that is not of the field's type or one
+            outside the field's range (``configs.validation``).
     """
     preset, _, overrides = text.partition(":")
     if preset not in PRESETS:
@@ -173,7 +193,24 @@ def parse_setting(text: str) -> SimConfig:
                 changes[name] = hint(value)
             except ValueError:
                 raise ConfigError(f"setting {text!r}: {name}={value!r} is not a {hint.__name__}") from None
-    return dataclasses.replace(PRESETS[preset], **changes)
+    sim = dataclasses.replace(PRESETS[preset], **changes)
+    validate(sim, f"setting {text!r}: ")
+    return sim
+
+
+def validate_args(args: BenchArgs) -> dict[str, SimConfig]:
+    """Every argument checked before anything loads or runs; returns the settings by their text."""
+    check_fields(args, RULES)
+    settings = {text: parse_setting(text) for text in args.settings}
+    parse_setting(args.warmup_setting)
+    meta = check_policy_folder(args.policy, "--policy")
+    json_path = args.policy / "policy.json"
+    if "env_config" not in meta:
+        raise ConfigError(f"--policy {json_path} has no env_config (the simulation to rebuild)")
+    from_dict(EnvConfig, meta["env_config"], where=f"--policy {json_path} env_config")
+    if args.out is not None:
+        check_output_file(args.out, "--out")
+    return settings
 
 
 # ---------------------------------------------------------------------------------------- states
@@ -198,6 +235,11 @@ class StateStream:
 def record_states(args: BenchArgs, kind: str, env: QuietWalkEnv, policy: ShippedPolicy) -> StateStream:
     """Reset ``env``, run ``warmup_steps`` control steps, then record ``window_steps`` more (see module
     doc)."""
+    import jax
+    import warp as wp
+
+    from qw_warp.env import INFO_FIELDS
+
     num_envs = env.num_envs
     history = env.reset().history
     if kind == "walk":
@@ -233,6 +275,12 @@ def make_physics(
     env_config: EnvConfig, sim: SimConfig, num_envs: int, device: wp.context.Device
 ) -> tuple[mjw.Model, mjw.Data]:
     """MuJoCo Warp model and data of ``sim`` with the env's per-world (randomised) model fields."""
+    import mujoco_warp as mjw
+    import warp as wp
+
+    from qw_warp.env import QuietWalkEnv
+    from qw_warp.model import build_model
+
     mjm, _ = build_model(dataclasses.replace(env_config, sim=sim))
     with wp.ScopedDevice(device):
         m = mjw.put_model(mjm, batch_sizes=dict.fromkeys(QuietWalkEnv.SIMULATOR_STATE_MODEL, num_envs))
@@ -244,6 +292,8 @@ def make_physics(
 def load_state(m: mjw.Model, d: mjw.Data, start: dict[str, np.ndarray]) -> None:
     """Write a recorded start state (host copies of the same MuJoCo Warp buffers of another model of the
     same robot) into ``m``/``d`` and clear the overflow bits."""
+    import warp as wp
+
     for key, value in start.items():
         owner, name = key.split(".", 1)
         getattr(d if owner == "data" else m, name).assign(value)
@@ -251,12 +301,17 @@ def load_state(m: mjw.Model, d: mjw.Data, start: dict[str, np.ndarray]) -> None:
     wp.synchronize_device(d.qpos.device)
 
 
-ITERATION_LIMITS = int(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
-"""Overflow bits that mark a solver or line search stopped by its iteration limit (counted apart: no
-contact or constraint is lost)."""
+def iteration_limits() -> int:
+    """Overflow bits that mark a solver or line search stopped by its iteration limit (counted apart: no
+    contact or constraint is lost)."""
+    import mujoco_warp as mjw
+
+    return int(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
 
 
 def overflow_names(bits: int) -> list[str]:
+    import mujoco_warp as mjw
+
     return [t.name for t in mjw.OverflowType if t.value and t.value & bits and t.name != "ALL"]
 
 
@@ -269,6 +324,9 @@ def measure_budgets(m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: in
     ``njmax``/``naconmax`` (MuJoCo Warp drops the excess and sets an overflow bit), so a maximum above
     the budget is the budget the setting would have needed.
     """
+    import mujoco_warp as mjw
+    import warp as wp
+
     load_state(m, d, stream.start)
     device = d.qpos.device
     per_world_contacts, nefc, pooled_contacts, pooled_candidates, niter = 0, 0, 0.0, 0.0, []
@@ -301,7 +359,7 @@ def measure_budgets(m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: in
         "solver_niter_max": int(niter_all.max()),
         "iteration_limit_fraction": limited / niter_all.size,
         "ls_iteration_limit_fraction": ls_limited / niter_all.size,
-        "overflow": overflow_names(overflow & ~ITERATION_LIMITS),
+        "overflow": overflow_names(overflow & ~iteration_limits()),
         "nconmax_needed": math.ceil(max(pooled_contacts, pooled_candidates)),
         "njmax_needed": nefc,
     }
@@ -309,6 +367,9 @@ def measure_budgets(m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: in
 
 def capture_control_step(m: mjw.Model, d: mjw.Data, staged: wp.array, substeps: int) -> Any:
     """One control step (targets from ``staged``, then ``substeps`` physics steps) as a CUDA graph."""
+    import mujoco_warp as mjw
+    import warp as wp
+
     with wp.ScopedCapture() as capture:
         wp.copy(d.ctrl, staged)
         for _ in range(substeps):
@@ -320,6 +381,8 @@ def replay(
     m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: int, steps: int | None = None
 ) -> tuple[list[wp.array], wp.array, Any]:
     """Device copies of the targets and, on CUDA, the captured control step (untimed preparation)."""
+    import warp as wp
+
     device = d.qpos.device
     with wp.ScopedDevice(device):
         targets = [wp.array(c.astype(np.float32), dtype=float) for c in stream.ctrl[:steps]]
@@ -332,6 +395,9 @@ def replay(
 def run_window(
     m: mjw.Model, d: mjw.Data, targets: list[wp.array], staged: wp.array, graph: Any, substeps: int
 ) -> None:
+    import mujoco_warp as mjw
+    import warp as wp
+
     for target in targets:
         wp.copy(staged, target)
         if graph is not None:
@@ -344,6 +410,8 @@ def run_window(
 
 def measure_throughput(m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: int, repeats: int) -> float:
     """Physics steps/s of bare ``mjw.step`` over ``repeats`` windows, each from the recorded start."""
+    import warp as wp
+
     targets, staged, graph = replay(m, d, stream, substeps)
     device = d.qpos.device
     with wp.ScopedDevice(device):
@@ -414,6 +482,9 @@ def traced_replay(
     m: mjw.Model, d: mjw.Data, stream: StateStream, substeps: int, steps: int
 ) -> dict[str, float]:
     """The flattened event trace of ``steps`` control steps, each a graph replay from the stream."""
+    import warp as wp
+    from mujoco_warp._src.warp_util import EventTracer
+
     flat: dict[str, float] = {}
     with EventTracer() as tracer:
         targets, staged, graph = replay(m, d, stream, substeps, steps)
@@ -445,6 +516,9 @@ def measure_phases(
 def machine(commit: str | None) -> dict[str, Any]:
     """Host, card (``nvidia-smi``, or ``cpu``), date and commit (``commit``, else git's) of the
     measurement."""
+    import mujoco_warp as mjw
+    import warp as wp
+
     try:
         card = subprocess.run(
             ["nvidia-smi", "--query-gpu=name,driver_version,memory.total", "--format=csv,noheader"],
@@ -555,11 +629,11 @@ def write_results(path: pathlib.Path, report: dict[str, Any]) -> None:
 def main(args: BenchArgs) -> dict[str, Any]:
     """Measure every world count x state stream x setting; rows are printed (and the JSON rewritten) as
     they are measured, so a call cut short by its time limit keeps what it finished."""
-    wp.config.quiet = True
-    settings = {text: parse_setting(text) for text in args.settings}
+    settings = validate_args(args)
     warmup_sim = parse_setting(args.warmup_setting)
-    if args.window_steps < 1 or args.repeats < 1 or args.warmup_steps < 0 or args.trace_steps < 0:
-        raise ConfigError("--window-steps and --repeats must be >= 1, --warmup-steps and --trace-steps >= 0")
+    from qw_warp.env import QuietWalkEnv, resolve_device
+    from qw_warp.policy import load_policy
+
     policy = load_policy(args.policy)
     env_config = dataclasses.replace(policy.env_config, sim=warmup_sim)
     report: dict[str, Any] = {

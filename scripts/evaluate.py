@@ -21,12 +21,13 @@ from typing import Literal
 
 import tyro
 
+from configs.env import EnvConfig
+from configs.serialize import from_dict
 from qw_warp.checks import check_finite, check_output_dir, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
-from qw_warp.policy import load_policy
-from qw_warp.report import Protocol, markdown_report, run_report, write_figures
+from qw_warp.metrics import policy_seed, policy_variant
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +63,20 @@ def validate(args: EvaluateArgs) -> None:
     """Every argument checked before anything runs or is written."""
     if not args.policies:
         raise ConfigError("give at least one policy folder")
+    labels: dict[tuple[str, int], pathlib.Path] = {}
     for path in args.policies:
-        check_policy_folder(path, "POLICY")
+        meta = check_policy_folder(path, "POLICY")
+        if "env_config" not in meta:
+            raise ConfigError(f"POLICY {path / 'policy.json'} has no env_config (the simulation to rebuild)")
+        from_dict(EnvConfig, meta["env_config"], where=f"POLICY {path / 'policy.json'} env_config")
+        # The report names each policy by its variant (and training seed): two alike would overwrite.
+        key = (policy_variant(meta), policy_seed(meta))
+        if key in labels:
+            raise ConfigError(
+                f"POLICY {labels[key]} and {path} are both variant {key[0]!r} with training seed "
+                f"{key[1]}: the report could not tell them apart"
+            )
+        labels[key] = path
     for flag, value in (
         ("--episodes", args.episodes),
         ("--sweep-episodes", args.sweep_episodes),
@@ -82,6 +95,10 @@ def validate(args: EvaluateArgs) -> None:
 
 def main(args: EvaluateArgs) -> None:
     validate(args)
+    # Imported once the input is checked: bad input is refused without the seconds they take to load.
+    from qw_warp.policy import load_policy
+    from qw_warp.report import Protocol, markdown_report, run_report, write_figures
+
     policies = [load_policy(p) for p in args.policies]
     protocol = Protocol(
         episodes=args.episodes,

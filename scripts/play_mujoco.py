@@ -25,12 +25,13 @@ import pathlib
 
 import tyro
 
+from configs.env import EnvConfig
+from configs.serialize import from_dict
 from qw_warp.checks import check_finite, check_output_file, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
-from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, trained_ks
-from qw_warp.report import sim2sim_check, slim
+from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, policy_variant, trained_ks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,9 +73,52 @@ class PlayArgs:
     trained on a K range)."""
 
 
-def validate(args: PlayArgs) -> dict:
-    """Every argument checked before anything runs; returns policy.json."""
+def label_of(args: PlayArgs, meta: dict, k: float) -> str:
+    """The report's name of the setting: ``--label``, else the variant (with " K=<k>" for a policy
+    trained on a K range)."""
+    return args.label or (
+        f"{policy_variant(meta)} K={k:g}" if len(trained_ks(meta)) > 1 else policy_variant(meta)
+    )
+
+
+def report_entry(path: pathlib.Path, label: str) -> dict:
+    """The report's main entry ``label``, after checking that it holds what the comparison reads."""
+    entries = read_json_object(path, "--report", "an evaluation report", keys=("main",))["main"]
+    if not isinstance(entries, dict):
+        raise ConfigError(
+            f"--report {path}: main must be an object of settings, got {type(entries).__name__}"
+        )
+    if label not in entries:
+        raise ConfigError(
+            f"--report {path} has no '{label}' (it has: {', '.join(entries) or 'none'}); see --label"
+        )
+    entry = entries[label]
+    try:
+        # What sim2sim_check reads: mean impact velocities per foot (NaN where a foot made none), falls.
+        figures = [
+            entry["impacts"][side][kind]["velocity"]["mean"]
+            for side in FEET
+            for kind in ("impacts", "touchdown")
+        ]
+        numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in figures)
+        check_finite(entry["falls"], "falls", 0, integer=True)
+    except (ConfigError, KeyError, TypeError):
+        numbers = False
+    if not numbers:
+        raise ConfigError(
+            f"--report {path}: its '{label}' is not an evaluation summary (impact velocities per foot, falls)"
+        )
+    return entry
+
+
+def validate(args: PlayArgs) -> tuple[dict, float, dict | None]:
+    """Every argument checked before anything runs; returns policy.json, the K to walk at and the
+    report's entry (with ``--report``)."""
     meta = check_policy_folder(args.policy, "POLICY")
+    json_path = args.policy / "policy.json"
+    if "env_config" not in meta:
+        raise ConfigError(f"POLICY {json_path} has no env_config (the simulation to rebuild)")
+    from_dict(EnvConfig, meta["env_config"], where=f"POLICY {json_path} env_config")
     check_finite(args.vx, "--vx", -2.0, 2.0)
     check_finite(args.vy, "--vy", -2.0, 2.0)
     check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)
@@ -95,33 +139,23 @@ def validate(args: PlayArgs) -> dict:
             raise ConfigError(
                 f"--video-size {args.video_size[0]} x {args.video_size[1]}: each side must be 16-4096 pixels"
             )
-    if args.report is not None:
-        if abs(args.vx - 0.4) > 1e-9 or args.vy or args.yaw_rate or args.stiff or args.height is not None:
-            raise ConfigError(
-                "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, the nominal "
-                "height, no --stiff"
-            )
-        read_json_object(args.report, "--report", "an evaluation report", keys=("main",))
-    return meta
+    main_setting = abs(args.vx - 0.4) <= 1e-9 and not (args.vy or args.yaw_rate or args.stiff)
+    if args.report is not None and not (main_setting and args.height is None):
+        raise ConfigError(
+            "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, the nominal "
+            "height, no --stiff"
+        )
+    k = args.k if args.k is not None else trained_ks(meta)[-1]
+    evaluation = None if args.report is None else report_entry(args.report, label_of(args, meta, k))
+    return meta, k, evaluation
 
 
 def main(args: PlayArgs) -> None:
-    meta = validate(args)
-    ks = trained_ks(meta)
-    k = args.k if args.k is not None else ks[-1]
-    variant = meta.get("training", {}).get("config", "quiet")
-    label = args.label or (f"{variant} K={k:g}" if len(ks) > 1 else variant)
-    evaluation = None
-    if args.report is not None:
-        entries = json.loads(args.report.read_text())["main"]
-        if label not in entries:
-            raise ConfigError(
-                f"--report {args.report} has no '{label}' (it has: {', '.join(entries) or 'none'}); "
-                "see --label"
-            )
-        evaluation = entries[label]
-
+    meta, k, evaluation = validate(args)
+    label = label_of(args, meta, k)
+    # Imported once the input is checked: bad input is refused without the seconds they take to load.
     from qw_warp.evaluate import Setting, summarize
+    from qw_warp.report import sim2sim_check, slim
     from qw_warp.sim2sim import VideoWriter, walk_mujoco
 
     video = None

@@ -33,6 +33,17 @@ def quiet_test_config(**overrides) -> EnvConfig:
 
 
 @pytest.fixture(scope="session")
+def untrained_policy_folder(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """A small untrained format-2 ``quiet`` policy for the test env
+    (``test_sim2sim.write_untrained_policy``), written once per session: read it, never change it."""
+    from test_sim2sim import write_untrained_policy
+
+    folder = tmp_path_factory.mktemp("untrained-policy")
+    write_untrained_policy(folder)
+    return folder
+
+
+@pytest.fixture(scope="session")
 def warp_cpu():
     wp.init()
     return wp.get_device("cpu")

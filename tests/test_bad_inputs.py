@@ -2,11 +2,13 @@
 traceback, and no file or folder created (issue 20).
 
 Each case runs a script in a fresh temporary folder that holds the files the case names (``@name``
-tokens, built by :data:`FIXTURES`) and compares the folder's tree before and after.
+tokens, built by :data:`FIXTURES` and, from an untrained format-2 policy written once per session, by
+:data:`POLICY_FIXTURES`) and compares the folder's tree before and after.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import pathlib
@@ -86,6 +88,11 @@ def _empty_folder(tmp: pathlib.Path) -> pathlib.Path:
     return tmp / "empty"
 
 
+def _report(main: object) -> Callable[[pathlib.Path], pathlib.Path]:
+    """An evaluate.py ``report.json`` whose ``main`` (the settings play_mujoco compares with) is ``main``."""
+    return _file("report.json", json.dumps({"protocol": {}, "main": main}))
+
+
 FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "run": lambda tmp: _run_folder(tmp, _config()),
     "run-config-folder": lambda tmp: _run_folder(tmp, None),
@@ -118,14 +125,59 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "json-list": _file("list.json", "[1, 2]"),
     "json-object": _file("object.json", '{"rows": []}'),
     "empty": _empty_folder,
+    "report-other": _report({"baseline": {}}),
+    "report-main-list": _report(["quiet K=1"]),
+    "report-entry-empty": _report({"quiet K=1": {"falls": 0}}),
 }
 """``@name`` -> how to build it in the case's folder (``@name/rest`` names a path below it)."""
+
+
+def _truncate(name: str) -> Callable[[pathlib.Path], None]:
+    def spoil(folder: pathlib.Path) -> None:
+        data = (folder / name).read_bytes()
+        (folder / name).write_bytes(data[: len(data) // 2])
+
+    return spoil
+
+
+POLICY_FIXTURES: dict[str, Callable[[pathlib.Path], object]] = {
+    "policy": lambda folder: None,
+    "policy-no-onnx": lambda folder: (folder / "policy.onnx").unlink(),
+    "policy-json-broken": lambda folder: (folder / "policy.json").write_text("{not json"),
+    "policy-json-list": lambda folder: (folder / "policy.json").write_text("[1, 2]"),
+    "policy-keys": _policy_json(lambda m: m.pop("history_length")),
+    "policy-joints": _policy_json(lambda m: m.update(joint_names=m["joint_names"][:10])),
+    "policy-history": _policy_json(lambda m: m.update(history_length=m["history_length"] - 1)),
+    "policy-no-env-config": _policy_json(lambda m: m.pop("env_config")),
+    "policy-env-config-unknown": _policy_json(lambda m: m["env_config"].update(loudness=1.0)),
+    "policy-onnx-truncated": _truncate("policy.onnx"),
+}
+"""``@name`` -> how to spoil a copy of the untrained policy, made as the folder ``name`` in the case's
+folder."""
 
 # Small runs, so that an input that is not refused ends soon (and fails the test by what it wrote).
 TRAIN_DEFAULTS = ("--device", "cpu", "--num-envs", "8", "--iterations", "1")  # out: runs/<config>-<stamp>
 BENCH_ENV_DEFAULTS = ("--device", "cpu", "--num-envs", "2", "--rollout-steps", "2", "--repeats", "1")
 BENCH_TRAIN_DEFAULTS = ("--device", "cpu", "--num-envs", "2", "--iterations", "1")
 BENCH_SCALING_DEFAULTS = ("--device", "cpu", "--num-gpus", "1", "--envs-per-gpu", "2", "--iterations", "1")
+EVALUATE_DEFAULTS = ("--quick", "--no-mujoco", "--episodes", "1", "--duration-s", "0.1", "--warmup-s", "0")
+PLAY_DEFAULTS = ("--seconds", "0.1", "--warmup-s", "0", "--episodes", "1")  # out: none, or --out/--video
+ROLLOUT_DEFAULTS = (
+    "--episodes",
+    "1",
+    "--seconds",
+    "0.1",
+    "--warmup-s",
+    "0",
+    "--num-envs",
+    "1",
+    "--steps",
+    "1",
+)
+BENCH_PHYSICS_DEFAULTS = (
+    *("--device", "cpu", "--num-envs", "1", "--warmup-steps", "1", "--window-steps", "1", "--repeats", "1"),
+    *("--settings", "old", "--states", "walk"),
+)
 TRAIN_CASES = [
     (["--ppo.learning-rate", "nan"], "--ppo.learning-rate must be a finite number > 0, got nan"),
     (["--ppo.learning-rate", "-1e-3"], "--ppo.learning-rate must be a finite number > 0, got -0.001"),
@@ -247,6 +299,126 @@ BENCH_SCALING_CASES = [
     (["--gpus", "2"], "unknown option(s) --gpus 2"),
     (["extra"], "unknown option(s) extra"),
 ]
+EVALUATE_CASES = [  # out: eval_report/ (the default --out)
+    ([], "give at least one policy folder"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@file"], "POLICY file.txt is not a folder"),
+    (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-keys"], "it has no history_length"),
+    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
+    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy", "@policy"], "are both variant 'quiet' with training seed 0"),
+    (["@policy", "--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
+    (["@policy", "--sweep-episodes", "1.5"], "--sweep-episodes"),
+    (["@policy", "--push-trials", "-2"], "--push-trials must be an integer in [1, 100000], got -2"),
+    (["@policy", "--duration-s", "nan"], "--duration-s must be a finite number in (0, 3600], got nan"),
+    (["@policy", "--warmup-s", "inf"], "--warmup-s must be a finite number in [0, 600], got inf"),
+    (["@policy", "--seed", "-1"], "--seed must be an integer in [0, 2.14748e+09], got -1"),
+    (
+        ["@policy", "--no-quick", "--duration-s", "1"],
+        "the push settings need --warmup-s + --duration-s >= 4.5",
+    ),
+    (["@policy", "--device", "tpu"], "invalid choice 'tpu'"),
+    (["@policy", "--out", "@file"], "--out file.txt exists and is not a folder"),
+    (["@policy", "--out", "@file/report"], "is a file, not a folder"),
+    (["@policy", "--out", "/proc/qw-warp-eval"], "/proc is not writable"),
+    (["@policy", "--fast"], "unknown option(s) --fast"),
+]
+PLAY_CASES = [
+    ([], "Missing from"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@policy-no-onnx"], "has no policy.onnx"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-json-list"], "holds a JSON list, not an object"),
+    (["@policy-keys"], "it has no history_length"),
+    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-history"], "expected an input history [batch, 5, obs]"),
+    (["@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-env-config-unknown"], "env_config: unknown field(s) loudness"),
+    (["@policy", "--k", "nan"], "--k must be a finite number in [0, 1], got nan"),
+    (["@policy", "--k", "1.5"], "--k must be a finite number in [0, 1], got 1.5"),
+    (["@policy", "--vx", "inf"], "--vx must be a finite number in [-2, 2], got inf"),
+    (["@policy", "--height", "nan"], "--height must be a finite number in [0.3, 1], got nan"),
+    (["@policy", "--yaw-rate", "fast"], "--yaw-rate"),
+    (["@policy", "--seconds", "-1"], "--seconds must be a finite number in (0, 3600], got -1.0"),
+    (["@policy", "--warmup-s", "0.1"], "--warmup-s must be a finite number in [0, 0.1), got 0.1"),
+    (["@policy", "--episodes", "0"], "--episodes must be an integer in [1, 4096], got 0"),
+    (
+        ["@policy", "--video-fps", "0", "--video", "walk.gif"],
+        "--video-fps must be a finite number in (0, 50]",
+    ),
+    (["@policy", "--video", "walk.gif", "--video-size", "8", "8"], "--video-size 8 x 8"),
+    (["@policy", "--video", "@empty"], "--video empty is a folder, not a file"),
+    (["@policy", "--out", "no/such/summary.json"], "does not exist"),
+    (["@policy", "--out", "@file/summary.json"], "does not exist"),
+    (["@policy", "--out", "/proc/qw-warp-play.json"], "/proc is not writable"),
+    (["@policy", "--report", "@report-other"], "has no 'quiet K=1' (it has: baseline); see --label"),
+    (["@policy", "--report", "@report-other", "--vx", "0.3"], "--report compares the report's main setting"),
+    (["@policy", "--report", "@report-other", "--stiff"], "--report compares the report's main setting"),
+    (["@policy", "--report", "missing.json"], "--report missing.json"),
+    (["@policy", "--report", "@json-broken"], "--report broken.json"),
+    (["@policy", "--report", "@json-list"], "holds a JSON list, not an object"),
+    (["@policy", "--report", "@json-object"], "is not an evaluation report: it has no main"),
+    (["@policy", "--report", "@report-main-list"], "main must be an object of settings, got list"),
+    (["@policy", "--report", "@report-entry-empty"], "its 'quiet K=1' is not an evaluation summary"),
+    (["@policy", "--fast"], "unknown option(s) --fast"),
+]
+ROLLOUT_CASES = [  # writes nothing when it runs either: a slipped input fails by its exit status
+    (["--episodes", "0"], "--episodes must be an integer in [1, 65536], got 0"),
+    (["--episodes", "two"], "--episodes"),
+    (["--seconds", "-1"], "--seconds must be a finite number in (0, 3600], got -1.0"),
+    (["--seconds", "nan"], "--seconds must be a finite number in (0, 3600], got nan"),
+    (["--warmup-s", "0.1"], "--warmup-s must be a finite number in [0, 0.1), got 0.1"),
+    (["--vx", "inf"], "--vx must be a finite number in [-2, 2], got inf"),
+    (["--k", "nan"], "--k must be a finite number in [0, 1], got nan"),
+    (["--k", "1.5"], "--k must be a finite number in [0, 1], got 1.5"),
+    (["--actions", "zero", "--num-envs", "0"], "--num-envs must be an integer in [1, 1.04858e+06], got 0"),
+    (["--actions", "zero", "--steps", "0"], "--steps must be an integer in [1, 1.67772e+07], got 0"),
+    (["--actions", "random", "--action-std", "-1"], "--action-std must be a finite number in [0, 10]"),
+    (["--seed", "-3"], "--seed must be an integer in [0, 2.14748e+09], got -3"),
+    (["--actions", "none"], "invalid choice 'none'"),
+    (["--config", "loud"], "invalid choice 'loud'"),
+    (["--device", "tpu"], "invalid choice 'tpu'"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["--fast"], "unknown option(s) --fast"),
+]
+BENCH_PHYSICS_CASES = [
+    (["--num-envs", "0"], "--num-envs[0] must be an integer >= 1, got 0"),
+    (["--num-envs", "1", "-2"], "--num-envs[1] must be an integer >= 1, got -2"),
+    (["--num-envs", "abc"], "--num-envs"),
+    (["--warmup-steps", "-1"], "--warmup-steps must be an integer >= 0, got -1"),
+    (["--window-steps", "0"], "--window-steps must be an integer >= 1, got 0"),
+    (["--repeats", "0"], "--repeats must be an integer >= 1, got 0"),
+    (["--trace-steps", "-1"], "--trace-steps must be an integer >= 0, got -1"),
+    (["--random-action-std", "nan"], "--random-action-std must be a finite number >= 0, got nan"),
+    (["--recommend-margin", "0.5"], "--recommend-margin must be a finite number >= 1, got 0.5"),
+    (["--seed", "-1"], "--seed must be an integer in [0, 4.29497e+09], got -1"),
+    (["--settings", "loud"], "setting 'loud': unknown preset 'loud'"),
+    (["--settings", "new:cone=round"], "setting 'new:cone=round': cone must be one of"),
+    (["--settings", "new:iterations=2.5"], "iterations='2.5' is not a int"),
+    (["--settings", "new:nconmax=0"], "setting 'new:nconmax=0': nconmax must be an integer >= 1, got 0"),
+    (["--settings", "new:tolerance=nan"], "tolerance must be a finite number >= 0, got nan"),
+    (["--settings", "old", "old"], "--settings must not repeat an entry"),
+    (["--states", "walk", "walk"], "--states must not repeat an entry"),
+    (["--states", "fly"], "invalid choice 'fly'"),
+    (["--warmup-setting", "old:njmax=-8"], "njmax must be an integer >= 1, got -8"),
+    (["--policy", "missing"], "--policy missing is not a folder"),
+    (["--policy", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--out", "@empty"], "--out empty is a folder, not a file"),
+    (["--out", "missing/physics.json"], "does not exist"),
+    (["--out", "/proc/qw-warp-physics.json"], "/proc is not writable"),
+    (["--device", "tpu"], "invalid choice 'tpu'"),
+    (["--fast"], "unknown option(s) --fast"),
+]
 CASES = [
     *[("train_warp.py", [*TRAIN_DEFAULTS, *args], message) for args, message in TRAIN_CASES],
     *[("train_warp.py", [*args, "--iterations", "2"], message) for args, message in RESUME_CASES],
@@ -258,15 +430,31 @@ CASES = [
         ("bench_scaling.py", [*BENCH_SCALING_DEFAULTS, *args], message)
         for args, message in BENCH_SCALING_CASES
     ],
+    *[("evaluate.py", [*EVALUATE_DEFAULTS, *args], message) for args, message in EVALUATE_CASES],
+    *[("play_mujoco.py", [*PLAY_DEFAULTS, *args], message) for args, message in PLAY_CASES],
+    *[("rollout.py", [*ROLLOUT_DEFAULTS, *args], message) for args, message in ROLLOUT_CASES],
+    *[
+        ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, *args], message)
+        for args, message in BENCH_PHYSICS_CASES
+    ],
 ]
+SCRIPT_NAMES = list(dict.fromkeys(script for script, _, _ in CASES))
 
 
-def _resolve(token: str, tmp: pathlib.Path) -> str:
-    """``@name`` or ``@name/rest``: the fixture built in ``tmp``, relative to it; other tokens as they are."""
+def _resolve(token: str, tmp: pathlib.Path, policy: Callable[[], pathlib.Path]) -> str:
+    """``@name`` or ``@name/rest``: the fixture built in ``tmp`` (a policy one from a copy of
+    ``policy()``), relative to it; other tokens as they are."""
     if not token.startswith("@"):
         return token
     name, _, rest = token[1:].partition("/")
-    path = FIXTURES[name](tmp).relative_to(tmp)
+    if name in POLICY_FIXTURES:
+        path = tmp / name
+        if not path.exists():  # a case may name the same folder twice
+            shutil.copytree(policy(), path)
+            POLICY_FIXTURES[name](path)
+        path = path.relative_to(tmp)
+    else:
+        path = FIXTURES[name](tmp).relative_to(tmp)
     return str(path / rest) if rest else str(path)
 
 
@@ -274,9 +462,10 @@ def _resolve(token: str, tmp: pathlib.Path) -> str:
     ("script", "args", "message"), CASES, ids=[f"{s} {' '.join(a)}" for s, a, _ in CASES]
 )
 def test_bad_input_is_one_line_and_writes_nothing(
-    tmp_path: pathlib.Path, script: str, args: list[str], message: str
+    tmp_path: pathlib.Path, request: pytest.FixtureRequest, script: str, args: list[str], message: str
 ) -> None:
-    argv = [_resolve(token, tmp_path) for token in args]
+    policy = functools.partial(request.getfixturevalue, "untrained_policy_folder")
+    argv = [_resolve(token, tmp_path, policy) for token in args]
     before = tree(tmp_path)
     result = run(SCRIPTS / script, *argv, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-3000:]
@@ -288,21 +477,11 @@ def test_bad_input_is_one_line_and_writes_nothing(
 
 def test_case_counts() -> None:
     """At least 15 bad inputs for every script."""
-    counts = {script: sum(case[0] == script for case in CASES) for script, _, _ in CASES}
-    assert len(counts) == 6 and min(counts.values()) >= 15, counts
+    counts = {script: sum(case[0] == script for case in CASES) for script in SCRIPT_NAMES}
+    assert len(counts) == 10 and min(counts.values()) >= 15, counts
 
 
-@pytest.mark.parametrize(
-    "script",
-    [
-        "train_warp.py",
-        "export_onnx.py",
-        "ship_policy.py",
-        "bench_env.py",
-        "bench_train.py",
-        "bench_scaling.py",
-    ],
-)
+@pytest.mark.parametrize("script", SCRIPT_NAMES)
 def test_help_lists_verbose_and_exits_0(tmp_path: pathlib.Path, script: str) -> None:
     result = run(SCRIPTS / script, "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -1,5 +1,6 @@
 """Sim-to-sim: the C MuJoCo runner builds the same observation as the Warp env, measures the feet with
-MuJoCo's API into the same event definitions, and its script refuses bad input in one line."""
+MuJoCo's API into the same event definitions, and its script walks and compares with a report (its bad
+inputs are in ``test_bad_inputs.py``)."""
 
 from __future__ import annotations
 
@@ -61,10 +62,12 @@ def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: boo
     np.testing.assert_allclose(runner.history[:, 0], obs)  # filled with the first observation
 
 
-def test_walk_runs_every_setting_and_the_stiff_reference_changes_only_the_contact(tmp_path) -> None:
-    write_untrained_policy(tmp_path)
+def test_walk_runs_every_setting_and_the_stiff_reference_changes_only_the_contact(
+    untrained_policy_folder: pathlib.Path,
+) -> None:
+    policy = untrained_policy_folder
     settings = [Setting(vx=0.4, k=1.0), Setting(vx=0.0, k=0.0, push_y=100.0, push_start_s=0.1)]
-    recording, series = walk_mujoco(tmp_path, settings, episodes=2, seconds=0.4, series=True)
+    recording, series = walk_mujoco(policy, settings, episodes=2, seconds=0.4, series=True)
     assert recording.info.shape[:2] == (20, 4) and recording.commands[2, 4] == 0.0
     assert series["force"].shape == (80, 2) and series["time"][1] == pytest.approx(0.005)
     summary = summarize(recording, 0, 0.0, tuple(f"j{j}" for j in range(12)), 0.1)
@@ -72,24 +75,23 @@ def test_walk_runs_every_setting_and_the_stiff_reference_changes_only_the_contac
     config, solref = stiff_contact_config(quiet_test_config())
     assert config.sim.timestep == pytest.approx(0.001) and config.sim.substeps == 20
     assert config.sim.control_dt == pytest.approx(0.02) and solref[0] == pytest.approx(0.003)
-    _, stiff = walk_mujoco(tmp_path, settings[:1], episodes=1, seconds=0.1, stiff=True, series=True)
+    _, stiff = walk_mujoco(policy, settings[:1], episodes=1, seconds=0.1, stiff=True, series=True)
     assert stiff["force"].shape == (100, 2) and stiff["time"][1] == pytest.approx(0.001)
 
 
-def test_video_of_the_walk_with_the_visual_meshes(tmp_path) -> None:
+def test_video_of_the_walk_with_the_visual_meshes(tmp_path, untrained_policy_folder: pathlib.Path) -> None:
     from PIL import Image
 
     from qw_warp.errors import ConfigError
 
     if os.environ.get("MUJOCO_GL") is None:
         pytest.skip("set MUJOCO_GL=egl (or osmesa) to test offscreen rendering")
-    write_untrained_policy(tmp_path)
     path = tmp_path / "walk.gif"
     try:
         video = VideoWriter(quiet_test_config(), stride=2, fps=25.0)
     except ConfigError as err:
         pytest.skip(str(err))
-    walk_mujoco(tmp_path, [Setting()], episodes=1, seconds=0.4, video=video)
+    walk_mujoco(untrained_policy_folder, [Setting()], episodes=1, seconds=0.4, video=video)
     video.save(path)
     frames = Image.open(path)
     assert frames.n_frames == 10 and frames.size == (480, 360) and frames.info["duration"] == 40
@@ -116,42 +118,16 @@ def play(*args: str | pathlib.Path) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_play_mujoco_walks_and_compares_with_a_report(tmp_path) -> None:
-    write_untrained_policy(tmp_path)
+def test_play_mujoco_walks_and_compares_with_a_report(
+    tmp_path, untrained_policy_folder: pathlib.Path
+) -> None:
+    policy = untrained_policy_folder
     out = tmp_path / "summary.json"
-    result = play(tmp_path, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--out", out)
+    result = play(policy, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--out", out)
     assert result.returncode == 0, result.stderr[-2000:]
     summary = json.loads(out.read_text())
     assert summary["label"] == "quiet K=1" and summary["episodes"] == 2 and "impacts" in summary
     report = tmp_path / "report.json"
     report.write_text(json.dumps({"main": {"quiet K=1": {**summary, "falls": 2}}}))
-    compared = play(tmp_path, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--report", report)
+    compared = play(policy, "--seconds", "0.3", "--warmup-s", "0.1", "--episodes", "2", "--report", report)
     assert compared.returncode == 0 and "vs the Warp evaluation (quiet K=1)" in compared.stdout
-
-
-def test_play_mujoco_bad_input_is_one_line_and_writes_nothing(tmp_path) -> None:
-    policy = tmp_path / "policy"
-    policy.mkdir()
-    write_untrained_policy(policy)
-    report = tmp_path / "report.json"
-    report.write_text(json.dumps({"main": {"baseline": {}}}))
-    broken = tmp_path / "broken"
-    broken.mkdir()
-    (broken / "policy.json").write_text("{not json")
-    (broken / "policy.onnx").write_bytes(b"")
-    for args, message in (
-        ((policy, "--report", report), "has no 'quiet K=1' (it has: baseline)"),
-        ((policy, "--report", report, "--vx", "0.3"), "--report compares the report's main setting"),
-        ((policy, "--report", tmp_path / "missing.json"), "missing.json"),
-        ((policy, "--k", "nan"), "--k must be"),
-        ((policy, "--seconds", "-1"), "--seconds must be"),
-        ((policy, "--video-fps", "0", "--video", tmp_path / "w.gif"), "--video-fps must be"),
-        ((policy, "--out", tmp_path / "no" / "such" / "dir.json"), "--out"),
-        ((broken,), "policy.json"),
-    ):
-        before = sorted(tmp_path.rglob("*"))
-        result = play(*args)
-        errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
-        assert result.returncode == 2 and len(errors) == 1 and message in errors[0], result.stderr[-2000:]
-        assert "Traceback" not in result.stderr
-        assert sorted(tmp_path.rglob("*")) == before
