@@ -1,11 +1,24 @@
-"""Test setup: CPU JAX and Warp, and the offline G1 model when ../shared/menagerie exists."""
+"""Test setup: CPU JAX and Warp, the offline G1 model when ../shared/menagerie exists, and one JAX
+compilation cache for the session."""
 
 from __future__ import annotations
 
+import atexit
 import os
 import pathlib
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The scripts the tests start (a dozen small training runs, benchmarks, evaluations) compile the same
+# programs again and again: the network initialisers, the rollout, the update. A compilation cache
+# shared by every process of the session, small programs included, loads them instead (executables
+# are the same, so are the results). A fresh folder per session unless the caller names one.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _jax_cache = tempfile.mkdtemp(prefix="qw-warp-tests-jax-cache-")
+    atexit.register(shutil.rmtree, _jax_cache, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _jax_cache
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 _shared = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "menagerie"
 if "MENAGERIE_ROOT" not in os.environ and (_shared / "unitree_g1").is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)

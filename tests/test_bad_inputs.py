@@ -3,16 +3,20 @@ traceback, and no file or folder created (issue 20).
 
 Each case runs a script in a fresh temporary folder that holds the files the case names (``@name``
 tokens, built by :data:`FIXTURES` and, from an untrained format-2 policy written once per session, by
-:data:`POLICY_FIXTURES`) and compares the folder's tree before and after.
+:data:`POLICY_FIXTURES`) and compares the folder's tree before and after. The cases run ahead of their
+tests, as many at a time as there are cores (:func:`outcomes`): each is still its own process.
 """
 
 from __future__ import annotations
 
-import functools
+import concurrent.futures
+import dataclasses
 import json
 import math
+import os
 import pathlib
 import shutil
+import subprocess
 from collections.abc import Callable
 from typing import Any
 
@@ -439,6 +443,11 @@ CASES = [
     ],
 ]
 SCRIPT_NAMES = list(dict.fromkeys(script for script, _, _ in CASES))
+BAD_INPUT_TEST = "test_bad_input_is_one_line_and_writes_nothing"
+
+
+def _uses_policy(args: list[str]) -> bool:
+    return any(token[1:].partition("/")[0] in POLICY_FIXTURES for token in args if token.startswith("@"))
 
 
 def _resolve(token: str, tmp: pathlib.Path, policy: Callable[[], pathlib.Path]) -> str:
@@ -458,21 +467,64 @@ def _resolve(token: str, tmp: pathlib.Path, policy: Callable[[], pathlib.Path]) 
     return str(path / rest) if rest else str(path)
 
 
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """A case's run: what the script printed and returned, and its folder's tree before and after."""
+
+    result: subprocess.CompletedProcess[str]
+    before: set[str]
+    after: set[str]
+
+
+@pytest.fixture(scope="module")
+def outcomes(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> dict[tuple[str, tuple[str, ...]], Outcome]:
+    """Every case this session selected, run ahead of the tests, as many at a time as there are cores
+    (at most 4): ``(script, args)`` -> its outcome. A case's files are built first, in its own folder;
+    each run is a process of its own, started as a user starts it (the checks are what a test would
+    make of a run of its own)."""
+    cases = {
+        (item.callspec.params["script"], tuple(item.callspec.params["args"]))
+        for item in request.session.items
+        if getattr(item, "originalname", None) == BAD_INPUT_TEST
+    }
+    policy = (
+        request.getfixturevalue("untrained_policy_folder")
+        if any(_uses_policy(list(args)) for _, args in cases)
+        else None
+    )
+    prepared = []
+    for script, args in sorted(cases):
+        folder = tmp_path_factory.mktemp("case")
+        argv = [_resolve(token, folder, lambda: policy) for token in args]
+        prepared.append(((script, args), folder, argv))
+
+    def run_case(folder: pathlib.Path, script: str, argv: list[str]) -> Outcome:
+        before = tree(folder)
+        result = run(SCRIPTS / script, *argv, cwd=folder)
+        return Outcome(result, before, tree(folder))
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    workers = max(1, min(4, cores))
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        futures = {key: pool.submit(run_case, folder, key[0], argv) for key, folder, argv in prepared}
+    return {key: future.result() for key, future in futures.items()}
+
+
 @pytest.mark.parametrize(
     ("script", "args", "message"), CASES, ids=[f"{s} {' '.join(a)}" for s, a, _ in CASES]
 )
 def test_bad_input_is_one_line_and_writes_nothing(
-    tmp_path: pathlib.Path, request: pytest.FixtureRequest, script: str, args: list[str], message: str
+    outcomes: dict[tuple[str, tuple[str, ...]], Outcome], script: str, args: list[str], message: str
 ) -> None:
-    policy = functools.partial(request.getfixturevalue, "untrained_policy_folder")
-    argv = [_resolve(token, tmp_path, policy) for token in args]
-    before = tree(tmp_path)
-    result = run(SCRIPTS / script, *argv, cwd=tmp_path)
+    outcome = outcomes[script, tuple(args)]
+    result = outcome.result
     assert result.returncode == 2, result.stderr[-3000:]
     assert "Traceback" not in result.stderr
     (line,) = result.stderr.splitlines()  # nothing from the libraries either
     assert line.startswith("error: ") and message in line, line
-    assert tree(tmp_path) == before
+    assert outcome.after == outcome.before
 
 
 def test_case_counts() -> None:
