@@ -15,7 +15,8 @@ import tempfile
 from collections.abc import Sequence
 from typing import Any
 
-from configs.env import LEG_JOINTS
+from configs.env import LEG_JOINTS, EnvConfig
+from configs.serialize import from_dict
 from configs.validation import Number
 from qw_warp.errors import ConfigError
 from qw_warp.files import read_json
@@ -106,8 +107,8 @@ def read_json_object(path: pathlib.Path, flag: str, what: str, keys: Sequence[st
 def check_policy_folder(path: pathlib.Path, flag: str) -> dict[str, Any]:
     """The ``policy.json`` of the policy folder ``path``, after checking the folder: ``policy.json`` is
     a JSON object with :data:`POLICY_KEYS`, the 12 leg joints of ``configs.env.LEG_JOINTS`` in their
-    order and a history length >= 1, and ``policy.onnx`` is a valid ONNX model whose ``history``
-    input takes that many frames.
+    order, a history length >= 1 and an ``env_config`` of this version, and ``policy.onnx`` is a valid
+    ONNX model whose ``history`` input takes that many frames.
 
     Raises:
         ConfigError: naming ``flag`` and what is wrong.
@@ -135,6 +136,9 @@ def check_policy_folder(path: pathlib.Path, flag: str) -> dict[str, Any]:
             f"{', '.join(LEG_JOINTS)} in this order, got {metadata['joint_names']!r}"
         )
     check_finite(metadata["history_length"], f"{flag} {json_path}: history_length", 1, integer=True)
+    if not isinstance(metadata.get("env_config"), dict) or not metadata["env_config"]:
+        raise ConfigError(f"{flag} {json_path} has no env_config (the simulation to rebuild)")
+    from_dict(EnvConfig, metadata["env_config"], where=f"{flag} {json_path} env_config")
     try:
         model = onnx.load(str(onnx_path))
         onnx.checker.check_model(model)

@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from configs.env import EnvConfig, SimConfig
-from configs.serialize import from_dict, to_dict
+from configs.serialize import to_dict
 from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields, validate
 from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
@@ -203,11 +203,7 @@ def validate_args(args: BenchArgs) -> dict[str, SimConfig]:
     check_fields(args, RULES)
     settings = {text: parse_setting(text) for text in args.settings}
     parse_setting(args.warmup_setting)
-    meta = check_policy_folder(args.policy, "--policy")
-    json_path = args.policy / "policy.json"
-    if "env_config" not in meta:
-        raise ConfigError(f"--policy {json_path} has no env_config (the simulation to rebuild)")
-    from_dict(EnvConfig, meta["env_config"], where=f"--policy {json_path} env_config")
+    check_policy_folder(args.policy, "--policy")
     if args.out is not None:
         check_output_file(args.out, "--out")
     return settings

@@ -21,8 +21,6 @@ from typing import Literal
 
 import tyro
 
-from configs.env import EnvConfig
-from configs.serialize import from_dict
 from qw_warp.checks import check_finite, check_output_dir, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
@@ -66,9 +64,6 @@ def validate(args: EvaluateArgs) -> None:
     labels: dict[tuple[str, int], pathlib.Path] = {}
     for path in args.policies:
         meta = check_policy_folder(path, "POLICY")
-        if "env_config" not in meta:
-            raise ConfigError(f"POLICY {path / 'policy.json'} has no env_config (the simulation to rebuild)")
-        from_dict(EnvConfig, meta["env_config"], where=f"POLICY {path / 'policy.json'} env_config")
         # The report names each policy by its variant (and training seed): two alike would overwrite.
         key = (policy_variant(meta), policy_seed(meta))
         if key in labels:

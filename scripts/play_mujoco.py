@@ -25,8 +25,6 @@ import pathlib
 
 import tyro
 
-from configs.env import EnvConfig
-from configs.serialize import from_dict
 from qw_warp.checks import check_finite, check_output_file, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
@@ -115,10 +113,6 @@ def validate(args: PlayArgs) -> tuple[dict, float, dict | None]:
     """Every argument checked before anything runs; returns policy.json, the K to walk at and the
     report's entry (with ``--report``)."""
     meta = check_policy_folder(args.policy, "POLICY")
-    json_path = args.policy / "policy.json"
-    if "env_config" not in meta:
-        raise ConfigError(f"POLICY {json_path} has no env_config (the simulation to rebuild)")
-    from_dict(EnvConfig, meta["env_config"], where=f"POLICY {json_path} env_config")
     check_finite(args.vx, "--vx", -2.0, 2.0)
     check_finite(args.vy, "--vy", -2.0, 2.0)
     check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)

@@ -22,8 +22,6 @@ from typing import Literal
 import numpy as np
 import tyro
 
-from configs.env import EnvConfig
-from configs.serialize import from_dict
 from configs.validation import validate
 from qw_warp.checks import check_finite, check_policy_folder
 from qw_warp.cli import run
@@ -78,12 +76,7 @@ def validate_args(args: RolloutArgs) -> None:
         if not args.policies:
             raise ConfigError("give at least one policy folder, or --actions zero")
         for path in args.policies:
-            meta = check_policy_folder(path, "POLICY")
-            if "env_config" not in meta:
-                raise ConfigError(
-                    f"POLICY {path / 'policy.json'} has no env_config (the simulation to rebuild)"
-                )
-            from_dict(EnvConfig, meta["env_config"], where=f"POLICY {path / 'policy.json'} env_config")
+            check_policy_folder(path, "POLICY")
 
 
 def walk_policies(args: RolloutArgs) -> None:

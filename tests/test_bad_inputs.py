@@ -423,7 +423,30 @@ BENCH_PHYSICS_CASES = [
     (["--device", "tpu"], "invalid choice 'tpu'"),
     (["--fast"], "unknown option(s) --fast"),
 ]
+UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case must stop before that
+    ([], "Missing from"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@file"], "POLICY file.txt is not a folder"),
+    (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@policy-no-onnx"], "has no policy.onnx"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-json-list"], "holds a JSON list, not an object"),
+    (["@policy-keys"], "it has no history_length"),
+    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-history"], "history"),
+    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-env-config-unknown"], "unknown field(s) loudness"),
+    (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
+    (["@policy", "--report", "missing.json"], "--report missing.json"),
+    (["@policy", "--report", "@json-broken"], "--report broken.json"),
+    (["@policy", "--report", "@json-list"], "holds a JSON list, not an object"),
+    (["@policy", "--report", "@json-object"], "is not a report.json of scripts/evaluate.py"),
+    (["@policy", "--report", "@report-other"], "has no MODEL_CARD.md to refresh"),
+    (["@policy", "--fast"], "unknown option(s) --fast"),
+    (["@policy", "second"], "unknown option(s) second"),
+]
 CASES = [
+    *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],
     *[("train_warp.py", [*TRAIN_DEFAULTS, *args], message) for args, message in TRAIN_CASES],
     *[("train_warp.py", [*args, "--iterations", "2"], message) for args, message in RESUME_CASES],
     *[("export_onnx.py", args, message) for args, message in EXPORT_CASES],
@@ -530,7 +553,7 @@ def test_bad_input_is_one_line_and_writes_nothing(
 def test_case_counts() -> None:
     """At least 15 bad inputs for every script."""
     counts = {script: sum(case[0] == script for case in CASES) for script in SCRIPT_NAMES}
-    assert len(counts) == 10 and min(counts.values()) >= 15, counts
+    assert len(counts) == 11 and min(counts.values()) >= 15, counts
 
 
 @pytest.mark.parametrize("script", SCRIPT_NAMES)

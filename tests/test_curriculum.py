@@ -10,7 +10,9 @@ import pytest
 from configs.env import NoisePenaltyConfig
 from qw_warp.curriculum import next_k_level, upper_k_tracking
 
-CONFIG = NoisePenaltyConfig(k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1)
+CONFIG = NoisePenaltyConfig(
+    k_curriculum=True, k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1
+)
 
 
 @pytest.mark.parametrize(

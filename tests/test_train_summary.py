@@ -17,9 +17,11 @@ def test_episode_figures_are_per_episode_and_in_seconds() -> None:
     column = {name: i for i, name in enumerate(INFO_FIELDS)}
     info[column["episode_length"]] = (400 + 600) / samples  # mean over the samples of steps * done
     info[column["episode_return"]] = (3.0 + 5.0) / samples
-    info[column["touchdown_left"]] = 0.04  # touchdowns per world step
+    info[column["touchdown_count_left"]] = 0.04  # touchdowns per world step
+    info[column["recontact_count_left"]] = 0.01
     metrics = {
         "info": info,
+        "info_max": info,
         "episodes": 2.0,
         "falls": 1.0,
         "timeouts": 1.0,
@@ -30,3 +32,4 @@ def test_episode_figures_are_per_episode_and_in_seconds() -> None:
     assert out["episode/length_s"] == pytest.approx((400 + 600) / 2 * control_dt)  # 10 s
     assert out["episode/return"] == pytest.approx(4.0)
     assert out["feet/touchdowns_per_s_left"] == pytest.approx(2.0)
+    assert out["feet/recontacts_per_s_left"] == pytest.approx(0.5)
