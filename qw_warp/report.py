@@ -36,7 +36,6 @@ from qw_warp.metrics import (
 from qw_warp.policy import ShippedPolicy
 from qw_warp.stats import fmt, fmt_ci, mean_ci, relative_level_db
 
-K_SWEEP = (0.0, 0.25, 0.5, 0.75, 1.0)
 HEATMAP_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0)
 TABLE6_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
 HEIGHTS = (0.62, 0.66, 0.70, 0.74, 0.76)
