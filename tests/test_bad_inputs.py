@@ -188,7 +188,7 @@ TRAIN_CASES = [
     (["--env.sim.timestep", "-0.005"], "--env.sim.timestep must be a finite number > 0"),
     (["--ppo.gamma", "nan"], "--ppo.gamma must be a finite number in [0, 1], got nan"),
     (["--ppo.num-steps", "0"], "--ppo.num-steps must be an integer >= 1, got 0"),
-    (["--ppo.num-minibatches", "5"], "must divide"),
+    (["--ppo.num-minibatches", "5"], "--ppo.num-minibatches 5 must divide --ppo.num-steps 24"),
     (["--env.sim.substeps", "2.5"], "--env.sim.substeps"),
     (["--env.commands.vx", "1.0", "-1.0"], "--env.commands.vx must have LOW <= HIGH"),
     (["--env.noise-penalty.k-fixed", "1.5"], "--env.noise-penalty.k-fixed must be a finite number in [0, 1]"),

@@ -134,10 +134,10 @@ def validate_config(config: PPOConfig) -> None:
     """Raise ``ConfigError`` unless the minibatches split every world's ``T`` steps evenly and the
     rollout is a known one."""
     if config.rollout not in ("host_loop", "scan"):
-        raise ConfigError(f"ppo.rollout must be host_loop or scan, got {config.rollout!r}")
+        raise ConfigError(f"--ppo.rollout must be host_loop or scan, got {config.rollout!r}")
     if config.num_minibatches < 1 or config.num_steps % config.num_minibatches:
         raise ConfigError(
-            f"ppo.num_minibatches={config.num_minibatches} must divide ppo.num_steps={config.num_steps} "
+            f"--ppo.num-minibatches {config.num_minibatches} must divide --ppo.num-steps {config.num_steps} "
             "(every minibatch takes num_steps / num_minibatches steps of every world)"
         )
 
