@@ -52,11 +52,14 @@ class SimConfig:
             self-contacts that the ``self_collisions`` reward term needs for walking; pairs that walking
             never brings into contact are not tested at all. Files written before the field existed
             simulated ``full``.
-        nconmax: contacts allocated per world (overflow is reported as an error, never silent).
-        njmax: constraint rows allocated per world. 192 rows overflowed (NEFC) within the first
-            iterations of a training run at 8192 worlds on an H200 (flailing robots touching the floor
-            with knees, hands and both feet); 400 rows and 64 contacts ran 1439 iterations without
-            overflow at the same speed.
+        nconmax: contacts allocated per world.
+        njmax: constraint rows allocated per world. Neither overflow is ever silent: in training an
+            overflowing world is reset and counted (``episode/overflow_resets``), evaluation refuses
+            it. Every iteration logs the batch's largest needs (``sim/max_contacts``,
+            ``sim/max_constraint_rows``), and ``scripts/bench_physics.py`` recommends budgets from
+            measured needs. With the ``full`` collision set, 192 rows overflowed at 8192 worlds
+            (flailing robots touching the floor with knees, hands and both feet); 400 rows and 64
+            contacts did not.
         graph_mode: how ``wp.jax_callable`` captures the control step as a CUDA graph (ignored on the
             CPU). ``warp`` replays a graph only for the exact JAX buffer addresses it was captured
             with, and XLA hands the callable new addresses in every training iteration, so under
