@@ -976,8 +976,11 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
                 }
             )
     if pen.k_mode == "uniform":
-        trained_k: dict[str, Any] = {"mode": "uniform per episode", "range": [pen.k_min, pen.k_max]}
-        trained_k["feed"] = "any K in the range"
+        trained_k: dict[str, Any] = {
+            "mode": "uniform per episode",
+            "range": [pen.k_min, pen.k_max],
+            "feed": "any K in the range",
+        }
         nominal_k = pen.k_max
     else:
         trained_k = {

@@ -400,9 +400,8 @@ def sound_reference(
             }
             if name in stiff and reference in stiff:
                 entry["stiff"] = sound_levels(stiff[name], stiff[reference])
-                proxy = max(
-                    entry["stiff"], key=lambda key: entry["stiff"][key]["db"]
-                )  # the smaller reduction
+                levels = entry["stiff"]
+                proxy = max(levels, key=lambda key: levels[key]["db"])  # the smaller reduction
                 entry["headline"] = {"proxy": proxy, **entry["stiff"][proxy]}
             results["sound"][name] = entry
 
@@ -663,10 +662,9 @@ def markdown_report(results: dict[str, Any]) -> str:
             for name, s in main.items()
         ],
         note="Paper (Table 3, average / peak of forces above 330 N, L and R): baseline 486 / 511, "
-        "1402 / 2161; "
-        "ablation 425 / 688, 1998 / 2779; K = 0 425 / 407, 827 / 802; K = 1 401 / 397, 615 / 612. MuJoCo's "
-        "default soft contact spreads a landing's force over its 20 ms time constant, so these forces look "
-        "like weight acceptance; the stiff-contact reference below shows the impacts.",
+        "1402 / 2161; ablation 425 / 688, 1998 / 2779; K = 0 425 / 407, 827 / 802; K = 1 401 / 397, "
+        "615 / 612. MuJoCo's default soft contact spreads a landing's force over its 20 ms time constant, "
+        "so these forces look like weight acceptance; the stiff-contact reference below shows the impacts.",
     )
     if "stiff" in results:
         sound = results.get("sound", {})
@@ -694,12 +692,11 @@ def markdown_report(results: dict[str, Any]) -> str:
                 for name, s in results["stiff"].items()
             ],
             note="Sound proxies, each relative to the baseline of the same seed, from the acoustic energy "
-            "per "
-            "second of all impacts: velocity proxy 10 log10(sum v^2), assuming amplitude proportional to the "
-            "square root of the landing foot's kinetic energy; impulse proxy 10 log10(sum J^2) with J the "
-            "20 ms impulse, assuming amplitude proportional to the impulse. Bracketed: 95 % bootstrap "
-            "intervals over episodes. Neither is a microphone; the paper measured -4.88 dB (average) on the "
-            "robot.",
+            "per second of all impacts: velocity proxy 10 log10(sum v^2), assuming amplitude proportional "
+            "to the square root of the landing foot's kinetic energy; impulse proxy 10 log10(sum J^2) with "
+            "J the 20 ms impulse, assuming amplitude proportional to the impulse. Bracketed: 95 % bootstrap "
+            "intervals over episodes. Neither is a microphone; the paper measured -4.88 dB (average) on "
+            "the robot.",
         )
     headlines = {
         n: e["headline"]

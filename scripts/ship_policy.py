@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-import shutil
 from typing import Annotated, Any
 
 import tyro
@@ -105,9 +104,7 @@ def main(args: ShipArgs) -> None:
     card = model_card(args.run_dir, report)
     args.dest.mkdir(parents=True, exist_ok=True)
     for name in ("policy.onnx", "policy.json"):
-        tmp = args.dest / f".{name}.tmp"
-        shutil.copyfile(args.run_dir / name, tmp)
-        tmp.replace(args.dest / name)
+        write_atomically(args.dest / name, (args.run_dir / name).read_bytes())
     write_atomically(args.dest / "MODEL_CARD.md", card.encode())
     print(f"shipped {args.run_dir} -> {args.dest}")
 

@@ -95,9 +95,7 @@ def main(args: UpgradeArgs) -> None:
         if not (args.folder / CARD).is_file():
             raise ConfigError(f"POLICY {args.folder} has no {CARD} to refresh")
     upgraded = upgraded_metadata(metadata)
-    card = None
-    if report is not None:
-        card = refreshed_card((args.folder / CARD).read_text(), upgraded, report)
+    card = None if report is None else refreshed_card((args.folder / CARD).read_text(), upgraded, report)
     write_atomically(args.folder / "policy.json", (json.dumps(upgraded, indent=2) + "\n").encode())
     if card is not None:
         write_atomically(args.folder / CARD, card.encode())
