@@ -45,26 +45,22 @@ import os
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import dataclasses
-import datetime
 import json
 import math
 import pathlib
-import platform
-import subprocess
-import sys
 import time
-import typing
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from configs.env import EnvConfig, SimConfig
+from configs.physics import parse_setting
 from configs.serialize import to_dict
-from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields, validate
+from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields
 from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
-from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
+from qw_warp.provenance import machine
 
 # JAX, Warp, MuJoCo Warp and the env load in seconds: each function imports what it needs, so that bad
 # input is refused (``validate_args``) before any of them loads.
@@ -76,31 +72,6 @@ if TYPE_CHECKING:
     from qw_warp.policy import ShippedPolicy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-OLD = SimConfig(
-    collisions="full",
-    nconmax=64,
-    njmax=400,
-    cone="pyramidal",
-    iterations=10,
-    ls_iterations=20,
-    tolerance=1e-8,
-    ls_tolerance=0.01,
-)
-"""Training physics until this benchmark (written out so that it stays put when the defaults move)."""
-
-PRESETS: dict[str, SimConfig] = {
-    "old": OLD,
-    "new": dataclasses.replace(OLD, collisions="walking", nconmax=40, njmax=256),
-}
-"""Named settings. ``new``'s budgets, from the largest needs measured on the CPU (2026-12-16, MuJoCo
-Warp on Warp's CPU device, 64 worlds, 50 control steps after 150 of each stream; C MuJoCo, 300 s of
-random actions with std 0.5, 1 and 2 and fallen robots left on the floor for 1 s): 28 contacts in one
-world (both soles flat: 14 capsules x 2 contacts each), 20 per world pooled over the batch, 112 rows
-in one world (28 x 4 for pyramidal condim 3) in MuJoCo Warp, 160 rows in C MuJoCo's wildest flailing;
-and training at 8192 worlds overflowed 192 rows. ``nconmax`` 40 is 1.4 x 28 (a batch in which every
-world stands on two flat feet), ``njmax`` 256 is 1.6 x 160 and above the 192 that overflowed. The GPU
-run of this script measures the same needs at 8192 worlds and recommends budgets from them."""
 
 DEFAULT_SETTINGS: tuple[str, ...] = (
     "old",
@@ -163,39 +134,6 @@ RULES = {
     "seed": Number(low=0, high=2**32 - 1, integer=True),
 }
 """Range rules of ``BenchArgs`` (``configs.validation``)."""
-
-
-# ---------------------------------------------------------------------------------------- settings
-def parse_setting(text: str) -> SimConfig:
-    """``PRESET`` or ``PRESET:field=value,field=value`` as a ``SimConfig``.
-
-    Raises:
-        ConfigError: on an unknown preset or field, a value that is not of the field's type or one
-            outside the field's range (``configs.validation``).
-    """
-    preset, _, overrides = text.partition(":")
-    if preset not in PRESETS:
-        raise ConfigError(f"setting {text!r}: unknown preset {preset!r} (presets: {', '.join(PRESETS)})")
-    hints = typing.get_type_hints(SimConfig)
-    fields = {f.name for f in dataclasses.fields(SimConfig)}
-    changes: dict[str, Any] = {}
-    for item in filter(None, overrides.split(",")):
-        name, equals, value = item.partition("=")
-        if not equals or name not in fields:
-            raise ConfigError(f"setting {text!r}: {item!r} is not FIELD=VALUE of a SimConfig field")
-        hint = hints[name]
-        if typing.get_origin(hint) is Literal:
-            if value not in typing.get_args(hint):
-                raise ConfigError(f"setting {text!r}: {name} must be one of {typing.get_args(hint)}")
-            changes[name] = value
-        else:
-            try:
-                changes[name] = hint(value)
-            except ValueError:
-                raise ConfigError(f"setting {text!r}: {name}={value!r} is not a {hint.__name__}") from None
-    sim = dataclasses.replace(PRESETS[preset], **changes)
-    validate(sim, f"setting {text!r}: ")
-    return sim
 
 
 def validate_args(args: BenchArgs) -> dict[str, SimConfig]:
@@ -509,47 +447,6 @@ def measure_phases(
 
 
 # ---------------------------------------------------------------------------------------- report
-def machine(commit: str | None) -> dict[str, Any]:
-    """Host, card (``nvidia-smi``, or ``cpu``), date and commit (``commit``, else git's) of the
-    measurement."""
-    import mujoco_warp as mjw
-    import warp as wp
-
-    try:
-        card = subprocess.run(
-            ["nvidia-smi", "--query-gpu=name,driver_version,memory.total", "--format=csv,noheader"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        card = "cpu"
-    if commit is None:
-        try:
-            head = subprocess.run(
-                ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-            ).stdout.strip()
-            dirty = subprocess.run(
-                ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
-                capture_output=True,
-                text=True,
-                check=True,
-            ).stdout.strip()
-            commit = head + ("+modified" if dirty else "")
-        except (OSError, subprocess.CalledProcessError):
-            commit = "unknown (no git checkout; pass --commit)"
-    return {
-        "host": platform.node(),
-        "cpu": platform.processor() or platform.machine(),
-        "card": card,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "commit": commit,
-        "command": [sys.executable, *sys.argv],
-        "mujoco_warp": mjw.__version__,
-        "warp": wp.__version__,
-    }
-
-
 def recommend(rows: list[dict[str, Any]], margin: float) -> list[dict[str, Any]]:
     """Per collision set and cone: the largest need over every row, times ``margin``.
 

@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+from configs import physics
 from qw_warp.errors import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -24,11 +25,11 @@ _spec.loader.exec_module(bench)
 
 
 def test_settings_are_presets_with_simconfig_fields_overridden():
-    assert bench.parse_setting("old") == bench.OLD
-    assert bench.OLD.collisions == "full" and (bench.OLD.nconmax, bench.OLD.njmax) == (64, 400)
-    assert bench.parse_setting("new").collisions == "walking"
-    variant = bench.parse_setting("new:cone=elliptic,njmax=128,tolerance=1e-6")
-    assert variant == dataclasses.replace(bench.PRESETS["new"], cone="elliptic", njmax=128, tolerance=1e-6)
+    assert physics.parse_setting("old") == physics.OLD
+    assert physics.OLD.collisions == "full" and (physics.OLD.nconmax, physics.OLD.njmax) == (64, 400)
+    assert physics.parse_setting("new").collisions == "walking"
+    variant = physics.parse_setting("new:cone=elliptic,njmax=128,tolerance=1e-6")
+    assert variant == dataclasses.replace(physics.PRESETS["new"], cone="elliptic", njmax=128, tolerance=1e-6)
     for bad, message in (
         ("newest", "unknown preset"),
         ("new:colour=red", "not FIELD=VALUE"),
@@ -37,7 +38,7 @@ def test_settings_are_presets_with_simconfig_fields_overridden():
         ("new:njmax=many", "is not a int"),
     ):
         with pytest.raises(ConfigError, match=message):
-            bench.parse_setting(bad)
+            physics.parse_setting(bad)
 
 
 def test_the_event_trace_folds_into_the_named_phases():
