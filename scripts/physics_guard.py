@@ -1,7 +1,7 @@
 """The faithfulness guard of a physics change: one shipped policy walked under a reference setting and
 under each other setting, with the evaluation's own metrics; every figure must agree.
 
-    python scripts/physics_guard.py policies/quiet --settings old new:nconmax=48,njmax=192 \\
+    python scripts/physics_guard.py --policy policies/quiet --settings old new:nconmax=48,njmax=192 \\
         --out docs/benchmarks/physics_guard.json
 
 Each setting (``configs.physics``: ``PRESET`` or ``PRESET:field=value,...``) replaces the physics the
@@ -28,8 +28,6 @@ import math
 import pathlib
 from typing import Any, Literal
 
-import tyro
-
 from configs.env import SimConfig
 from configs.physics import parse_setting
 from configs.serialize import to_dict
@@ -44,7 +42,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 @dataclasses.dataclass(frozen=True)
 class GuardArgs:
-    policy: tyro.conf.Positional[pathlib.Path] = ROOT / "policies" / "quiet"
+    policy: pathlib.Path = ROOT / "policies" / "quiet"
     """Policy folder (policy.onnx + policy.json)."""
     settings: tuple[str, ...] = ("old", "new:nconmax=48,njmax=192")
     """Physics settings; the first is the reference the others are compared with."""
@@ -74,7 +72,7 @@ def validate(args: GuardArgs) -> dict[str, SimConfig]:
     if len(set(args.settings)) != len(args.settings):
         raise ConfigError("--settings names a setting twice")
     settings = {text: parse_setting(text) for text in args.settings}
-    check_policy_folder(args.policy, "POLICY")
+    check_policy_folder(args.policy, "--policy")
     check_finite(args.episodes, "--episodes", 2, 100000, integer=True)
     check_finite(args.warmup_s, "--warmup-s", 0.0, 600.0)
     check_finite(args.duration_s, "--duration-s", 0.0, 3600.0, low_open=True)

@@ -423,6 +423,24 @@ BENCH_PHYSICS_CASES = [
     (["--device", "tpu"], "invalid choice 'tpu'"),
     (["--fast"], "unknown option(s) --fast"),
 ]
+GUARD_CASES = [
+    (["--settings", "old"], "--settings needs a reference and at least one setting to compare with it"),
+    (["--settings", "old", "old"], "--settings names a setting twice"),
+    (["--settings", "old", "loud"], "setting 'loud': unknown preset 'loud'"),
+    (["--settings", "old", "new:njmax=0"], "setting 'new:njmax=0': njmax must be an integer >= 1, got 0"),
+    (["--policy", "missing"], "--policy missing is not a folder"),
+    (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--episodes", "1"], "--episodes must be an integer in [2, 100000], got 1"),
+    (["--duration-s", "0"], "--duration-s must be a finite number in (0, 3600], got 0.0"),
+    (["--tolerance", "0"], "--tolerance must be a finite number in (0, 1], got 0.0"),
+    (["--tolerance", "nan"], "--tolerance must be a finite number in (0, 1], got nan"),
+    (["--seed", "-1"], "--seed must be an integer in [0, 2.14748e+09], got -1"),
+    (["--out", "@empty"], "--out empty is a folder, not a file"),
+    (["--out", "missing/guard.json"], "does not exist"),
+    (["--device", "tpu"], "invalid choice 'tpu'"),
+    (["--fast"], "unknown option(s) --fast"),
+]
 UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case must stop before that
     ([], "Missing from"),
     (["missing"], "POLICY missing is not a folder"),
@@ -464,6 +482,7 @@ CASES = [
         ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, *args], message)
         for args, message in BENCH_PHYSICS_CASES
     ],
+    *[("physics_guard.py", args, message) for args, message in GUARD_CASES],
 ]
 SCRIPT_NAMES = list(dict.fromkeys(script for script, _, _ in CASES))
 BAD_INPUT_TEST = "test_bad_input_is_one_line_and_writes_nothing"
