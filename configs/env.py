@@ -52,14 +52,18 @@ class SimConfig:
             self-contacts that the ``self_collisions`` reward term needs for walking; pairs that walking
             never brings into contact are not tested at all. Files written before the field existed
             simulated ``full``.
-        nconmax: contacts allocated per world.
-        njmax: constraint rows allocated per world. Neither overflow is ever silent: in training an
-            overflowing world is reset and counted (``episode/overflow_resets``), evaluation refuses
-            it. Every iteration logs the batch's largest needs (``sim/max_contacts``,
+        nconmax: contacts allocated per world (MuJoCo Warp pools ``nconmax x nworld`` slots).
+        njmax: constraint rows allocated per world. The defaults are ``configs.physics``'s ``new``
+            budgets, sized from the largest needs measured with the walking collision set: 28
+            contacts and 112 rows in one world of MuJoCo Warp (walking and flailing), 160 rows in C
+            MuJoCo's wildest flailing; 40 contacts are 1.4 x 28, 256 rows 1.6 x 160. The quiet walk
+            under them is bit-identical to the one under 64 / 400 (``scripts/physics_guard.py``,
+            docs/BENCHMARKS.md). Neither overflow is ever silent: in training an overflowing world
+            is reset and counted (``episode/overflow_resets``), evaluation refuses it. Every
+            iteration logs the batch's largest needs (``sim/max_contacts``,
             ``sim/max_constraint_rows``), and ``scripts/bench_physics.py`` recommends budgets from
             measured needs. With the ``full`` collision set, 192 rows overflowed at 8192 worlds
-            (flailing robots touching the floor with knees, hands and both feet); 400 rows and 64
-            contacts did not.
+            (flailing robots touching the floor with knees, hands and both feet).
         graph_mode: how ``wp.jax_callable`` captures the control step as a CUDA graph (ignored on the
             CPU). ``warp`` replays a graph only for the exact JAX buffer addresses it was captured
             with, and XLA hands the callable new addresses in every training iteration, so under
@@ -79,8 +83,8 @@ class SimConfig:
     ls_iterations: int = 20
     tolerance: float = 1e-8
     ls_tolerance: float = 0.01
-    nconmax: int = 64
-    njmax: int = 400
+    nconmax: int = 40
+    njmax: int = 256
     graph_mode: Literal["warp", "warp_staged", "warp_staged_ex"] = "warp_staged"
     collisions: Literal["walking", "full"] = "walking"
 

@@ -29,7 +29,7 @@ OLD = SimConfig(
 
 PRESETS: dict[str, SimConfig] = {
     "old": OLD,
-    "new": dataclasses.replace(OLD, collisions="walking", nconmax=40, njmax=256),
+    "new": dataclasses.replace(OLD, collisions="walking", nconmax=40, njmax=256),  # SimConfig's defaults
 }
 """Named settings. ``new``'s budgets, from the largest needs measured on the CPU (2026-12-16, MuJoCo
 Warp on Warp's CPU device, 64 worlds, 50 control steps after 150 of each stream; C MuJoCo, 300 s of

@@ -14,6 +14,7 @@ import sys
 import pytest
 
 from configs import physics
+from configs.env import SimConfig
 from qw_warp.errors import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -28,6 +29,7 @@ def test_settings_are_presets_with_simconfig_fields_overridden():
     assert physics.parse_setting("old") == physics.OLD
     assert physics.OLD.collisions == "full" and (physics.OLD.nconmax, physics.OLD.njmax) == (64, 400)
     assert physics.parse_setting("new").collisions == "walking"
+    assert physics.parse_setting("new") == SimConfig()  # training's defaults
     variant = physics.parse_setting("new:cone=elliptic,njmax=128,tolerance=1e-6")
     assert variant == dataclasses.replace(physics.PRESETS["new"], cone="elliptic", njmax=128, tolerance=1e-6)
     for bad, message in (
