@@ -27,9 +27,10 @@ targets, randomised friction and masses) and stepped with the recorded targets (
      times no iteration, so a second trace runs the fixed-count loop (``graph_conditional`` off) for
      the line search's share of the solver iterations.
 
-Settings are presets (``old``: today's training physics until this benchmark, ``new``: the walking
-collision set with budgets from the measured maxima) or a preset with ``SimConfig`` fields overridden,
-``PRESET:field=value,field=value`` (``new:cone=elliptic``, ``new:tolerance=1e-6,iterations=6``). The
+Settings are presets of ``configs.physics`` (``old``: the physics the shipped policies were trained
+with, ``new``: the walking collision set with budgets from the measured maxima, training's default)
+or a preset with ``SimConfig`` fields overridden, ``PRESET:field=value,field=value``
+(``new:cone=elliptic``, ``new:tolerance=1e-6,iterations=6``). The
 table ends with the ``nconmax``/``njmax`` each collision set and cone needs: the largest measured need
 over every state stream and world count, times ``--recommend-margin``.
 
