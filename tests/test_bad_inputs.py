@@ -570,9 +570,11 @@ def test_bad_input_is_one_line_and_writes_nothing(
 
 
 def test_case_counts() -> None:
-    """At least 15 bad inputs for every script."""
+    """At least 15 bad inputs for every script (every ``scripts/*.py`` with a command line)."""
+    entry_points = {p.name for p in SCRIPTS.glob("*.py") if "__main__" in p.read_text()}
+    assert set(SCRIPT_NAMES) == entry_points
     counts = {script: sum(case[0] == script for case in CASES) for script in SCRIPT_NAMES}
-    assert len(counts) == 11 and min(counts.values()) >= 15, counts
+    assert min(counts.values()) >= 15, counts
 
 
 @pytest.mark.parametrize("script", SCRIPT_NAMES)
