@@ -5,24 +5,19 @@ phases, budgets are recommended from measured needs, and a CPU run with a few wo
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import pathlib
 import subprocess
 import sys
 
 import pytest
+from script_runs import ROOT, import_script
 
 from configs import physics
 from configs.env import SimConfig
 from qw_warp.errors import ConfigError
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("bench_physics", ROOT / "scripts" / "bench_physics.py")
-assert _spec is not None and _spec.loader is not None
-bench = importlib.util.module_from_spec(_spec)
-sys.modules["bench_physics"] = bench  # dataclasses look their module up there
-_spec.loader.exec_module(bench)
+bench = import_script("bench_physics")
 
 
 def test_settings_are_presets_with_simconfig_fields_overridden():

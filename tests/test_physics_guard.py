@@ -3,23 +3,18 @@ share of the episodes), a setting reaches both simulators, and a short CPU run w
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import pathlib
 import subprocess
 import sys
+
+from script_runs import ROOT, import_script
 
 from configs.physics import parse_setting
 from configs.serialize import to_dict
 from qw_warp.policy import load_policy
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("physics_guard", ROOT / "scripts" / "physics_guard.py")
-assert _spec is not None and _spec.loader is not None
-guard = importlib.util.module_from_spec(_spec)
-sys.modules["physics_guard"] = guard  # dataclasses look their module up there
-_spec.loader.exec_module(guard)
+guard = import_script("physics_guard")
 
 REFERENCE = {"impact_velocity_left": 0.3, "peak_force_left": 400.0, "vx": 0.4, "falls": 0.0, "episodes": 20.0}
 
