@@ -24,18 +24,21 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import pathlib
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from configs.env import SimConfig
 from configs.physics import parse_setting
 from configs.serialize import to_dict
-from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from configs.validation import NAMES, Number, check_fields
+from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically
-from qw_warp.metrics import FEET
+from qw_warp.metrics import FEET, relative_difference
+
+if TYPE_CHECKING:
+    from qw_warp.policy import ShippedPolicy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -65,19 +68,24 @@ class GuardArgs:
     """Commit of the measured tree, for the JSON; default: ``git rev-parse HEAD`` here."""
 
 
+RULES = {
+    "settings": NAMES,
+    "episodes": Number(low=2, high=100000, integer=True),
+    "warmup_s": Number(low=0.0, high=600.0),
+    "duration_s": Number(low=0.0, high=3600.0, low_open=True),
+    "tolerance": Number(low=0.0, high=1.0, low_open=True),
+    "seed": Number(low=0, high=2**31 - 1, integer=True),
+}
+"""Range rules of ``GuardArgs`` (``configs.validation``)."""
+
+
 def validate(args: GuardArgs) -> dict[str, SimConfig]:
     """Every argument checked before anything loads or runs; returns the settings by their text."""
     if len(args.settings) < 2:
         raise ConfigError("--settings needs a reference and at least one setting to compare with it")
-    if len(set(args.settings)) != len(args.settings):
-        raise ConfigError("--settings names a setting twice")
+    check_fields(args, RULES)
     settings = {text: parse_setting(text) for text in args.settings}
     check_policy_folder(args.policy, "--policy")
-    check_finite(args.episodes, "--episodes", 2, 100000, integer=True)
-    check_finite(args.warmup_s, "--warmup-s", 0.0, 600.0)
-    check_finite(args.duration_s, "--duration-s", 0.0, 3600.0, low_open=True)
-    check_finite(args.tolerance, "--tolerance", 0.0, 1.0, low_open=True)
-    check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
     if args.out is not None:
         check_output_file(args.out, "--out")
     return settings
@@ -106,10 +114,8 @@ def compare(reference: dict[str, float], other: dict[str, float], tolerance: flo
             continue
         if name == "falls":
             difference = abs(other[name] - value) / reference["episodes"]
-        elif math.isnan(value) or math.isnan(other[name]) or value == 0.0:
-            difference = math.nan
         else:
-            difference = other[name] / value - 1.0
+            difference = relative_difference(other[name], value)
         rows[name] = {
             "reference": value,
             "value": other[name],
@@ -119,7 +125,7 @@ def compare(reference: dict[str, float], other: dict[str, float], tolerance: flo
     return rows
 
 
-def with_physics(policy: Any, sim: SimConfig) -> Any:
+def with_physics(policy: ShippedPolicy, sim: SimConfig) -> ShippedPolicy:
     """The policy with its training physics replaced by ``sim`` (``policy.json`` untouched)."""
     metadata = json.loads(json.dumps(policy.metadata))
     metadata["env_config"]["sim"] = to_dict(sim)

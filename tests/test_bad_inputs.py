@@ -425,7 +425,7 @@ BENCH_PHYSICS_CASES = [
 ]
 GUARD_CASES = [
     (["--settings", "old"], "--settings needs a reference and at least one setting to compare with it"),
-    (["--settings", "old", "old"], "--settings names a setting twice"),
+    (["--settings", "old", "old"], "--settings must not repeat an entry"),
     (["--settings", "old", "loud"], "setting 'loud': unknown preset 'loud'"),
     (["--settings", "old", "new:njmax=0"], "setting 'new:njmax=0': njmax must be an integer >= 1, got 0"),
     (["--policy", "missing"], "--policy missing is not a folder"),

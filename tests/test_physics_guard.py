@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
-from script_runs import ROOT, import_script
+from script_runs import ROOT, SCRIPTS, import_script, run
 
 from configs.physics import parse_setting
 from configs.serialize import to_dict
@@ -51,14 +49,13 @@ def test_the_setting_replaces_the_policys_training_physics_only():
 
 def test_a_short_cpu_run_compares_two_settings_and_writes_its_verdict(tmp_path):
     out = tmp_path / "guard.json"
-    command = [
-        sys.executable,
-        str(ROOT / "scripts" / "physics_guard.py"),
+    result = run(
+        SCRIPTS / "physics_guard.py",
         "--settings", "old", "new:cone=elliptic",
         "--episodes", "2", "--warmup-s", "0.5", "--duration-s", "1.5",
-        "--out", str(out),
-    ]  # fmt: skip
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=ROOT)
+        "--out", out,
+        cwd=ROOT,
+    )  # fmt: skip
     assert result.returncode in (0, 1), result.stderr[-3000:]
     report = json.loads(out.read_text())
     assert report["reference"] == "old" and report["machine"]["card"]
