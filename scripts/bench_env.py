@@ -21,10 +21,12 @@ import json
 import pathlib
 from typing import Any, Literal
 
+from configs.physics import parse_setting
 from configs.validation import COUNT, Each, check_fields
 from qw_warp.checks import check_output_file
 from qw_warp.cli import run
 from qw_warp.files import write_atomically
+from qw_warp.provenance import machine
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,20 +41,25 @@ class BenchArgs:
     """Timed rollouts per world count (after one warm-up)."""
     config: Literal["quiet", "baseline", "ablation"] = "quiet"
     """Environment variant."""
+    setting: str = "new"
+    """Physics setting (``configs.physics``: ``old``, ``new``, training's default, or
+    ``PRESET:field=value,...``)."""
     out: str | None = None
     """Write the results as JSON to this file."""
+    commit: str | None = None
+    """Commit of the measured tree, for the JSON; default: ``git rev-parse HEAD`` here (a device
+    machine receives a copy of the working tree without git)."""
 
 
 RULES = {"num_envs": Each(COUNT), "rollout_steps": COUNT, "repeats": COUNT}
 """Range rules of ``BenchArgs`` (``configs.validation``)."""
 
 
-def write_results(path: str, args: object, rows: list[dict[str, float]]) -> None:
-    """The arguments and rows of a benchmark as JSON, written atomically."""
-    write_atomically(
-        pathlib.Path(path),
-        (json.dumps({"args": dataclasses.asdict(args), "rows": rows}, indent=2) + "\n").encode(),
-    )
+def write_results(path: str, args: Any, rows: list[dict[str, Any]]) -> None:
+    """Where it was measured (``qw_warp.provenance.machine``, with ``args.commit``), the arguments and
+    the rows of a benchmark as JSON, written atomically."""
+    report = {"machine": machine(args.commit), "args": dataclasses.asdict(args), "rows": rows}
+    write_atomically(pathlib.Path(path), (json.dumps(report, indent=2) + "\n").encode())
 
 
 Column = tuple[str, str, float, str]
@@ -96,13 +103,17 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     """Measure every world count; each row is printed, and the JSON rewritten, as soon as it is measured
     (a call cut short by its time limit keeps the rows it finished)."""
     check_fields(args, RULES)
+    parse_setting(args.setting)
     if args.out:
         check_output_file(pathlib.Path(args.out), "--out")
     # Imported once the input is checked: bad input is refused without the seconds it takes to load.
     from env_timing import measure_columns
 
     rows = []
-    print(f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config}")
+    print(
+        f"device: {args.device}, rollout {args.rollout_steps} steps x {args.repeats}, config {args.config},"
+        f" physics {args.setting}"
+    )
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
         rows.append(measure_columns(args, n))

@@ -53,6 +53,8 @@ class ScalingArgs:
     """Environment variant."""
     out: str | None = None
     """Write the results as JSON to this file."""
+    commit: str | None = None
+    """Commit of the measured tree, for the JSON; default: ``git rev-parse HEAD`` here."""
 
 
 RULES = {"num_gpus": Each(COUNT), "envs_per_gpu": COUNT, "iterations": COUNT}

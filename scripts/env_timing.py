@@ -8,6 +8,7 @@ simulator.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -19,6 +20,7 @@ import numpy as np
 import warp as wp
 
 from configs import get_env_config
+from configs.physics import parse_setting
 from qw_warp.env import QuietWalkEnv
 
 if TYPE_CHECKING:
@@ -35,7 +37,7 @@ def measure_env(
     with the same actions (on the GPU the solver's iteration count, and so its cost, depends on the
     state).
     """
-    env_config = get_env_config(args.config)
+    env_config = dataclasses.replace(get_env_config(args.config), sim=parse_setting(args.setting))
     t0 = time.perf_counter()
     env = QuietWalkEnv(env_config, num_envs=num_envs, device=args.device, seed=0)
     build_s = time.perf_counter() - t0
