@@ -268,6 +268,8 @@ BENCH_ENV_CASES = [
     (["--out", "/proc/qw-warp-bench.json"], "/proc is not writable"),
     (["--fast"], "unknown option(s) --fast"),
     (["extra"], "unknown option(s) extra"),
+    (["--setting", "loud"], "setting 'loud': unknown preset 'loud'"),
+    (["--setting", "new:njmax=0"], "setting 'new:njmax=0': njmax must be an integer >= 1"),
 ]
 BENCH_TRAIN_CASES = [
     (["--num-envs", "0"], "--num-envs[0] must be an integer >= 1, got 0"),
@@ -285,6 +287,10 @@ BENCH_TRAIN_CASES = [
     (["--out", "missing/train.json"], "does not exist"),
     (["--out", "/proc/qw-warp-train.json"], "/proc is not writable"),
     (["--slow"], "unknown option(s) --slow"),
+    (["--settings", "old", "fast"], "setting 'fast': unknown preset 'fast'"),
+    (["--settings", "new:cone=round"], "setting 'new:cone=round': cone must be one of"),
+    (["--settings", "old", "old"], "--settings must not repeat an entry"),
+    (["--settings"], "--settings"),
 ]
 BENCH_SCALING_CASES = [
     (["--num-gpus", "0"], "--num-gpus[0] must be an integer >= 1, got 0"),

@@ -14,7 +14,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -> None:
     for script, extra in (
         ("bench_env.py", ["--rollout-steps", "4", "--repeats", "1"]),
-        ("bench_train.py", ["--iterations", "2"]),
+        ("bench_train.py", ["--iterations", "2", "--settings", "old", "new", "--rollouts", "host_loop"]),
     ):
         out = tmp_path / f"{script}.json"
         result = subprocess.run(
@@ -34,7 +34,9 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
             timeout=600,
         )
         assert result.returncode == 0, result.stderr[-3000:]
-        rows = json.loads(out.read_text())["rows"]
+        report = json.loads(out.read_text())
+        assert report["machine"]["card"] == "cpu" and report["machine"]["commit"]
+        rows = report["rows"]
         for row in rows:
             assert row["num_envs"] == 4
             assert all(value > 0 for key, value in row.items() if key.endswith("_per_s"))
@@ -43,9 +45,16 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
             assert {"env_loop_steps_per_s", "loop_fraction_of_physics", "warp_env_steps_per_s"} <= rows[
                 0
             ].keys()
-        else:  # one training run per rollout mode
+        else:  # one training run per physics setting, each against the first
             assert "train k/s" in result.stdout
-            assert [row["rollout"] for row in rows] == ["host_loop", "scan"]
+            assert [(row["setting"], row["sim"]["collisions"]) for row in rows] == [
+                ("old", "full"),
+                ("new", "walking"),
+            ]
+            assert rows[0]["speedup"] == 1.0
+            assert (
+                abs(rows[1]["speedup"] - rows[1]["train_steps_per_s"] / rows[0]["train_steps_per_s"]) < 1e-12
+            )
 
 
 def test_bench_scaling_writes_one_row_per_process_count(tmp_path: pathlib.Path) -> None:
