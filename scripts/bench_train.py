@@ -45,7 +45,7 @@ class TrainBenchArgs:
     """``ppo.matmul_precision`` of the update."""
     graph_modes: tuple[Literal["warp", "warp_staged", "warp_staged_ex"], ...] = ("warp_staged",)
     """``env.sim.graph_mode`` values to compare (one training run each, same process); the env-only
-    column always uses the config's mode (``warp_staged`` by default)."""
+    column always uses the physics setting's mode (``warp_staged`` in both presets)."""
     rollouts: tuple[Literal["host_loop", "scan"], ...] = ("host_loop", "scan")
     """``ppo.rollout`` modes to compare (one training run each, for every graph mode)."""
     settings: tuple[str, ...] = ("new",)
@@ -83,8 +83,9 @@ COLUMNS: tuple[Column, ...] = (
 
 
 def main(args: TrainBenchArgs) -> list[dict[str, float]]:
-    """Measure every world count and graph mode; each row is printed, and the JSON rewritten, as soon
-    as it is measured (a call cut short by its time limit keeps the rows it finished)."""
+    """Measure every world count, physics setting and graph mode; each row is printed, and the JSON
+    rewritten, as soon as it is measured (a call cut short by its time limit keeps the rows it
+    finished)."""
     check_fields(args, RULES)
     sims = {setting: parse_setting(setting) for setting in args.settings}
     if args.out:
