@@ -17,6 +17,7 @@ For each world count it measures, in the same process and on the same model:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import pathlib
 from typing import Any, Literal
@@ -55,10 +56,17 @@ RULES = {"num_envs": Each(COUNT), "rollout_steps": COUNT, "repeats": COUNT}
 """Range rules of ``BenchArgs`` (``configs.validation``)."""
 
 
+@functools.cache
+def measured_on(commit: str | None) -> dict[str, Any]:
+    """``qw_warp.provenance.machine`` once per process: the JSON is rewritten after every row, and the
+    card, commit and start date do not change between rows (``nvidia-smi`` and ``git`` run once)."""
+    return machine(commit)
+
+
 def write_results(path: str, args: Any, rows: list[dict[str, Any]]) -> None:
-    """Where it was measured (``qw_warp.provenance.machine``, with ``args.commit``), the arguments and
-    the rows of a benchmark as JSON, written atomically."""
-    report = {"machine": machine(args.commit), "args": dataclasses.asdict(args), "rows": rows}
+    """Where it was measured (:func:`measured_on`, with ``args.commit``), the arguments and the rows of
+    a benchmark as JSON, written atomically."""
+    report = {"machine": measured_on(args.commit), "args": dataclasses.asdict(args), "rows": rows}
     write_atomically(pathlib.Path(path), (json.dumps(report, indent=2) + "\n").encode())
 
 
