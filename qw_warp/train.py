@@ -414,18 +414,19 @@ class Trainer:
                 if last["episode/count"]:
                     finished_return = last["episode/return"]
                 touchdown = [last[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
+                shown_return = "none ended yet" if math.isnan(finished_return) else f"{finished_return:.2f}"
                 status = (
-                    f"{samples / elapsed:,.0f} steps/s | return {finished_return:.2f} | "
+                    f"{samples / elapsed:,.0f} steps/s | return {shown_return} | "
                     f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
                     f"K {last['command/k_mean']:.2f} (level {last['command/k_level']:.2f})"
                 )
                 done = it + 1
                 log.iteration(done, int(host_replicated(train_state.env_steps)), train_s, last, status)
-                if done % config.log_every == 0 or done == total:
-                    terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
-                    log.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
                 # Process 0's clock decides, so that every process stops after the same iteration.
                 out_of_time = config.max_minutes is not None and agree(invocation_s >= time_limit_s)
+                if done % config.log_every == 0 or done == total or out_of_time:
+                    terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
+                    log.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
                 if done % config.checkpoint_every == 0 or done == total or out_of_time:
                     self._save(train_state, train_s)
                 if out_of_time:

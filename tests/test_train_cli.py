@@ -81,6 +81,7 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     first = run(TRAIN, *SMALL, *OPEN_GATE, "--iterations", "2", "--out", run_dir, cwd=tmp_path)
     assert first.returncode == 0, first.stderr[-3000:]
     assert "done: iteration 2, 384 env steps" in first.stdout
+    assert "return nan" not in first.stdout and "return none ended yet" not in first.stdout  # 0.2 s episodes
 
     config = json.loads((run_dir / "config.json").read_text())
     assert config["num_envs"] == 8 and config["env"]["noise_penalty"]["k_mode"] == "uniform"
@@ -167,7 +168,12 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
     assert result.returncode == 0, result.stderr[-3000:]
     assert "done: iteration 1, 192 env steps" in result.stdout
     assert (run_dir / "checkpoints" / "1" / "checksums.json").is_file()
-    assert len((run_dir / "metrics.jsonl").read_text().splitlines()) == 1
+    (logged,) = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    # The log line gives the latest finished episodes' return, and says so when none has ended yet.
+    if logged["episode/count"] == 0:
+        assert "return none ended yet" in result.stdout
+    else:
+        assert f"return {logged['episode/return']:.2f}" in result.stdout
     (session,) = [json.loads(line) for line in (run_dir / "sessions.jsonl").read_text().splitlines()]
     assert session["start_iteration"] == 0 and session["end_iteration"] == 1 and session["device"]
     assert session["wall_s"] > session["compile_s"] + session["train_s"]
