@@ -244,6 +244,13 @@ class _RunLog:
             self.metrics_log.close()
 
 
+def touchdown_text(touchdown: list[float]) -> str:
+    """The log line's touchdown velocities (left/right, m/s), or 'none landed' in an iteration without any."""
+    if all(math.isnan(v) for v in touchdown):
+        return "none landed"
+    return "/".join(f"{v:.2f}" for v in touchdown) + " m/s"
+
+
 class Trainer:
     """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint.
 
@@ -417,7 +424,7 @@ class Trainer:
                 shown_return = "none ended yet" if math.isnan(finished_return) else f"{finished_return:.2f}"
                 status = (
                     f"{samples / elapsed:,.0f} steps/s | return {shown_return} | "
-                    f"falls {last['episode/falls']:.0f} | td {touchdown[0]:.2f}/{touchdown[1]:.2f} m/s | "
+                    f"falls {last['episode/falls']:.0f} | td {touchdown_text(touchdown)} | "
                     f"K {last['command/k_mean']:.2f} (level {last['command/k_level']:.2f})"
                 )
                 done = it + 1

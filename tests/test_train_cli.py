@@ -13,6 +13,7 @@ import pytest
 from script_runs import SCRIPTS, error_line, run
 
 from configs.env import NoisePenaltyConfig
+from qw_warp.train import touchdown_text
 
 TRAIN = SCRIPTS / "train_warp.py"
 EXPORT = SCRIPTS / "export_onnx.py"
@@ -174,6 +175,8 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
         assert "return none ended yet" in result.stdout
     else:
         assert f"return {logged['episode/return']:.2f}" in result.stdout
+    touchdown = [logged[f"feet/touchdown_velocity_{side}"] for side in ("left", "right")]
+    assert f"td {touchdown_text(touchdown)} |" in result.stdout
     (session,) = [json.loads(line) for line in (run_dir / "sessions.jsonl").read_text().splitlines()]
     assert session["start_iteration"] == 0 and session["end_iteration"] == 1 and session["device"]
     assert session["wall_s"] > session["compile_s"] + session["train_s"]
@@ -192,3 +195,10 @@ def test_host_loop_and_scan_rollouts_train_the_same_policy(tmp_path: pathlib.Pat
     assert host_loop.keys() == scan.keys()
     for name, value in host_loop.items():
         np.testing.assert_allclose(value, scan[name], rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+def test_touchdown_text_says_when_nothing_landed() -> None:
+    nan = float("nan")
+    assert touchdown_text([0.312, 0.2849]) == "0.31/0.28 m/s"
+    assert touchdown_text([0.312, nan]) == "0.31/nan m/s"  # one foot landed: the other is shown as missing
+    assert touchdown_text([nan, nan]) == "none landed"
