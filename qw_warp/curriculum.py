@@ -13,10 +13,14 @@ import math
 from configs.env import NoisePenaltyConfig
 
 
-def upper_k_tracking(upper_k: float, tracking_vx_upper_k: float) -> float:
-    """Tracking score of the upper-K worlds from the rollout means of the two ``info`` columns
-    (NaN when no world-step had its K in the upper half)."""
-    return tracking_vx_upper_k / upper_k if upper_k > 0.0 else math.nan
+def conditional_mean(indicator: float, product: float) -> float:
+    """The mean of a quantity over the world-steps where an indicator is 1, from the rollout means of the
+    indicator and of the quantity times the indicator (NaN when no world-step had the indicator set).
+
+    The upper-K worlds' tracking score (the curriculum's gate) is ``conditional_mean(upper_k,
+    tracking_vx_upper_k)``; a K bin's tracking and fall rate come the same way (``qw_warp.train.summarize``).
+    """
+    return product / indicator if indicator > 0.0 else math.nan
 
 
 def next_k_level(

@@ -41,7 +41,7 @@ from qw_warp.agents.ppo import (
     train_state_specs,
 )
 from qw_warp.checkpoint import Checkpointer
-from qw_warp.curriculum import next_k_level, upper_k_tracking
+from qw_warp.curriculum import conditional_mean, next_k_level
 from qw_warp.distributed import (
     AXIS,
     agree,
@@ -59,6 +59,7 @@ from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, overflow
 from qw_warp.errors import CheckpointError, ConfigError, SimulationError
 from qw_warp.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
 from qw_warp.files import write_atomically
+from qw_warp.kernels.episode import K_BINS
 from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.model import build_model
@@ -109,9 +110,16 @@ def summarize(metrics: dict[str, Any], samples: int, control_dt: float) -> dict[
         ),
         "command/k_mean": column["k"],
         "command/tracking_vx": column["tracking_vx"],
-        "command/tracking_vx_upper_k": upper_k_tracking(column["upper_k"], column["tracking_vx_upper_k"]),
+        "command/tracking_vx_upper_k": conditional_mean(column["upper_k"], column["tracking_vx_upper_k"]),
         "reward/step": float(metrics["reward"]),
     }
+    for b in range(K_BINS):
+        inside = column[f"k_bin_{b}"]
+        out[f"command/tracking_vx_k_bin_{b}"] = conditional_mean(inside, column[f"tracking_vx_k_bin_{b}"])
+        out[f"episode/falls_k_bin_{b}"] = column[f"fell_k_bin_{b}"] * samples
+        out[f"episode/fall_rate_k_bin_{b}"] = conditional_mean(
+            column[f"ended_k_bin_{b}"], column[f"fell_k_bin_{b}"]
+        )
     for name, value in zip(REWARD_TERMS, np.asarray(metrics["reward_terms"]), strict=True):
         out[f"reward/{name}"] = float(value)
     for side in ("left", "right"):
@@ -249,6 +257,20 @@ def touchdown_text(touchdown: list[float]) -> str:
     if all(math.isnan(v) for v in touchdown):
         return "none landed"
     return "/".join(f"{v:.2f}" for v in touchdown) + " m/s"
+
+
+def k_bins_text(scalars: dict[str, float]) -> str:
+    """The log line's vx tracking and fall rate per K bin (``-`` where no world's K was in the bin)."""
+
+    def shown(value: float) -> str:
+        return "-" if math.isnan(value) else f"{value:.2f}"
+
+    bins = " ".join(
+        f"{b / K_BINS:.2f}-{(b + 1) / K_BINS:.2f}: {shown(scalars[f'command/tracking_vx_k_bin_{b}'])}"
+        f"/{shown(scalars[f'episode/fall_rate_k_bin_{b}'])}"
+        for b in range(K_BINS)
+    )
+    return f"K bin: tracking/fall rate {bins}"
 
 
 class Trainer:
@@ -433,7 +455,7 @@ class Trainer:
                 out_of_time = config.max_minutes is not None and agree(invocation_s >= time_limit_s)
                 if done % config.log_every == 0 or done == total or out_of_time:
                     terms = " ".join(f"{n}={last[f'reward/{n}']:+.4f}" for n in REWARD_TERMS)
-                    log.write(f"[{done}] {train_s:.0f} s | {status} | {terms}")
+                    log.write(f"[{done}] {train_s:.0f} s | {status} | {k_bins_text(last)} | {terms}")
                 if done % config.checkpoint_every == 0 or done == total or out_of_time:
                     self._save(train_state, train_s)
                 if out_of_time:

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from configs.env import NoisePenaltyConfig
-from qw_warp.curriculum import next_k_level, upper_k_tracking
+from qw_warp.curriculum import conditional_mean, next_k_level
 
 CONFIG = NoisePenaltyConfig(
     k_curriculum=True, k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1
@@ -37,10 +37,10 @@ def test_disabled_curriculum_never_moves() -> None:
     assert next_k_level(0.3, 1.0, 0.0, 100.0, off) == 0.3
 
 
-def test_upper_k_tracking_is_the_conditional_mean() -> None:
+def test_conditional_mean_of_the_upper_k_worlds() -> None:
     # Four world-steps: two in the upper half tracking at 0.9 and 0.5; means over all four.
     upper = [1.0, 1.0, 0.0, 0.0]
     tracking = [0.9, 0.5, 0.2, 0.2]
     products = [u * t for u, t in zip(upper, tracking, strict=True)]
-    assert upper_k_tracking(sum(upper) / 4, sum(products) / 4) == pytest.approx(0.7)
-    assert math.isnan(upper_k_tracking(0.0, 0.0))
+    assert conditional_mean(sum(upper) / 4, sum(products) / 4) == pytest.approx(0.7)
+    assert math.isnan(conditional_mean(0.0, 0.0))

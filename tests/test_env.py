@@ -23,6 +23,7 @@ from configs import get_env_config
 from configs.env import CommandConfig, GaitConfig, RandomizationConfig, SimConfig, TerminationConfig
 from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.errors import ConfigError, SimulationError
+from qw_warp.kernels.episode import K_BINS
 from qw_warp.kernels.foot_contact import TOUCHDOWN_COUNT
 from qw_warp.kernels.gait import in_descent, swing_target_height
 from qw_warp.kernels.rewards import REWARD_TERMS
@@ -239,6 +240,7 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
     n = env.num_envs
     seen = np.zeros(len(REWARD_TERMS), dtype=bool)
     touchdowns = timeouts = 0
+    bins_seen: set[int] = set()
     with wp.ScopedDevice(env.device):
         outputs = {name: wp.zeros(shape, dtype=float) for name, shape in env._output_dims().items()}
         for _ in range(40):
@@ -266,11 +268,24 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
             np.testing.assert_allclose(
                 info_column(info, "tracking_vx_upper_k"), tracking_vx * upper_k, rtol=2e-4, atol=1e-6
             )
+            # Per K bin (width 1/K_BINS, K = 1 in the last): indicator, and tracking, episode end and fall
+            # times it.
+            k_bin = np.minimum((state["command"][:, 4] * K_BINS).astype(int), K_BINS - 1)
+            ended, fell = outputs["done"].numpy() > 0, info_column(info, "fell")
+            for b in range(K_BINS):
+                inside = k_bin == b
+                np.testing.assert_array_equal(info_column(info, f"k_bin_{b}"), inside)
+                np.testing.assert_allclose(
+                    info_column(info, f"tracking_vx_k_bin_{b}"), tracking_vx * inside, rtol=2e-4, atol=1e-6
+                )
+                np.testing.assert_array_equal(info_column(info, f"ended_k_bin_{b}"), ended & inside)
+                np.testing.assert_array_equal(info_column(info, f"fell_k_bin_{b}"), fell * inside)
+            bins_seen |= set(k_bin.tolist())
             env._reset_masked(outputs["done"])
             env._advance(outputs["done"])
             env._observe(outputs["obs"], outputs["privileged"], outputs["history"], outputs["base_velocity"])
     # The comparison covered live values of every term and the events they depend on.
-    assert touchdowns > 0 and timeouts > 0
+    assert touchdowns > 0 and timeouts > 0 and len(bins_seen) > 1
     missing = [
         name for name, s in zip(REWARD_TERMS, seen, strict=True) if not s and name != "self_collisions"
     ]

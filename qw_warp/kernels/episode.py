@@ -248,6 +248,13 @@ def apply_actions(
     ctrl_out[worldid, leg_actuator[j]] = leg_stand[j] + a * action_scale
 
 
+K_BINS = 4
+"""Bins of K over [0, 1] (width 0.25, K = 1 in the last) for the per-K training statistics."""
+K_BIN_STATS: tuple[str, ...] = ("k_bin", "tracking_vx_k_bin", "ended_k_bin", "fell_k_bin")
+"""Per K bin ``b``: ``k_bin_b`` is 1 for a world whose K lies in bin ``b``; ``tracking_vx_k_bin_b``,
+``ended_k_bin_b`` and ``fell_k_bin_b`` are the world's vx-tracking score, whether its episode ended, and
+whether it fell, each times that indicator (means over worlds and steps give each bin's tracking and fall
+rate: ``qw_warp.train.summarize``)."""
 INFO_SCALARS: tuple[str, ...] = (
     "v_max_left",
     "v_max_right",
@@ -270,6 +277,7 @@ INFO_SCALARS: tuple[str, ...] = (
     "overflow_reset",
     "contacts",
     "constraint_rows",
+    *(f"{stat}_{b}" for stat in K_BIN_STATS for b in range(K_BINS)),
 )
 """Leading columns of the step's ``info``; the impact-event sums (``foot_contact.EVENT_STATS`` per foot
 and kind) and 4 x 12 joint extremes follow (see ``qw_warp.env.info_fields``).
@@ -282,8 +290,10 @@ the 12 leg motors over the step, ``sum_substeps sum_j |tau_j qdot_j| dt`` (J). `
 MuJoCo Warp overflow bits that drop contacts or constraints, and ``overflow_reset`` is 1 where they
 ended the world's episode (see ``qw_warp.kernels.rewards``). ``contacts`` and ``constraint_rows`` are
 the most contacts and constraint rows the world held in any substep of the step (the budgets'
-measured need)."""
+measured need). The per-K-bin columns (``K_BIN_STATS``) close the list."""
 EVENTS_START = wp.constant(len(INFO_SCALARS))
+K_BINS_START = wp.constant(INFO_SCALARS.index("k_bin_0"))
+NUM_K_BINS = wp.constant(K_BINS)
 
 
 @wp.kernel
@@ -345,6 +355,18 @@ def pack_info(
         info_out[worldid, 18] = 0.0
     info_out[worldid, 19] = float(max_contacts_in[worldid])
     info_out[worldid, 20] = float(max_rows_in[worldid])
+    k_bin = wp.clamp(int(command_in[worldid, 4] * float(NUM_K_BINS)), 0, NUM_K_BINS - 1)
+    ended = float(0.0)
+    if episode_length_in[worldid] > 0.0:
+        ended = 1.0
+    for b in range(NUM_K_BINS):
+        inside = float(0.0)
+        if b == k_bin:
+            inside = 1.0
+        info_out[worldid, K_BINS_START + b] = inside
+        info_out[worldid, K_BINS_START + NUM_K_BINS + b] = tracking_vx * inside
+        info_out[worldid, K_BINS_START + 2 * NUM_K_BINS + b] = ended * inside
+        info_out[worldid, K_BINS_START + 3 * NUM_K_BINS + b] = fell_in[worldid] * inside
     i = EVENTS_START
     for foot in range(2):
         for e in range(event_stats_in.shape[2]):
