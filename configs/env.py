@@ -348,6 +348,14 @@ class NoisePenaltyConfig:
             16 minutes, so 0.7 risked a level that never rises within a 10-minute run; the gate still
             stops the level wherever the upper-K worlds fall back towards standing.
         k_curriculum_fall_rate: largest fraction of ended episodes that may be falls.
+        scale_ramp_iterations: Eq. 12's scale rises linearly over the first this many PPO iterations
+            (iteration i, counted from 1, pays ``min(1, i / scale_ramp_iterations)`` of it); 0: the full
+            scale from the first iteration, as in the paper. Not in the paper. It is a field of the
+            penalty, so ``quiet`` and ``ablation`` share one schedule and still differ in Eq. 12's input
+            alone (the baseline's scale is 0, so the schedule does nothing there). Why it exists: if the
+            high-K worlds learn to stand still, where standing is free of the penalty, before a gait
+            exists, a ramp lets the gait form first under a schedule that is the same in every variant,
+            unlike the K curriculum, whose gate follows each run's own tracking.
     """
 
     velocity_source: Literal["corners", "com"] = "corners"
@@ -363,6 +371,7 @@ class NoisePenaltyConfig:
     k_curriculum_step: float = 0.05
     k_curriculum_tracking: float = 0.65
     k_curriculum_fall_rate: float = 0.1
+    scale_ramp_iterations: int = 0
 
     LEGACY_DEFAULTS: ClassVar[dict[str, Any]] = {"k_curriculum": False, "touchdown_min_air_s": 0.0}
     """Files written before these fields existed sampled the full K range from the start and counted

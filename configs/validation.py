@@ -261,6 +261,7 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "k_curriculum_step": Number(low=0.0, high=1.0, low_open=True),
         "k_curriculum_tracking": UNIT,
         "k_curriculum_fall_rate": UNIT,
+        "scale_ramp_iterations": Number(low=0, integer=True),
     },
     CommandConfig: {
         "vx": Interval(FINITE),

@@ -4,6 +4,9 @@ See ``configs.env.NoisePenaltyConfig.k_curriculum`` for why. The rule is legged_
 curriculum applied to K: after each PPO iteration the level rises by one step if the worlds whose K
 lies in the upper half of the range now sampled still track the vx command well and few episodes
 ended in a fall; otherwise it holds. It never falls back, so a run cannot oscillate.
+
+Beside it, the schedule of Eq. 12's scale (``noise_penalty_fraction``), a function of the iteration alone
+(``configs.env.NoisePenaltyConfig.scale_ramp_iterations``).
 """
 
 from __future__ import annotations
@@ -45,3 +48,10 @@ def next_k_level(
     if tracking >= config.k_curriculum_tracking and fall_rate <= config.k_curriculum_fall_rate:
         return min(1.0, level + config.k_curriculum_step)
     return level
+
+
+def noise_penalty_fraction(iteration: int, config: NoisePenaltyConfig) -> float:
+    """The share of Eq. 12's scale paid in PPO iteration ``iteration`` (counted from 1) under
+    ``config.scale_ramp_iterations`` (see there): ``min(1, iteration / N)``, or 1 without a ramp."""
+    ramp = config.scale_ramp_iterations
+    return 1.0 if ramp == 0 else min(1.0, iteration / ramp)

@@ -224,8 +224,10 @@ class QuietWalkEnv:
             raise ConfigError(f"rewards.deviation_joints {rewards.deviation_joints} match no leg joint")
         self.deviation_qpos_adr = i32(np.asarray(layout.leg_qpos_adr)[deviation])
         self.deviation_stand = f32(np.asarray(layout.leg_stand)[deviation])
-        scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
-        self.reward_scale_dt = f32(scales * self.control_dt)
+        self.reward_scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
+        """Table 1's scales (1/s); ``reward_scale_dt`` holds them times the control step, with Eq. 12's
+        share of the moment (:meth:`set_noise_penalty_fraction`)."""
+        self.reward_scale_dt = f32(self.reward_scales * self.control_dt)
         c = cfg.commands
         self.command_ranges = f32([c.vx, c.vy, c.yaw_rate, c.base_height])
         self.k_range = wp.zeros(1, dtype=wp.vec2)
@@ -823,6 +825,16 @@ class QuietWalkEnv:
         else:
             k_range = (level * pen.k_fixed, level * pen.k_fixed)
         self.k_range.assign(np.array([k_range], dtype=np.float32))
+        wp.synchronize_device(self.device)
+
+    def set_noise_penalty_fraction(self, fraction: float) -> None:
+        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on (the scale's ramp,
+        ``NoisePenaltyConfig.scale_ramp_iterations``). Call it between control steps."""
+        if not 0.0 <= fraction <= 1.0:
+            raise ConfigError(f"the share of Eq. 12's scale must lie in [0, 1], got {fraction}")
+        scales = self.reward_scales.copy()
+        scales[REWARD_TERMS.index("noise_penalty")] *= fraction
+        self.reward_scale_dt.assign((scales * self.control_dt).astype(np.float32))
         wp.synchronize_device(self.device)
 
     # ------------------------------------------------------------------ health and metadata

@@ -41,7 +41,7 @@ from qw_warp.agents.ppo import (
     train_state_specs,
 )
 from qw_warp.checkpoint import Checkpointer
-from qw_warp.curriculum import conditional_mean, next_k_level
+from qw_warp.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
 from qw_warp.distributed import (
     AXIS,
     agree,
@@ -396,8 +396,13 @@ class Trainer:
         last: dict[str, float] = {}
         finished_return = math.nan  # of the episodes that ended in the latest iteration that had any
         iteration_s: list[float] = []
+        penalty_share = 1.0  # the env's share of Eq. 12's scale until the schedule says otherwise
         try:
             for it in range(start, total):
+                fraction = noise_penalty_fraction(it + 1, config.env.noise_penalty)
+                if fraction != penalty_share:
+                    env.set_noise_penalty_fraction(fraction)
+                    penalty_share = fraction
                 t0 = time.perf_counter()
                 new_state, env_state, metrics = iteration(train_state, env_state)
                 metrics = host_replicated(metrics)
@@ -424,6 +429,7 @@ class Trainer:
                     )
                 last["perf/env_steps_per_s"] = samples / elapsed
                 last["command/k_level"] = self.k_level
+                last["reward/noise_penalty_fraction"] = penalty_share
                 # The metrics are reduced over every process, so each takes the same decision;
                 # process 0's is used all the same, so that the processes' K ranges cannot part.
                 k_level = agree_float(

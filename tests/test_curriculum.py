@@ -8,7 +8,7 @@ import math
 import pytest
 
 from configs.env import NoisePenaltyConfig
-from qw_warp.curriculum import conditional_mean, next_k_level
+from qw_warp.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
 
 CONFIG = NoisePenaltyConfig(
     k_curriculum=True, k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1
@@ -44,3 +44,10 @@ def test_conditional_mean_of_the_upper_k_worlds() -> None:
     products = [u * t for u, t in zip(upper, tracking, strict=True)]
     assert conditional_mean(sum(upper) / 4, sum(products) / 4) == pytest.approx(0.7)
     assert math.isnan(conditional_mean(0.0, 0.0))
+
+
+def test_noise_penalty_ramp_rises_linearly_then_holds() -> None:
+    ramp = dataclasses.replace(CONFIG, scale_ramp_iterations=4)
+    shares = [noise_penalty_fraction(i, ramp) for i in (1, 2, 4, 5, 100)]
+    assert shares == pytest.approx([0.25, 0.5, 1.0, 1.0, 1.0])
+    assert noise_penalty_fraction(1, dataclasses.replace(CONFIG, scale_ramp_iterations=0)) == 1.0

@@ -654,3 +654,24 @@ def test_released_on_the_floor_the_robot_is_upright_after_half_a_second(env: Qui
     for w in range(env.num_envs):
         _, _, gravity = base_frame(qpos[w], np.zeros(6))
         assert qpos[w, 2] > 0.65 and -gravity[2] > math.cos(math.radians(15.0))
+
+
+def test_noise_penalty_fraction_scales_eq12_alone() -> None:
+    # The same step from the same simulator state twice: once at the full scale, once at a quarter of it.
+    env = make_env(commands=CommandConfig(vx=(0.3, 1.0), standing_probability=0.0))
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(10):  # feet in the air and descending, so that Eq. 12 is live
+        env.step(jnp.asarray(rng.uniform(-1.0, 1.0, (env.num_envs, env.num_actions)), dtype=jnp.float32))
+    saved = env.simulator_state()
+    actions = jnp.asarray(rng.uniform(-1.0, 1.0, (env.num_envs, env.num_actions)), dtype=jnp.float32)
+    full = np.asarray(env.step(actions).reward_terms)
+    env.load_simulator_state(saved)
+    env.set_noise_penalty_fraction(0.25)
+    quarter = np.asarray(env.step(actions).reward_terms)
+    noise = REWARD_TERMS.index("noise_penalty")
+    assert np.any(full[:, noise] < 0.0)
+    np.testing.assert_allclose(quarter[:, noise], 0.25 * full[:, noise], rtol=1e-6, atol=1e-9)
+    np.testing.assert_array_equal(np.delete(quarter, noise, axis=1), np.delete(full, noise, axis=1))
+    with pytest.raises(ConfigError, match="share of Eq. 12"):
+        env.set_noise_penalty_fraction(1.5)

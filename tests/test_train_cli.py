@@ -184,13 +184,16 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path: pathlib.Path) -> None:
 
 def test_host_loop_and_scan_rollouts_train_the_same_policy(tmp_path: pathlib.Path) -> None:
     """``--ppo.rollout``: on the Warp env (side effects, resets, the K curriculum) both rollouts take
-    the same steps and make the same update."""
+    the same steps and make the same update, Eq. 12's scale ramped over the two iterations in both."""
     runs = {}
+    ramp = ("--env.noise-penalty.scale-ramp-iterations", "2")
     for rollout in ("host_loop", "scan"):
         runs[rollout] = tmp_path / rollout
         args = ("--ppo.rollout", rollout, "--iterations", "2", "--no-export", "--out", runs[rollout])
-        result = run(TRAIN, *SMALL, *OPEN_GATE, *args, cwd=tmp_path)
+        result = run(TRAIN, *SMALL, *OPEN_GATE, *ramp, *args, cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
+        logged = [json.loads(line) for line in (runs[rollout] / "metrics.jsonl").read_text().splitlines()]
+        assert [line["reward/noise_penalty_fraction"] for line in logged] == [0.5, 1.0]
     host_loop, scan = _params(runs["host_loop"]), _params(runs["scan"])
     assert host_loop.keys() == scan.keys()
     for name, value in host_loop.items():
