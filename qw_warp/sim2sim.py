@@ -1,7 +1,8 @@
 """Sim-to-sim: shipped policies in plain C MuJoCo, as a robot runner would run them.
 
 The runner side reads only ``policy.json`` (joint order, standing pose, scales, gains, rates, command
-layout) and ``policy.onnx`` (through onnxruntime). The simulator side is the same G1 model, built by
+layout) and ``policy.onnx`` (through onnxruntime), with the observation builder and policy stepper that
+the robot runner uses too (``qw_warp.onnx_policy``). The simulator side is the same G1 model, built by
 ``qw_warp.model`` from the env config stored in ``policy.json``, stepped by ``mujoco.mj_step``. Per
 policy step (50 Hz): build ``o_t`` (Eq. 3, with the training's observation noise), shift the history,
 run the ONNX policy, set the PD targets (Eq. 5), then the physics substeps.
@@ -21,10 +22,8 @@ computed at every step and floor contacts with a 3 ms time constant (see there).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
-from typing import Any
 
 import mujoco
 import numpy as np
@@ -39,6 +38,7 @@ from qw_warp.kernels.foot_contact import foot_statistics_substep, make_foot_buff
 from qw_warp.kernels.joint_extremes import joint_extremes
 from qw_warp.metrics import FEET, foot_event_substeps
 from qw_warp.model import RobotLayout, build_model
+from qw_warp.onnx_policy import OnnxPolicy, projected_gravity, read_policy_metadata
 
 STIFF_TIMESTEP_S = 0.001
 STIFF_CONTACT_TIMECONST_S = 0.003
@@ -61,16 +61,6 @@ def stiff_contact_config(config: EnvConfig) -> tuple[EnvConfig, np.ndarray]:
     return dataclasses.replace(config, sim=sim), np.array([STIFF_CONTACT_TIMECONST_S, 1.0])
 
 
-def read_policy_metadata(folder: pathlib.Path) -> dict[str, Any]:
-    for name in ("policy.onnx", "policy.json"):
-        if not (folder / name).is_file():
-            raise ConfigError(f"{folder / name} not found: a policy folder holds policy.onnx and policy.json")
-    try:
-        return json.loads((folder / "policy.json").read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{folder / 'policy.json'}: {err}") from None
-
-
 def base_rotation(qpos: np.ndarray) -> np.ndarray:
     """``[3, 3]`` pelvis-to-world rotation from the free joint's (w, x, y, z) quaternion."""
     rotation = np.zeros(9)
@@ -78,8 +68,9 @@ def base_rotation(qpos: np.ndarray) -> np.ndarray:
     return rotation.reshape(3, 3)
 
 
-class PolicyRunner:
-    """Observation history, ONNX inference and PD targets for a batch of walks, from ``policy.json``.
+class PolicyRunner(OnnxPolicy):
+    """:class:`qw_warp.onnx_policy.OnnxPolicy` for walks simulated in C MuJoCo: the observation read
+    from each walk's ``MjData``, the targets written to its position actuators.
 
     Args:
         folder: the policy folder.
@@ -98,88 +89,36 @@ class PolicyRunner:
         observation_noise: np.ndarray | None = None,
         seed: int = 0,
     ):
-        import onnxruntime
-
-        self.meta = read_policy_metadata(folder)
-        self.session = onnxruntime.InferenceSession(
-            str(folder / "policy.onnx"), providers=["CPUExecutionProvider"]
-        )
-        meta = self.meta
-        joints = meta["joint_names"]
+        super().__init__(folder, walks, observation_noise, seed)
+        joints = self.joint_names
         self.qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
         self.dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
         by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
         self.actuator = np.array([by_joint[model.joint(j).id] for j in joints])
-        self.held = [(by_joint[model.joint(h["joint"]).id], h["target"]) for h in meta["held_joints"]]
-        self.stand = np.asarray(meta["standing_pose"])
-        self.scales = meta["observation_scales"]
-        self.command_scale = np.asarray(self.scales["command"])
-        self.history_length = meta["history_length"]
-        self.action_scale, self.action_clip = meta["action_scale"], meta["action_clip"]
-        self.terms = [t["name"] for t in meta["observation_terms"]]
-        self.sizes = {t["name"]: t["size"] for t in meta["observation_terms"]}
-        self.control_dt = 1.0 / meta["control_rate_hz"]
-        self.gait_period = meta.get("gait", {}).get("period_s")
-        self.walks = walks
-        self.noise = np.zeros(4) if observation_noise is None else np.asarray(observation_noise, float)
-        self.rng = np.random.default_rng(seed)
-        self.last_action = np.zeros((walks, len(joints)))
-        self.history: np.ndarray | None = None
-        self.episode_step = 0
-        """Control steps since the walks started (the gait clock's time); :meth:`act` advances it."""
-        unknown = [name for name in self.terms if name not in self._term_names()]
-        if unknown:
-            raise ConfigError(f"policy.json observes {unknown}, which this runner cannot compute")
-
-    @staticmethod
-    def _term_names() -> tuple[str, ...]:
-        return (
-            "base_ang_vel",
-            "projected_gravity",
-            "joint_pos",
-            "joint_vel",
-            "last_action",
-            "gait_clock",
-            "command",
-        )
-
-    def _noise(self, level: float, size: int) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, size) * level
+        self.held = [(by_joint[model.joint(h["joint"]).id], h["target"]) for h in self.meta["held_joints"]]
 
     def observe_one(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> np.ndarray:
         """``o_t`` of one walk (Eq. 3)."""
-        gravity = base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0])
-        s, n = self.scales, self.noise
-        parts = {
-            "base_ang_vel": (data.qvel[3:6] + self._noise(n[0], 3)) * s["base_ang_vel"],
-            "projected_gravity": (gravity + self._noise(n[1], 3)) * s["projected_gravity"],
-            "joint_pos": (data.qpos[self.qpos_adr] - self.stand + self._noise(n[2], 12)) * s["joint_pos"],
-            "joint_vel": (data.qvel[self.dof_adr] + self._noise(n[3], 12)) * s["joint_vel"],
-            "last_action": self.last_action[walk] * s["last_action"],
-            "command": np.asarray(command) * self.command_scale,
-        }
-        if "gait_clock" in self.terms:
-            phase = (self.episode_step * self.control_dt / self.gait_period) % 1.0
-            parts["gait_clock"] = np.array([np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)])
-        return np.concatenate([parts[name] for name in self.terms]).astype(np.float32)
+        return self.observation(
+            data.qvel[3:6],
+            projected_gravity(data.qpos[3:7]),
+            data.qpos[self.qpos_adr],
+            data.qvel[self.dof_adr],
+            command,
+            walk,
+        )
 
     def observe(self, datas: list[mujoco.MjData], commands: np.ndarray) -> np.ndarray:
         """``[walks, n_obs]`` observations; the history shifts by one (or is filled at the start)."""
         obs = np.stack([self.observe_one(d, commands[w], w) for w, d in enumerate(datas)])
-        if self.history is None:
-            self.history = np.repeat(obs[:, None], self.history_length, axis=1)
-        else:
-            self.history = np.concatenate([self.history[:, 1:], obs[:, None]], axis=1)
+        self.push(obs)
         return obs
 
     def act(self, datas: list[mujoco.MjData]) -> None:
         """Run the policy on the history and set every walk's PD targets (Eq. 5)."""
-        (actions,) = self.session.run(["actions"], {"history": self.history})
-        actions = np.clip(actions, -self.action_clip, self.action_clip)
-        self.last_action = actions
-        self.episode_step += 1
+        targets = self.infer()
         for walk, data in enumerate(datas):
-            data.ctrl[self.actuator] = self.stand + actions[walk] * self.action_scale
+            data.ctrl[self.actuator] = targets[walk]
             for actuator, target in self.held:
                 data.ctrl[actuator] = target
 
