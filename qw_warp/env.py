@@ -953,14 +953,26 @@ def simulation_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
 
 def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
     """What a runner on the robot (or in another simulator) needs beside the ONNX file: joint order,
-    standing pose, gains and effort limits of every joint, rates, the observation layout and how to fill
-    it, the command layout with its nominal value and the K the policy was trained with, and the
-    simulation to reproduce training's (``simulation_metadata``)."""
+    standing pose, gains, effort limits and range (rad) of every joint, rates, the observation layout
+    and how to fill it, the command layout with its nominal value and the K the policy was trained
+    with, and the simulation to reproduce training's (``simulation_metadata``)."""
     robot, obs, pen = config.robot, config.observations, config.noise_penalty
+
+    def joint_range(joint: str) -> list[float]:
+        return [float(x) for x in mjm.jnt_range[mjm.joint(joint).id]]
+
     gains = []
     for joint in robot.leg_joints:
         group = next(g for g in robot.gains if g.pattern in joint)
-        gains.append({"joint": joint, "kp": group.kp, "kd": group.kd, "effort_limit": group.effort_limit})
+        gains.append(
+            {
+                "joint": joint,
+                "kp": group.kp,
+                "kd": group.kd,
+                "effort_limit": group.effort_limit,
+                "joint_range": joint_range(joint),
+            }
+        )
     held = []
     for a in range(mjm.nu):
         joint = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_JOINT, int(mjm.actuator_trnid[a, 0]))
@@ -973,6 +985,7 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
                     "kp": group.kp,
                     "kd": group.kd,
                     "effort_limit": group.effort_limit,
+                    "joint_range": joint_range(joint),
                 }
             )
     if pen.k_mode == "uniform":
