@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from configs.env import EnvConfig
+from configs.env import EnvConfig, TerminationConfig
 from configs.serialize import from_dict
 from qw_warp.env import INFO_FIELDS, event_fields
 from qw_warp.errors import ConfigError
@@ -162,6 +162,19 @@ def contact_measurements(
         mujoco.mj_contactForce(model, data, c, force6)
         forces[foot] += max(force6[0], 0.0)
     return forces, others
+
+
+def has_fallen(data: mujoco.MjData, termination: TerminationConfig, floor_contacts: int) -> bool:
+    """Whether the walk in ``data`` has fallen, as the env's termination says: the pelvis below
+    ``min_base_height`` or tilted past ``max_tilt``, a robot geom other than a sole on the floor
+    (``floor_contacts`` of them this control step), or a non-finite state."""
+    up = -projected_gravity(data.qpos[3:7])[2]
+    return bool(
+        data.qpos[2] < termination.min_base_height
+        or up < math.cos(termination.max_tilt)
+        or floor_contacts > 0
+        or not np.all(np.isfinite(data.qpos))
+    )
 
 
 class FootMeter:
@@ -319,7 +332,6 @@ def walk_mujoco(
     runner = PolicyRunner(folder, model, walks, np.asarray(levels), seed=seed + 1)
     meter = FootMeter(env_config, model, layout, walks, model.opt.timestep)
     term = env_config.termination
-    cos_max_tilt = math.cos(term.max_tilt)
     steps = int(round(seconds / control_dt))
     push_y = np.repeat([s.push_y for s in settings], episodes)
     push_start = np.repeat([int(round(s.push_start_s / control_dt)) for s in settings], episodes)
@@ -364,13 +376,7 @@ def walk_mujoco(
         for w, data in enumerate(datas):
             if not alive[w]:
                 continue
-            up = -(base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0]))[2]
-            if (
-                data.qpos[2] < term.min_base_height
-                or up < cos_max_tilt
-                or floor_contacts[w] > 0
-                or not np.all(np.isfinite(data.qpos))
-            ):
+            if has_fallen(data, term, floor_contacts[w]):
                 fell[w] = done[w] = 1.0
         lin_vel = np.stack([base_rotation(d.qpos).T @ d.qvel[:3] for d in datas])
         columns["info"].append(meter.info_row(low, commands[:, 4], fell))

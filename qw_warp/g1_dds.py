@@ -1,0 +1,206 @@
+"""The robot's messages, and nothing else: Unitree's SDK 2 (``unitree_sdk2py``) over DDS.
+
+The G1 publishes ``unitree_hg`` ``LowState_`` on ``rt/lowstate`` (500 Hz) and applies the ``LowCmd_``
+it receives on ``rt/lowcmd``; both carry a CRC32 over their packed fields, computed by the SDK's
+``CRC``, and the robot drops a ``LowCmd_`` whose CRC is wrong. This module converts them to and from
+``qw_warp.g1_runner``'s :class:`RobotState` and :class:`MotorCommand`, for the runner
+(``scripts/deploy_g1.py``) and for the simulated robot (``scripts/sim_robot.py``) alike. The message
+definitions are the SDK's own.
+"""
+
+from __future__ import annotations
+
+import queue
+import socket
+import threading
+import time
+import types
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from qw_warp.errors import ConfigError
+from qw_warp.g1_runner import G1_MOTORS, MotorCommand, RobotState, encode_remote, parse_remote
+
+LOWSTATE_TOPIC = "rt/lowstate"
+LOWCMD_TOPIC = "rt/lowcmd"
+MODE_PR = 0
+"""``LowCmd_.mode_pr``: the ankles (and waist) driven as pitch and roll joints, the joints of the policy
+(1 would be the parallel A/B motors)."""
+MOTOR_ENABLED = 1
+
+
+def sdk() -> Any:
+    """The SDK's message types, channels and CRC (``ConfigError`` when the SDK is not installed)."""
+    try:
+        from unitree_sdk2py.core import channel
+        from unitree_sdk2py.idl import default
+        from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
+        from unitree_sdk2py.utils.crc import CRC
+    except ImportError as err:
+        raise ConfigError(
+            f"Unitree's SDK is not installed ({err}); pip install -e '.[robot]' (see README, On the robot)"
+        ) from None
+
+    return types.SimpleNamespace(
+        channel=channel,
+        LowCmd_=LowCmd_,
+        LowState_=LowState_,
+        new_cmd=default.unitree_hg_msg_dds__LowCmd_,
+        new_state=default.unitree_hg_msg_dds__LowState_,
+        crc=CRC(),
+    )
+
+
+def check_interface(net: str) -> None:
+    """``ConfigError`` unless ``net`` names a network interface of this machine."""
+    names = [name for _, name in socket.if_nameindex()]
+    if net not in names:
+        raise ConfigError(f"--net {net!r} is not a network interface here (there are: {', '.join(names)})")
+
+
+def connect(net: str, domain: int) -> Any:
+    """Join DDS domain ``domain`` on the interface ``net``; the SDK."""
+    check_interface(net)
+    kit = sdk()
+    if not kit.channel.ChannelFactoryInitialize(domain, net):
+        raise ConfigError(f"DDS could not start on --net {net} --domain {domain}")
+    return kit
+
+
+def robot_state(msg: Any, received: float) -> RobotState:
+    """A ``LowState_`` as a :class:`RobotState` (its first 29 motors)."""
+    motors = msg.motor_state[: len(G1_MOTORS)]
+    imu = msg.imu_state
+    return RobotState(
+        tick=int(msg.tick),
+        mode_machine=int(msg.mode_machine),
+        q=np.array([m.q for m in motors]),
+        dq=np.array([m.dq for m in motors]),
+        tau=np.array([m.tau_est for m in motors]),
+        quaternion=np.array(imu.quaternion, float),
+        gyro=np.array(imu.gyroscope, float),
+        accel=np.array(imu.accelerometer, float),
+        remote=parse_remote(msg.wireless_remote),
+        received=received,
+    )
+
+
+def fill_low_state(kit: Any, msg: Any, state: RobotState) -> None:
+    """Write ``state`` into the ``LowState_`` ``msg``, with its CRC."""
+    msg.tick = state.tick % 2**32
+    msg.mode_machine = state.mode_machine
+    msg.mode_pr = MODE_PR
+    for i, motor in enumerate(msg.motor_state[: len(G1_MOTORS)]):
+        motor.mode = MOTOR_ENABLED
+        motor.q, motor.dq, motor.tau_est = float(state.q[i]), float(state.dq[i]), float(state.tau[i])
+    msg.imu_state.quaternion = [float(x) for x in state.quaternion]
+    msg.imu_state.gyroscope = [float(x) for x in state.gyro]
+    msg.imu_state.accelerometer = [float(x) for x in state.accel]
+    msg.wireless_remote = encode_remote(state.remote)
+    msg.crc = kit.crc.Crc(msg)
+
+
+def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
+    """Write ``cmd`` into the ``LowCmd_`` ``msg``: ``mode_pr`` set, ``mode_machine`` echoed, the CRC."""
+    msg.mode_pr = MODE_PR
+    msg.mode_machine = cmd.mode_machine
+    for i, motor in enumerate(msg.motor_cmd[: len(G1_MOTORS)]):
+        motor.mode = MOTOR_ENABLED if cmd.enabled[i] else 0
+        motor.q, motor.dq = float(cmd.q[i]), float(cmd.dq[i])
+        motor.kp, motor.kd, motor.tau = float(cmd.kp[i]), float(cmd.kd[i]), float(cmd.tau[i])
+    msg.crc = kit.crc.Crc(msg)
+
+
+def motor_command(kit: Any, msg: Any) -> MotorCommand | None:
+    """The :class:`MotorCommand` of a ``LowCmd_``, or ``None`` when its CRC is wrong (the robot drops
+    it)."""
+    if kit.crc.Crc(msg) != msg.crc:
+        return None
+    motors = msg.motor_cmd[: len(G1_MOTORS)]
+    field = lambda name: np.array([getattr(m, name) for m in motors], float)  # noqa: E731
+    return MotorCommand(
+        q=field("q"),
+        dq=field("dq"),
+        kp=field("kp"),
+        kd=field("kd"),
+        tau=field("tau"),
+        enabled=np.array([m.mode == MOTOR_ENABLED for m in motors]),
+        mode_machine=int(msg.mode_machine),
+    )
+
+
+class Inbox:
+    """Samples of one topic as they arrive (on the SDK's listener thread), each with its arrival time
+    (``time.monotonic``): the latest one, or every one in order."""
+
+    def __init__(self, kit: Any, topic: str, message_type: Any, keep_all: bool = False):
+        self._lock = threading.Condition()
+        self._latest: tuple[Any, float] | None = None
+        self._all: queue.Queue[tuple[Any, float]] | None = queue.Queue() if keep_all else None
+        self._subscriber = kit.channel.ChannelSubscriber(topic, message_type)
+        self._subscriber.Init(self._arrived, 0)
+
+    def _arrived(self, msg: Any) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._latest = (msg, now)
+            self._lock.notify_all()
+        if self._all is not None:
+            self._all.put((msg, now))
+
+    def latest(self) -> tuple[Any, float] | None:
+        """The last sample and its arrival time."""
+        with self._lock:
+            return self._latest
+
+    def wait_for(self, ready: Callable[[Any], bool], timeout: float) -> tuple[Any, float] | None:
+        """The latest sample once ``ready(sample)`` holds for it, or ``None`` after ``timeout`` s."""
+        with self._lock:
+            if self._lock.wait_for(lambda: self._latest is not None and ready(self._latest[0]), timeout):
+                return self._latest
+            return None
+
+    def next(self, timeout: float) -> tuple[Any, float] | None:
+        """The next sample in arrival order (``keep_all`` only), or ``None`` after ``timeout`` s."""
+        assert self._all is not None
+        try:
+            return self._all.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+def publisher(kit: Any, topic: str, message_type: Any) -> Any:
+    writer = kit.channel.ChannelPublisher(topic, message_type)
+    writer.Init()
+    return writer
+
+
+class RobotLink:
+    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.g1_runner.Link``). A
+    ``LowState_`` whose CRC is wrong is ignored, as if it had not come."""
+
+    def __init__(self, kit: Any):
+        self.kit = kit
+        self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_)
+        self.writer = publisher(kit, LOWCMD_TOPIC, kit.LowCmd_)
+        self.msg = kit.new_cmd()
+        self._good: tuple[Any, float] | None = None
+
+    def _checked(self, sample: tuple[Any, float] | None) -> tuple[Any, float] | None:
+        if sample is not None and self.kit.crc.Crc(sample[0]) == sample[0].crc:
+            self._good = sample
+        return self._good
+
+    def latest(self, since: float) -> RobotState | None:
+        sample = self._checked(self.states.latest())
+        return None if sample is None else robot_state(sample[0], sample[1] - since)
+
+    def wait_newer(self, tick: int, timeout: float) -> RobotState | None:
+        sample = self._checked(self.states.wait_for(lambda msg: msg.tick > tick, timeout))
+        return None if sample is None or sample[0].tick <= tick else robot_state(sample[0], sample[1])
+
+    def send(self, cmd: MotorCommand) -> None:
+        fill_low_cmd(self.kit, self.msg, cmd)
+        self.writer.Write(self.msg)

@@ -1,0 +1,383 @@
+"""A simulated G1 that behaves as the robot does towards a runner: ``scripts/sim_robot.py``.
+
+The model is the one ``play_mujoco.py`` walks (``policy.json``'s env config through
+``qw_warp.model.build_model``), but driven as the real robot's motors are: every position actuator
+becomes a torque motor, and at every physics step (1 kHz or faster) each motor applies the driver's law
+to the last ``LowCmd_`` it has,
+
+    tau = kp (q* - q) + kd (dq* - dq) + tau_ff,   clamped to the motor's effort limit,
+
+computed explicitly from the measured state. Training used MuJoCo's position actuators at 200 Hz,
+whose damping ``implicitfast`` integrates implicitly; docs/BENCHMARKS.md (``scripts/bench_g1_runner.py``)
+shows what the difference does to a shipped policy's walk.
+
+The robot's sensors are what ``LowState_`` carries: motor q, dq and estimated torque, the pelvis IMU
+(orientation, angular velocity in the pelvis frame, specific force from ``mj_objectAcceleration``), and
+the remote, read from a script. Options add latency, lost messages, sensor noise and the faults the
+safety tests need. Foot impacts are measured by the project's one definition (``FootMeter``, fed with
+MuJoCo's measurements as ``qw_warp.sim2sim`` does) and summarised by ``qw_warp.evaluate.summarize``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from configs.env import EnvConfig
+from configs.serialize import from_dict
+from qw_warp.errors import ConfigError
+from qw_warp.evaluate import Recording, Setting, summarize
+from qw_warp.g1_runner import G1_MOTORS, SIM_MODE_MACHINE, MotorCommand, Remote, RobotState
+from qw_warp.model import build_model
+from qw_warp.onnx_policy import read_policy_metadata
+from qw_warp.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
+
+STICKS = ("lx", "ly", "rx", "ry")
+PUSH_S = 0.2
+"""How long ``push_at`` pushes (s)."""
+GANTRY_SPRING = (2000.0, 200.0)
+GANTRY_DAMPER = (200.0, 10.0)
+"""The gantry's springs (N/m, N m/rad) and dampers (N s/m, N m s/rad) on the pelvis's position and
+tilt."""
+JOINT_FAULT_RAD = 0.5
+"""How far past its range ``joint_fault_at`` reports the left knee (rad)."""
+DEMO_REMOTE = [
+    {"t": 0.5, "keys": ["start"]},
+    {"t": 0.7},
+    {"t": 4.0, "keys": ["A"]},
+    {"t": 4.2, "ly": 0.43},
+]
+"""The remote when no script is given: stand up at 0.5 s (on the gantry, which lets go at 3.5 s), walk
+at 4 s, at 0.4 m/s from 4.2 s (``ly`` 0.43 past the 0.05 deadband of a policy whose vx range ends at
+1 m/s)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ScriptedRemote:
+    """The remote over time: from each entry's ``t`` (s since the runner's first ``LowCmd_``) until the
+    next, the sticks it names (others keep their value) and the keys it lists held down."""
+
+    entries: tuple[tuple[float, Remote], ...]
+
+    @classmethod
+    def from_entries(cls, entries: Any, where: str) -> ScriptedRemote:
+        """From a list of ``{"t": s, "lx"/"ly"/"rx"/"ry": [-1, 1], "keys": [...]}`` objects in time order;
+        ``ConfigError`` naming ``where`` for anything else."""
+        from qw_warp.g1_runner import REMOTE_KEYS
+
+        if not isinstance(entries, list) or not entries:
+            raise ConfigError(f"{where}: a scripted remote is a non-empty JSON list of entries")
+        sticks = dict.fromkeys(STICKS, 0.0)
+        out, last = [], -np.inf
+        for i, entry in enumerate(entries):
+            if not isinstance(entry, dict):
+                raise ConfigError(f"{where}: entry {i} is not an object")
+            unknown = set(entry) - {"t", "keys", *STICKS}
+            if unknown:
+                raise ConfigError(f"{where}: entry {i} has unknown field(s) {', '.join(sorted(unknown))}")
+            t = entry.get("t")
+            if not isinstance(t, int | float) or isinstance(t, bool) or not np.isfinite(t) or t < last:
+                raise ConfigError(f"{where}: entry {i} needs a finite time t (s) no earlier than the last")
+            for name in STICKS:
+                if name in entry:
+                    value = entry[name]
+                    if not isinstance(value, int | float) or isinstance(value, bool) or not -1 <= value <= 1:
+                        raise ConfigError(f"{where}: entry {i}'s {name} must be a number in [-1, 1]")
+                    sticks[name] = float(value)
+            keys = entry.get("keys", [])
+            if not isinstance(keys, list) or any(key not in REMOTE_KEYS for key in keys):
+                raise ConfigError(f"{where}: entry {i}'s keys must be a list of {', '.join(REMOTE_KEYS)}")
+            out.append((float(t), Remote(keys=frozenset(keys), **sticks)))
+            last = t
+        return cls(tuple(out))
+
+    @classmethod
+    def read(cls, path: pathlib.Path) -> ScriptedRemote:
+        from qw_warp.files import read_json
+
+        return cls.from_entries(read_json(path, "--remote"), f"--remote {path}")
+
+    def at(self, t: float) -> Remote:
+        current = Remote()
+        for start, remote in self.entries:
+            if start > t:
+                break
+            current = remote
+        return current
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """How the simulated robot differs from a perfect one."""
+
+    physics_hz: float = 1000.0
+    """Physics steps (and motor-driver updates) per second."""
+    latency_s: float = 0.0
+    """Each ``LowCmd_`` takes effect this long after it arrives."""
+    drop: float = 0.0
+    """Probability that a ``LowCmd_`` or a ``LowState_`` is lost."""
+    noise_q: float = 0.0
+    noise_dq: float = 0.0
+    noise_gyro: float = 0.0
+    """Standard deviations of Gaussian noise on the reported joint positions (rad), velocities (rad/s)
+    and the gyro (rad/s)."""
+    seed: int = 0
+    mode_machine: int = SIM_MODE_MACHINE
+    gantry_s: float = 3.5
+    """The pelvis hangs from a gantry (a spring-damper to its standing position and upright) until
+    then (s); 0: no gantry."""
+    push_at: float | None = None
+    push_n: float = 300.0
+    """A lateral push of ``push_n`` newtons on the pelvis for ``PUSH_S`` from ``push_at`` (s)."""
+    silence_at: float | None = None
+    """From then on no ``LowState_`` is published."""
+    nan_at: float | None = None
+    """From then on the left knee's reported velocity is NaN."""
+    joint_fault_at: float | None = None
+    """From then on the left knee reads ``JOINT_FAULT_RAD`` past its range."""
+
+
+def motor_model(config: EnvConfig, physics_hz: float) -> tuple[mujoco.MjModel, Any]:
+    """The G1 model of ``config`` at ``physics_hz``, every actuator a torque motor (``ctrl`` is the
+    torque, clamped to its effort limit by the actuator's force range)."""
+    model, layout = build_model(config)
+    model.opt.timestep = 1.0 / physics_hz
+    model.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+    model.actuator_gainprm[:] = 0.0
+    model.actuator_gainprm[:, 0] = 1.0
+    model.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
+    model.actuator_biasprm[:] = 0.0
+    model.actuator_ctrllimited[:] = 0
+    if not model.actuator_forcelimited.all():
+        raise ConfigError("every G1 actuator needs a force range (its effort limit)")
+    return model, layout
+
+
+class SimRobot:
+    """The simulated G1, advanced by the caller: :meth:`state` is what it reports, :meth:`receive`
+    hands it a command, :meth:`advance` runs the physics.
+
+    Args:
+        folder: the policy folder (its ``policy.json`` gives the model).
+        options: latency, losses, noise and faults.
+        remote: the scripted remote.
+        measure_from: record the walk for :meth:`summary` from this time (s); ``None``: record nothing.
+    """
+
+    def __init__(
+        self,
+        folder: pathlib.Path,
+        options: SimOptions,
+        remote: ScriptedRemote,
+        measure_from: float | None = None,
+    ):
+        self.meta = read_policy_metadata(folder)
+        self.config = from_dict(EnvConfig, self.meta["env_config"], where="policy.json env_config")
+        self.options = options
+        self.remote = remote
+        self.model, self.layout = motor_model(self.config, options.physics_hz)
+        model = self.model
+        self.control_dt = 1.0 / self.meta["control_rate_hz"]
+        self.substeps = int(round(self.control_dt * options.physics_hz))
+        if abs(self.substeps / options.physics_hz - self.control_dt) > 1e-9:
+            raise ConfigError("--physics-hz must be a whole multiple of the policy's control rate")
+        joints = [model.joint(name).id for name in G1_MOTORS]
+        self.qpos_adr = model.jnt_qposadr[joints]
+        self.dof_adr = model.jnt_dofadr[joints]
+        by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
+        self.actuator = np.array([by_joint[j] for j in joints])
+        self.knee = G1_MOTORS.index("left_knee_joint")
+        self.knee_high = model.jnt_range[joints[self.knee], 1]
+        self.imu_site = model.site("imu_in_pelvis").id
+        self.data = mujoco.MjData(model)
+        self.data.qpos[:] = self.layout.qpos_stand
+        self.hang = self.data.qpos[:3].copy()
+        mujoco.mj_forward(model, self.data)
+        self.rng = np.random.default_rng(options.seed)
+        self.time = 0.0
+        self.applied: MotorCommand | None = None
+        self.pending: list[tuple[float, MotorCommand]] = []
+        self.measure_from = measure_from
+        self.series: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("speed", "low", "force", "actuator_force", "qvel", "others")
+        }
+        self.steps: dict[str, list[Any]] = {k: [] for k in ("lin_vel", "yaw", "height", "force", "fell")}
+        self.log: dict[str, list[Any]] = {"time": [], "q": [], "kp": [], "kd": []}
+        """Every command applied: when (s), its targets and gains ``[29]``."""
+
+    def state(self) -> RobotState | None:
+        """What the robot publishes now (``None`` when silent or lost)."""
+        o, d = self.options, self.data
+        if o.silence_at is not None and self.time >= o.silence_at:
+            return None
+        if o.drop and self.rng.random() < o.drop:
+            return None
+        q, dq, gyro = d.qpos[self.qpos_adr].copy(), d.qvel[self.dof_adr].copy(), d.qvel[3:6].copy()
+        for value, std in ((q, o.noise_q), (dq, o.noise_dq), (gyro, o.noise_gyro)):
+            if std > 0:
+                value += self.rng.normal(0.0, std, value.shape)
+        if o.nan_at is not None and self.time >= o.nan_at:
+            dq[self.knee] = np.nan
+        if o.joint_fault_at is not None and self.time >= o.joint_fault_at:
+            q[self.knee] = self.knee_high + JOINT_FAULT_RAD
+        mujoco.mj_rnePostConstraint(self.model, d)
+        acc = np.zeros(6)
+        mujoco.mj_objectAcceleration(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self.imu_site, acc, 1)
+        return RobotState(
+            tick=int(round(self.time * 1000)),
+            mode_machine=o.mode_machine,
+            q=q,
+            dq=dq,
+            tau=d.actuator_force[self.actuator].copy(),
+            quaternion=d.qpos[3:7].copy(),
+            gyro=gyro,
+            accel=acc[3:].copy(),
+            remote=self.remote.at(self.time),
+        )
+
+    def receive(self, cmd: MotorCommand) -> bool:
+        """Hand the motors ``cmd`` (in effect after the latency); ``False`` if it was lost."""
+        if self.options.drop and self.rng.random() < self.options.drop:
+            return False
+        self.pending.append((self.time + self.options.latency_s, cmd))
+        return True
+
+    def _torque(self) -> np.ndarray:
+        """``[29]`` the motor drivers' torques for the applied command (none yet: zero)."""
+        cmd, d = self.applied, self.data
+        if cmd is None:
+            return np.zeros(29)
+        q, dq = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
+        tau = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq) + cmd.tau
+        return np.where(cmd.enabled, tau, 0.0)
+
+    def _gantry(self) -> np.ndarray:
+        """``[6]`` the gantry's force and torque on the pelvis (world frame): springs and dampers to
+        where the pelvis started, upright."""
+        d = self.data
+        rotation = d.xmat[self.layout.base_body].reshape(3, 3)
+        force = GANTRY_SPRING[0] * (self.hang - d.qpos[:3]) - GANTRY_DAMPER[0] * d.qvel[:3]
+        upright = np.cross(rotation[:, 2], [0.0, 0.0, 1.0])
+        torque = GANTRY_SPRING[1] * upright - GANTRY_DAMPER[1] * (rotation @ d.qvel[3:6])
+        return np.concatenate([force, torque])
+
+    def advance(self, seconds: float) -> None:
+        """Run the physics for ``seconds`` (whole physics steps), the drivers' law at every step."""
+        o, d, model = self.options, self.data, self.model
+        base = self.layout.base_body
+        for _ in range(int(round(seconds * o.physics_hz))):
+            while self.pending and self.pending[0][0] <= self.time + 1e-9:
+                _, self.applied = self.pending.pop(0)
+                for key, value in (("q", self.applied.q), ("kp", self.applied.kp), ("kd", self.applied.kd)):
+                    self.log[key].append(value.tolist())
+                self.log["time"].append(self.time)
+            d.ctrl[self.actuator] = self._torque()
+            d.xfrc_applied[base] = self._gantry() if self.time < o.gantry_s else 0.0
+            if o.push_at is not None and o.push_at <= self.time < o.push_at + PUSH_S:
+                d.xfrc_applied[base, 1] += o.push_n
+            qvel_before = d.qvel.copy()
+            mujoco.mj_step(model, d)
+            self.time += 1.0 / o.physics_hz
+            if self.measure_from is not None and self.time > self.measure_from + 1e-9:
+                self._record(qvel_before)
+
+    def _record(self, qvel_before: np.ndarray) -> None:
+        """One physics step's measurements (as ``walk_mujoco`` takes them), and the control step's."""
+        model, d, layout = self.model, self.data, self.layout
+        position, velocity = corner_measurements(model, d, layout, qvel_before)
+        force, others = contact_measurements(model, d, layout)
+        s = self.series
+        s["speed"].append(np.maximum(0.0, -velocity[..., 2].min(axis=1)))
+        s["low"].append(position[..., 2].min(axis=1))
+        s["force"].append(force)
+        s["actuator_force"].append(d.actuator_force.copy())
+        s["qvel"].append(d.qvel.copy())
+        s["others"].append(others)
+        if len(s["speed"]) % self.substeps == 0:
+            rotation = d.xmat[layout.base_body].reshape(3, 3)
+            self.steps["lin_vel"].append(rotation.T @ d.qvel[:3])
+            self.steps["yaw"].append(d.qvel[5])
+            self.steps["height"].append(d.qpos[2])
+            self.steps["force"].append(force)
+            others = int(np.sum(s["others"][-self.substeps :]))
+            self.steps["fell"].append(has_fallen(d, self.config.termination, others))
+
+    def summary(self, command: np.ndarray, warmup_s: float = 0.0) -> dict[str, Any]:
+        """The recorded walk summarised as the evaluation summarises one (``summarize``), its impacts
+        through ``FootMeter``; ``command`` ``[5]`` is what the tracking figures compare with."""
+        n = len(self.steps["lin_vel"])
+        if n == 0:
+            raise ConfigError("nothing was recorded (the walk ended before --measure-from)")
+        meter = FootMeter(self.config, self.model, self.layout, 1, self.model.opt.timestep)
+        s = {k: np.asarray(v[: n * self.substeps]) for k, v in self.series.items()}
+        rows, done = [], np.zeros((n, 1))
+        fallen = False
+        for step in range(n):
+            meter.start_step()
+            span = slice(step * self.substeps, (step + 1) * self.substeps)
+            for substep, i in enumerate(range(span.start, span.stop)):
+                meter.substep(
+                    substep,
+                    s["speed"][i][None],
+                    s["low"][i][None],
+                    s["force"][i][None],
+                    s["actuator_force"][i][None],
+                    s["qvel"][i][None],
+                )
+            if self.steps["fell"][step] and not fallen:
+                fallen, done[step] = True, 1.0
+            rows.append(meter.info_row(s["low"][span.stop - 1][None], np.array([command[4]]), done[step]))
+        force = np.asarray(self.steps["force"])[:, None]
+        threshold = self.config.noise_penalty.contact_force_threshold
+        recording = Recording(
+            info=np.stack(rows),
+            base_lin_vel=np.asarray(self.steps["lin_vel"])[:, None],
+            yaw_rate=np.asarray(self.steps["yaw"])[:, None],
+            base_height=np.asarray(self.steps["height"])[:, None],
+            foot_force=force,
+            foot_contact=(force > threshold).astype(float),
+            corner_vel=np.zeros((n, 1, 2, 4, 3)),
+            done=done,
+            commands=np.asarray(command, float)[None],
+            control_dt=self.control_dt,
+            settings=(Setting(*(float(c) for c in command)),),
+            episodes=1,
+        )
+        h_max = self.config.noise_penalty.h_max
+        return summarize(recording, 0, warmup_s, tuple(self.meta["joint_names"]), h_max)
+
+    def fallen(self) -> bool:
+        """Whether the robot lies on the floor now (the env's termination rule)."""
+        _, others = contact_measurements(self.model, self.data, self.layout)
+        return has_fallen(self.data, self.config.termination, others)
+
+
+def write_json(path: pathlib.Path, data: dict[str, Any]) -> None:
+    from qw_warp.files import write_atomically
+
+    write_atomically(path, (json.dumps(data, indent=1, default=float) + "\n").encode())
+
+
+class InProcessLink:
+    """A :class:`SimRobot` driven without DDS (``qw_warp.g1_runner.Link``): every command sent advances
+    it one control period, as ``sim_robot.py --lockstep`` does, and its state is handed over as is."""
+
+    def __init__(self, robot: SimRobot):
+        self.robot = robot
+        self.last = robot.state()
+
+    def latest(self, since: float) -> RobotState | None:
+        return self.last
+
+    def wait_newer(self, tick: int, timeout: float) -> RobotState | None:
+        return self.last if self.last is not None and self.last.tick > tick else None
+
+    def send(self, cmd: MotorCommand) -> None:
+        self.robot.receive(cmd)
+        self.robot.advance(self.robot.control_dt)
+        self.last = self.robot.state()
