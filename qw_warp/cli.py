@@ -161,8 +161,10 @@ def quiet_libraries(device: str | None) -> None:
     if device == "cpu":
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
     logging.getLogger("jax._src.xla_bridge").setLevel(logging.ERROR)
-    import warp as wp  # here, not at the top: --help and parse errors need no Warp
-
+    try:
+        import warp as wp  # here, not at the top: --help and parse errors need no Warp
+    except ImportError:  # a robot's computer runs deploy_g1.py without Warp: nothing of it to quiet
+        return
     wp.config.log_level = wp.LOG_WARNING
     if not _cuda_driver_loads():
         with _native_stderr_discarded():

@@ -64,8 +64,10 @@ def connect(net: str, domain: int) -> Any:
     """Join DDS domain ``domain`` on the interface ``net``; the SDK."""
     check_interface(net)
     kit = sdk()
-    if not kit.channel.ChannelFactoryInitialize(domain, net):
-        raise ConfigError(f"DDS could not start on --net {net} --domain {domain}")
+    try:
+        kit.channel.ChannelFactoryInitialize(domain, net)
+    except Exception as err:  # the SDK raises a bare Exception when the domain cannot start
+        raise ConfigError(f"DDS could not start on --net {net} --domain {domain} ({err})") from None
     return kit
 
 

@@ -75,8 +75,13 @@ class OnnxPolicy:
 
         self.meta = read_policy_metadata(folder)
         meta = self.meta
+        # One thread that does not spin: the network is small, and a runner shares its cores with the
+        # robot's other processes (on this 2-core machine, with the simulator).
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = options.inter_op_num_threads = 1
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.session = onnxruntime.InferenceSession(
-            str(folder / "policy.onnx"), providers=["CPUExecutionProvider"]
+            str(folder / "policy.onnx"), options, providers=["CPUExecutionProvider"]
         )
         self.joint_names: list[str] = list(meta["joint_names"])
         self.stand = np.asarray(meta["standing_pose"], float)

@@ -1,0 +1,219 @@
+"""Run a shipped policy on a Unitree G1 over its DDS messages (or on sim_robot.py), K on the remote.
+
+    python scripts/deploy_g1.py policies/quiet --net eth0          # the robot, on a gantry first
+    python scripts/deploy_g1.py policies/quiet --net lo            # sim_robot.py on this machine
+
+Reads only policy.json and policy.onnx; needs numpy, onnxruntime and unitree_sdk2py (pip install -e
+".[robot]"), neither JAX nor Warp. It waits for the robot's LowState_, checks that the robot's motors are
+the ones policy.json commands, prints what it will do, and only then sends LowCmd_ on rt/lowcmd at
+50 Hz: passive (damping) until the start button, a stand-up to the standing pose, hold until A, then
+the policy. select (the stop button) and every fault go to damping; see the README, "On the robot".
+
+Remote: left stick vx and vy, right stick left-right the yaw rate, right stick up-down turns K (0.5 per
+second at full stick), up and down step the base height by 1 cm. The command is printed once a second,
+every transition with its cause.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from typing import Any
+
+import tyro
+
+from qw_warp.checks import POLICY_KEYS, check_finite, check_output_file
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class DeployArgs:
+    policy: tyro.conf.Positional[pathlib.Path]
+    """Policy folder (policy.onnx + policy.json)."""
+    net: str
+    """Network interface to the robot (lo for sim_robot.py on this machine)."""
+    domain: int = 0
+    """DDS domain id (the G1's is 0)."""
+    wait_s: float = 2.0
+    """How long to wait for the first LowState_."""
+    seconds: float | None = None
+    """Stop (to damping) after this long (default: at Ctrl-C)."""
+    lockstep: bool = False
+    """One control step per LowState_ (against sim_robot.py --lockstep only; never on the robot)."""
+    max_tilt: float = 0.5
+    """Damping when the pelvis tilts past this (rad)."""
+    joint_margin: float = 0.1
+    """Damping when a joint reads further than this outside its range (rad)."""
+    lost_after: float = 3.0
+    """Damping when LowState_ is this many control periods old."""
+    stand_s: float = 2.5
+    """Shortest stand-up (s)."""
+    stand_speed: float = 1.0
+    """Fastest joint motion of the stand-up (rad/s)."""
+    deadband: float = 0.05
+    """Stick deadband (of full stick)."""
+    out: pathlib.Path | None = None
+    """Write the run (transitions, the command at every step, loop lateness) here as JSON."""
+
+
+def check_policy(folder: pathlib.Path) -> dict[str, Any]:
+    """policy.json of a complete policy folder, read as the robot's computer reads it (onnxruntime, no
+    project code beyond the runner)."""
+    from qw_warp.files import read_json
+    from qw_warp.g1_runner import MotorLayout
+    from qw_warp.onnx_policy import POLICY_FILES
+
+    if not folder.is_dir():
+        raise ConfigError(
+            f"POLICY {folder} is not a folder (a policy folder holds policy.onnx and policy.json)"
+        )
+    for name in POLICY_FILES:
+        if not (folder / name).is_file():
+            raise ConfigError(f"POLICY {folder} is incomplete: it has no {name}")
+    meta = read_json(folder / "policy.json", "POLICY")
+    if not isinstance(meta, dict):
+        raise ConfigError(f"POLICY {folder}/policy.json is not a policy.json: it holds no JSON object")
+    missing = [
+        key
+        for key in (*POLICY_KEYS, "pd_gains", "held_joints", "standing_pose", "command_ranges")
+        if key not in meta
+    ]
+    if missing:
+        raise ConfigError(f"POLICY {folder}/policy.json is incomplete: it has no {', '.join(missing)}")
+    try:
+        MotorLayout.from_policy(meta)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ConfigError(f"POLICY {folder}/policy.json: {err}") from None
+    import onnxruntime
+
+    try:
+        session = onnxruntime.InferenceSession(
+            str(folder / "policy.onnx"), providers=["CPUExecutionProvider"]
+        )
+    except Exception as err:  # onnxruntime's own exceptions: a broken or truncated file
+        raise ConfigError(
+            f"POLICY {folder}/policy.onnx is not an ONNX model onnxruntime can load ({type(err).__name__})"
+        ) from None
+    shapes = {i.name: i.shape for i in session.get_inputs()}
+    if len(shapes.get("history", ())) != 3 or shapes["history"][1] != meta["history_length"]:
+        raise ConfigError(
+            f"POLICY {folder}/policy.onnx: expected an input history [batch, {meta['history_length']}, obs] "
+            f"(policy.json's history_length), got {shapes}"
+        )
+    return meta
+
+
+def validate(args: DeployArgs) -> dict[str, Any]:
+    from qw_warp.g1_dds import check_interface
+
+    meta = check_policy(args.policy)
+    check_finite(args.domain, "--domain", 0, 232, integer=True)
+    check_finite(args.wait_s, "--wait-s", 0.0, 600.0, low_open=True)
+    if args.seconds is not None:
+        check_finite(args.seconds, "--seconds", 0.0, 86400.0, low_open=True)
+    check_finite(args.max_tilt, "--max-tilt", 0.0, 1.5, low_open=True)
+    check_finite(args.joint_margin, "--joint-margin", 0.0, 1.0)
+    check_finite(args.lost_after, "--lost-after", 1.0, 50.0)
+    check_finite(args.stand_s, "--stand-s", 0.5, 60.0)
+    check_finite(args.stand_speed, "--stand-speed", 0.0, 5.0, low_open=True)
+    check_finite(args.deadband, "--deadband", 0.0, 0.5, high_open=True)
+    if args.out is not None:
+        check_output_file(args.out, "--out")
+    check_interface(args.net)
+    return meta
+
+
+def plan(runner: Any, kind: str, args: DeployArgs) -> str:
+    """What the run will do, printed before anything is sent."""
+    from qw_warp.g1_runner import G1_MOTORS
+
+    layout, limits, meta = runner.layout, runner.limits, runner.policy.meta
+    legs = ", ".join(f"{G1_MOTORS[m].removesuffix('_joint')}={m}" for m in layout.motor[:12])
+    ranges = meta["command_ranges"]
+    return "\n".join(
+        [
+            f"deploy_g1: {args.policy} ({meta['training']['config']}) on a {kind}, "
+            f"DDS {args.net} domain {args.domain}",
+            f"  sends LowCmd_ on rt/lowcmd at {meta['control_rate_hz']:g} Hz (mode_pr 0, mode_machine "
+            f"echoed), reads LowState_ on rt/lowstate{' in lockstep' if args.lockstep else ''}",
+            f"  policy joints on motors: {legs}; {len(layout.motor) - 12} held joints at their targets",
+            f"  gains kp {sorted(set(layout.kp.tolist()))}, kd {sorted(set(layout.kd.tolist()))}; "
+            "damping: kp 0, the same kd",
+            f"  damping on: select, LowState_ {limits.lost_after:g} periods old, tilt > "
+            f"{limits.max_tilt:g} rad, a joint {limits.joint_margin:g} rad out of range, a non-finite action",
+            f"  stand-up: >= {limits.stand_s:g} s, joints <= {limits.stand_speed:g} rad/s",
+            "  remote: start = stand up, A = walk, select = stop (damping); left stick vx "
+            f"{ranges['vx']} / vy {ranges['vy']}, right stick x yaw {ranges['yaw_rate']}, "
+            f"y turns K {ranges['K']}, up/down base height {ranges['base_height']}",
+            "  now: passive (damping)",
+        ]
+    )
+
+
+def main(args: DeployArgs) -> None:
+    validate(args)
+    from qw_warp import g1_dds
+    from qw_warp.g1_runner import (
+        G1Runner,
+        SafetyLimits,
+        Sticks,
+        check_robot_motors,
+        command_ranges,
+        control_loop,
+    )
+    from qw_warp.onnx_policy import OnnxPolicy
+
+    policy = OnnxPolicy(args.policy)
+    limits = SafetyLimits(
+        lost_after=args.lost_after,
+        max_tilt=args.max_tilt,
+        joint_margin=args.joint_margin,
+        stand_s=args.stand_s,
+        stand_speed=args.stand_speed,
+    )
+    runner = G1Runner(policy, limits, Sticks(command_ranges(policy.meta), deadband=args.deadband))
+    kit = g1_dds.connect(args.net, args.domain)
+    link = g1_dds.RobotLink(kit)
+    first = link.wait_newer(-1, args.wait_s)
+    if first is None:
+        raise ConfigError(
+            f"no LowState_ arrived on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} "
+            f"--domain {args.domain}): is the robot (or sim_robot.py) on and in this domain?"
+        )
+    kind = check_robot_motors(runner.layout, first.mode_machine)
+    print(plan(runner, kind, args), flush=True)
+    steps = None if args.seconds is None else int(round(args.seconds / runner.dt))
+    report = control_loop(runner, link, steps, args.lockstep, lambda line: print(line, flush=True))
+    figures = report.lateness_figures()
+    if figures:
+        print(
+            f"deploy_g1: loop lateness p50 {figures['p50_ms']:.2f} ms, p99 {figures['p99_ms']:.2f} ms, "
+            f"worst {figures['worst_ms']:.2f} ms over {figures['steps']} steps ({figures['missed']} missed)",
+            flush=True,
+        )
+    if args.out is not None:
+        from qw_warp.files import write_atomically
+
+        result = {
+            "transitions": [
+                {
+                    "time": t.time,
+                    "tick": t.tick,
+                    "from": t.before.value,
+                    "to": t.after.value,
+                    "cause": t.cause,
+                }
+                for t in runner.transitions
+            ],
+            "lateness": figures,
+            "steps": {"time": report.time, "state": report.state, "command": report.command},
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
+        write_atomically(args.out, (json.dumps(result) + "\n").encode())
+
+
+if __name__ == "__main__":
+    run(main, DeployArgs, description=__doc__)

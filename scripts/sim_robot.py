@@ -1,0 +1,246 @@
+"""A MuJoCo G1 that speaks the robot's DDS messages, to run deploy_g1.py against before the robot.
+
+    python scripts/sim_robot.py policies/quiet --net lo &
+    python scripts/deploy_g1.py policies/quiet --net lo
+
+It publishes ``unitree_hg`` ``LowState_`` on ``rt/lowstate`` (motor q, dq and estimated torque; the
+pelvis IMU's quaternion, gyro and accelerometer; ``wireless_remote`` from a script) and applies every
+``LowCmd_`` from ``rt/lowcmd`` whose CRC is right with the motor drivers' law ``tau = kp (q* - q) +
+kd (dq* - dq) + tau_ff``, clamped to the effort limits, at every physics step (1 kHz by default). The
+model is play_mujoco.py's, from the policy's ``policy.json``. Time starts at the runner's first
+``LowCmd_``: the remote script and the faults count from there; the pelvis hangs from a gantry until
+``--gantry-s``.
+
+In real time (the default) it publishes ``LowState_`` at ``--state-hz`` (the robot's 500 Hz). With
+``--lockstep`` it advances one control period per ``LowCmd_`` and then publishes one ``LowState_``:
+with ``deploy_g1.py --lockstep`` the walk is the same on any machine, however loaded. ``--out`` writes
+what it applied and, with ``--measure-from``, the walk's speed and foot impacts (the evaluation's
+summary, measured by FootMeter).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+
+import numpy as np
+import tyro
+
+from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+
+LOCKSTEP_IDLE_S = 2.0
+"""A lockstep simulation ends when no LowCmd_ has come for this long (the runner has stopped)."""
+WAITING_STATE_S = 0.05
+"""Before the runner's first LowCmd_, the initial LowState_ goes out this often in lockstep."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SimArgs:
+    policy: tyro.conf.Positional[pathlib.Path]
+    """Policy folder (policy.json gives the model)."""
+    net: str = "lo"
+    """Network interface for DDS."""
+    domain: int = 0
+    """DDS domain id."""
+    lockstep: bool = False
+    """Advance one control period per LowCmd_ received (deterministic), instead of real time."""
+    seconds: float | None = None
+    """Stop after this much simulated time (default: at Ctrl-C, or in lockstep when the runner stops)."""
+    remote: pathlib.Path | None = None
+    """Scripted remote: a JSON list of {"t": s, "lx"/"ly"/"rx"/"ry": [-1, 1], "keys": [...]}; default: stand
+    up at 0.5 s, walk at 4 s at 0.4 m/s."""
+    gantry_s: float = 3.5
+    """The pelvis hangs from a gantry until then (s); 0: none."""
+    physics_hz: float = 1000.0
+    """Physics steps and motor-driver updates per second (>= 1000, a multiple of the control rate)."""
+    state_hz: float = 500.0
+    """LowState_ messages per second in real time."""
+    latency_ms: float = 0.0
+    """Each LowCmd_ takes effect this long after it arrives."""
+    drop: float = 0.0
+    """Probability that a LowCmd_ or LowState_ is lost."""
+    noise_q: float = 0.0
+    """Standard deviation of the noise on the reported joint positions (rad)."""
+    noise_dq: float = 0.0
+    """... on the joint velocities (rad/s)."""
+    noise_gyro: float = 0.0
+    """... on the gyro (rad/s)."""
+    seed: int = 0
+    """Seed of the losses and the noise."""
+    mode_machine: int = 5
+    """The G1 type LowState_ reports (5: 29 motors, rev 1.0, the model's)."""
+    push_at: float | None = None
+    """Push the pelvis sideways from then (s) for 0.2 s."""
+    push_n: float = 300.0
+    """The push's force (N)."""
+    silence_at: float | None = None
+    """Stop publishing LowState_ from then (s)."""
+    nan_at: float | None = None
+    """Report the left knee's velocity as NaN from then (s)."""
+    joint_fault_at: float | None = None
+    """Report the left knee 0.5 rad past its range from then (s)."""
+    measure_from: float | None = None
+    """Measure the walk from then (s) for --out."""
+    out: pathlib.Path | None = None
+    """Write what was applied (and the measured walk) here as JSON."""
+
+
+def validate(args: SimArgs) -> tuple[dict, object]:
+    """Every argument checked before DDS starts; policy.json and the scripted remote."""
+    from qw_warp.g1_dds import check_interface
+    from qw_warp.sim_robot import DEMO_REMOTE, ScriptedRemote
+
+    meta = check_policy_folder(args.policy, "POLICY")
+    check_finite(args.domain, "--domain", 0, 232, integer=True)
+    if args.seconds is not None:
+        check_finite(args.seconds, "--seconds", 0.0, 86400.0, low_open=True)
+    check_finite(args.gantry_s, "--gantry-s", 0.0, 3600.0)
+    check_finite(args.physics_hz, "--physics-hz", 1000.0, 20000.0)
+    rate = meta["control_rate_hz"]
+    if abs(args.physics_hz / rate - round(args.physics_hz / rate)) > 1e-9:
+        raise ConfigError(
+            f"--physics-hz {args.physics_hz:g} must be a whole multiple of the policy's {rate:g} Hz"
+        )
+    check_finite(args.state_hz, "--state-hz", rate, args.physics_hz)
+    check_finite(args.latency_ms, "--latency-ms", 0.0, 1000.0)
+    check_finite(args.drop, "--drop", 0.0, 1.0, high_open=True)
+    for flag, value in (
+        ("--noise-q", args.noise_q),
+        ("--noise-dq", args.noise_dq),
+        ("--noise-gyro", args.noise_gyro),
+    ):
+        check_finite(value, flag, 0.0, 10.0)
+    check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
+    check_finite(args.mode_machine, "--mode-machine", 0, 255, integer=True)
+    check_finite(args.push_n, "--push-n", -5000.0, 5000.0)
+    for flag, value in (
+        ("--push-at", args.push_at),
+        ("--silence-at", args.silence_at),
+        ("--nan-at", args.nan_at),
+        ("--joint-fault-at", args.joint_fault_at),
+        ("--measure-from", args.measure_from),
+    ):
+        if value is not None:
+            check_finite(value, flag, 0.0, 86400.0)
+    if args.measure_from is not None and args.out is None:
+        raise ConfigError("--measure-from measures for --out; give --out too")
+    if args.out is not None:
+        check_output_file(args.out, "--out")
+    remote = (
+        ScriptedRemote.from_entries(DEMO_REMOTE, "the default remote")
+        if args.remote is None
+        else ScriptedRemote.read(args.remote)
+    )
+    check_interface(args.net)
+    return meta, remote
+
+
+def main(args: SimArgs) -> None:
+    meta, remote = validate(args)
+    from qw_warp import g1_dds
+    from qw_warp.sim_robot import SimOptions, SimRobot, write_json
+
+    kit = g1_dds.connect(args.net, args.domain)
+    options = SimOptions(
+        physics_hz=args.physics_hz,
+        latency_s=args.latency_ms / 1e3,
+        drop=args.drop,
+        noise_q=args.noise_q,
+        noise_dq=args.noise_dq,
+        noise_gyro=args.noise_gyro,
+        seed=args.seed,
+        mode_machine=args.mode_machine,
+        gantry_s=args.gantry_s,
+        push_at=args.push_at,
+        push_n=args.push_n,
+        silence_at=args.silence_at,
+        nan_at=args.nan_at,
+        joint_fault_at=args.joint_fault_at,
+    )
+    robot = SimRobot(args.policy, options, remote, args.measure_from)
+    states = g1_dds.publisher(kit, g1_dds.LOWSTATE_TOPIC, kit.LowState_)
+    commands = g1_dds.Inbox(kit, g1_dds.LOWCMD_TOPIC, kit.LowCmd_, keep_all=True)
+    message = kit.new_state()
+    counts = {"received": 0, "rejected": 0, "lost": 0}
+
+    def publish() -> None:
+        state = robot.state()
+        if state is not None:
+            g1_dds.fill_low_state(kit, message, state)
+            states.Write(message)
+
+    def take(msg: object) -> bool:
+        """Hand a LowCmd_ to the motors; whether it counted (a wrong CRC moves nothing)."""
+        cmd = g1_dds.motor_command(kit, msg)
+        if cmd is None:
+            counts["rejected"] += 1
+            return False
+        counts["received"] += 1
+        counts["lost"] += not robot.receive(cmd)
+        return True
+
+    mode = "lockstep" if args.lockstep else f"real time, LowState_ at {args.state_hz:g} Hz"
+    print(
+        f"sim_robot: G1 (mode_machine {args.mode_machine}) from {args.policy}, physics at "
+        f"{args.physics_hz:g} Hz, {mode}; DDS on {args.net} domain {args.domain}; waiting for LowCmd_ on "
+        f"{g1_dds.LOWCMD_TOPIC}",
+        flush=True,
+    )
+    ended = lambda: args.seconds is not None and robot.time >= args.seconds - 1e-9  # noqa: E731
+    try:
+        first = None
+        while first is None:  # the initial state until the runner's first valid command
+            publish()
+            got = commands.next(WAITING_STATE_S if args.lockstep else 1.0 / args.state_hz)
+            if got is not None and take(got[0]):
+                first = got
+        if args.lockstep:
+            robot.advance(robot.control_dt)
+            publish()
+            while not ended():
+                got = commands.next(LOCKSTEP_IDLE_S)
+                if got is None:
+                    break
+                if take(got[0]):
+                    robot.advance(robot.control_dt)
+                    publish()
+        else:
+            start, next_state = time.monotonic(), 0.0
+            while not ended():
+                while (got := commands.next(0.0)) is not None:
+                    take(got[0])
+                while robot.time < time.monotonic() - start and not ended():
+                    robot.advance(1.0 / args.physics_hz)
+                    if robot.time >= next_state - 1e-9:
+                        publish()
+                        next_state += 1.0 / args.state_hz
+                time.sleep(0.0002)
+    except KeyboardInterrupt:
+        pass
+    fallen = robot.fallen()
+    print(
+        f"sim_robot: {robot.time:.2f} s simulated, {counts['received']} LowCmd_ applied, "
+        f"{counts['rejected']} rejected (CRC), pelvis at {np.round(robot.data.qpos[:3], 3).tolist()}"
+        + (", fallen" if fallen else ""),
+        flush=True,
+    )
+    if args.out is not None:
+        result = {
+            "time": robot.time,
+            **counts,
+            "fallen": fallen,
+            "pelvis": robot.data.qpos[:3].tolist(),
+            "applied": robot.log,
+        }
+        if args.measure_from is not None:
+            from qw_warp.report import slim
+
+            result["summary"] = slim(robot.summary(np.asarray(meta["nominal_command"], float)))
+        write_json(args.out, result)
+
+
+if __name__ == "__main__":
+    run(main, SimArgs, description=__doc__)
