@@ -1,0 +1,221 @@
+"""The G1 runner's parts without DDS: the remote's bytes, the sticks, the stand-up's speed limit, every
+fault check, and the state machine, which never walks again without the operator (the runs over DDS
+against sim_robot.py are in ``test_sim_robot.py``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qw_warp.errors import ConfigError
+from qw_warp.g1_runner import (
+    G1_MOTORS,
+    G1Runner,
+    MotorLayout,
+    Remote,
+    RobotState,
+    SafetyLimits,
+    StandUp,
+    State,
+    Sticks,
+    check_robot_motors,
+    command_ranges,
+    encode_remote,
+    fault,
+    parse_remote,
+)
+from qw_warp.onnx_policy import OnnxPolicy
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+QUIET = ROOT / "policies" / "quiet"
+META = json.loads((QUIET / "policy.json").read_text())
+LAYOUT = MotorLayout.from_policy(META)
+LIMITS = SafetyLimits()
+
+
+IDLE = Remote()
+
+
+def standing(remote: Remote = IDLE, received: float = 0.0) -> RobotState:
+    """The robot at its standing pose, upright and still."""
+    q = np.zeros(29)
+    q[LAYOUT.motor] = LAYOUT.stand
+    zeros = np.zeros(29)
+    return RobotState(
+        tick=int(received * 1000),
+        mode_machine=5,
+        q=q,
+        dq=zeros,
+        tau=zeros,
+        quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+        gyro=np.zeros(3),
+        accel=np.array([0.0, 0.0, 9.81]),
+        remote=remote,
+        received=received,
+    )
+
+
+def test_the_remote_reads_unitrees_layout_and_round_trips() -> None:
+    raw = bytearray(40)
+    raw[2], raw[3] = 0b0000_0100, 0b0000_0001  # start (bit 2) and A (bit 8)
+    raw[4:8] = np.float32(0.25).tobytes()  # lx
+    raw[20:24] = np.float32(-0.5).tobytes()  # ly
+    remote = parse_remote(raw)
+    assert remote.keys == {"start", "A"} and remote.lx == 0.25 and remote.ly == -0.5 and remote.rx == 0.0
+    back = Remote(lx=0.5, ly=-1.0, rx=0.25, ry=1.0, keys=frozenset({"select", "up", "L2"}))
+    assert parse_remote(encode_remote(back)) == back
+
+
+def test_sticks_map_into_the_command_ranges_past_the_deadband() -> None:
+    sticks = Sticks(command_ranges(META), deadband=0.05)
+    last = np.array(META["nominal_command"], float)
+    command = sticks.command(Remote(ly=0.43, lx=1.0, rx=-0.04), frozenset(), last, 0.02)
+    assert command[0] == pytest.approx(0.4)  # (0.43 - 0.05) / 0.95 of vx's 1 m/s
+    assert command[1] == pytest.approx(-0.3)  # right is negative vy, at the end of its range
+    assert command[2] == 0.0  # inside the deadband
+    assert sticks.command(Remote(ly=-1.0), frozenset(), last, 0.02)[0] == pytest.approx(-0.5)
+    # ry turns K at 0.5 per second at full stick, inside [0, 1]; up and down step the height.
+    k = last.copy()
+    for _ in range(50):
+        k = sticks.command(Remote(ry=-1.0), frozenset(), k, 0.02)
+    assert k[4] == pytest.approx(0.5)
+    assert sticks.command(Remote(ry=1.0), frozenset(), last, 0.02)[4] == 1.0
+    assert sticks.command(Remote(), frozenset({"up"}), last, 0.02)[3] == pytest.approx(0.74)
+    top = np.array([0.0, 0.0, 0.0, 0.76, 1.0])
+    assert sticks.command(Remote(), frozenset({"up"}), top, 0.02)[3] == 0.76
+
+
+def test_stand_up_never_exceeds_its_joint_speed_limit() -> None:
+    limits = SafetyLimits(stand_s=2.0, stand_speed=0.8)
+    start = LAYOUT.stand.copy()
+    start[3] += 2.4  # a knee far from its standing angle: the speed limit, not stand_s, sets the time
+    stand = StandUp.towards(start, LAYOUT.stand, limits)
+    assert stand.duration == pytest.approx(1.5 * 2.4 / 0.8)
+    dt = 0.02
+    targets = np.array([stand.target(t) for t in np.arange(0.0, stand.duration + 2 * dt, dt)])
+    speed = np.abs(np.diff(targets, axis=0)).max() / dt
+    assert speed <= limits.stand_speed + 1e-9 and speed > 0.95 * limits.stand_speed
+    np.testing.assert_allclose(targets[0], start)
+    np.testing.assert_allclose(targets[-1], LAYOUT.stand)
+    near = StandUp.towards(LAYOUT.stand + 0.01, LAYOUT.stand, limits)
+    assert near.duration == limits.stand_s
+
+
+def test_every_fault_check() -> None:
+    state = standing()
+    assert fault(state, 0.0, LAYOUT, LIMITS) is None
+    assert fault(None, 0.0, LAYOUT, LIMITS).startswith("LowState_ lost")
+    assert fault(state, 3.0, LAYOUT, LIMITS).startswith("LowState_ lost")
+    assert fault(state, 2.9, LAYOUT, LIMITS) is None
+    tilted = dataclasses.replace(state, quaternion=np.array([math.cos(0.3), math.sin(0.3), 0.0, 0.0]))
+    assert fault(tilted, 0.0, LAYOUT, LIMITS).startswith("tilt 0.60 rad")
+    slight = dataclasses.replace(state, quaternion=np.array([math.cos(0.2), 0.0, math.sin(0.2), 0.0]))
+    assert fault(slight, 0.0, LAYOUT, LIMITS) is None
+    nan_imu = dataclasses.replace(state, quaternion=np.full(4, np.nan))
+    assert fault(nan_imu, 0.0, LAYOUT, LIMITS).startswith("tilt nan")
+    knee = G1_MOTORS.index("left_knee_joint")
+    high = LAYOUT.high[LAYOUT.names.index("left_knee_joint")]
+    for reading, stops in ((high + 0.09, False), (high + 0.11, True), (np.nan, True)):
+        q = state.q.copy()
+        q[knee] = reading
+        cause = fault(dataclasses.replace(state, q=q), 0.0, LAYOUT, LIMITS)
+        assert (cause is not None) == stops and (not stops or cause.startswith("left_knee_joint"))
+    targets = np.zeros(12)
+    assert fault(state, 0.0, LAYOUT, LIMITS, targets) is None
+    targets[4] = np.inf
+    assert fault(state, 0.0, LAYOUT, LIMITS, targets) == "the policy returned a non-finite action"
+
+
+def test_robot_types_by_mode_machine() -> None:
+    assert check_robot_motors(LAYOUT, 5) == "G1 with 29 motors"
+    with pytest.raises(
+        ConfigError, match="mode_machine 10 is a G1 with 23 motors, without left_wrist_pitch_joint"
+    ):
+        check_robot_motors(LAYOUT, 10)
+    with pytest.raises(ConfigError, match="locked waist"):
+        check_robot_motors(LAYOUT, 6)
+    with pytest.raises(ConfigError, match="not a G1 type this runner knows"):
+        check_robot_motors(LAYOUT, 77)
+
+
+def test_layout_maps_policy_joints_onto_motors_by_name() -> None:
+    assert LAYOUT.motor[:12].tolist() == list(range(12))
+    held = {name: motor for name, motor in zip(LAYOUT.names, LAYOUT.motor, strict=True)}
+    assert held["right_elbow_joint"] == 25 and held["waist_pitch_joint"] == 14
+    assert sorted(LAYOUT.motor.tolist()) == list(range(29))
+    old = json.loads(json.dumps(META))
+    for entry in old["pd_gains"]:
+        del entry["joint_range"]
+    with pytest.raises(ConfigError, match="upgrade_policy.py"):
+        MotorLayout.from_policy(old)
+    old = json.loads(json.dumps(META))
+    old["held_joints"][0]["joint"] = "tail_joint"
+    with pytest.raises(ConfigError, match="tail_joint"):
+        MotorLayout.from_policy(old)
+
+
+def test_the_state_machine_needs_the_operator_to_walk_again() -> None:
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    dt, now = runner.dt, 0.0
+
+    def step(remote: Remote = IDLE, age: float = 0.0, **change: object) -> State:
+        nonlocal now
+        now += dt
+        state = dataclasses.replace(standing(remote, now - age * dt), **change)
+        cmd = runner.step(state, now)
+        damping = runner.state in (State.PASSIVE, State.DAMPING)
+        assert (cmd.kp[LAYOUT.motor] == 0).all() == damping and (cmd.kd[LAYOUT.motor] > 0).all()
+        assert cmd.mode_machine == 5
+        return runner.state
+
+    start, walk, stop = (Remote(keys=frozenset({k})) for k in ("start", "A", "select"))
+    assert step(start) is State.PASSIVE  # held at the first step: not a press
+    assert step() is State.PASSIVE and step(walk) is State.PASSIVE  # A does nothing before standing
+    assert step(start) is State.STAND
+    while runner.state is State.STAND:
+        step(walk)  # A held through the stand-up: no press once in hold
+    assert runner.state is State.HOLD and step(walk) is State.HOLD
+    assert step() is State.HOLD and step(walk) is State.WALK
+    assert step(stop) is State.DAMPING and runner.transitions[-1].cause == "stop button"
+    for remote in (walk, Remote(), walk, Remote(ly=1.0), walk):  # nothing but start leaves damping
+        assert step(remote) is State.DAMPING
+    assert step(start) is State.STAND
+    assert step(age=3.0) is State.DAMPING and runner.transitions[-1].cause.startswith("LowState_ lost")
+    assert step(start, age=3.0) is State.DAMPING  # no stand-up on a stale state
+    assert [t.after for t in runner.transitions].count(State.WALK) == 1
+
+
+def test_runner_imports_and_walks_without_jax_warp_or_mujoco() -> None:
+    """The robot's computer has numpy, onnxruntime and the SDK: the runner, its policy stepper and
+    its DDS edge import with JAX, Warp and MuJoCo unimportable, and step the shipped policy."""
+    code = f"""
+import sys
+sys.modules.update(jax=None, warp=None, mujoco=None, mujoco_warp=None)
+import pathlib
+import numpy as np
+from qw_warp import g1_dds
+from qw_warp.g1_runner import G1Runner, SafetyLimits, State
+from qw_warp.onnx_policy import OnnxPolicy
+sys.path.insert(0, {str(ROOT / "tests")!r})
+from test_g1_runner import standing
+from qw_warp.g1_runner import Remote
+runner = G1Runner(OnnxPolicy(pathlib.Path({str(QUIET)!r})), SafetyLimits())
+runner.state = State.HOLD
+cmd = runner.step(standing(Remote(keys=frozenset({{"A"}}))), 0.0)
+cmd = runner.step(standing(), 0.02)
+cmd = runner.step(standing(Remote(keys=frozenset({{"A"}})), received=0.04), 0.04)
+assert runner.state is State.WALK and np.isfinite(cmd.q).all(), runner.state
+for name in ("jax", "warp", "mujoco"):
+    assert sys.modules[name] is None, name
+print("walks", runner.targets.round(3).tolist())
+"""
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.startswith("walks")
