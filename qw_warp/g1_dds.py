@@ -164,6 +164,11 @@ class Inbox:
                 return self._latest
             return None
 
+    def close(self) -> None:
+        """Stop listening (before the interpreter exits: a sample arriving during its shutdown would
+        call into it)."""
+        self._subscriber.Close()
+
     def next(self, timeout: float) -> tuple[Any, float] | None:
         """The next sample in arrival order (``keep_all`` only), or ``None`` after ``timeout`` s."""
         assert self._all is not None
@@ -206,3 +211,6 @@ class RobotLink:
     def send(self, cmd: MotorCommand) -> None:
         fill_low_cmd(self.kit, self.msg, cmd)
         self.writer.Write(self.msg)
+
+    def close(self) -> None:
+        self.states.close()

@@ -32,9 +32,20 @@ from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
 from qw_warp.evaluate import Recording, Setting, summarize
-from qw_warp.g1_runner import G1_MOTORS, SIM_MODE_MACHINE, MotorCommand, Remote, RobotState
+from qw_warp.g1_runner import (
+    G1_MOTORS,
+    SIM_MODE_MACHINE,
+    G1Runner,
+    LoopReport,
+    MotorCommand,
+    Remote,
+    RobotState,
+    SafetyLimits,
+    control_loop,
+    tilt,
+)
 from qw_warp.model import build_model
-from qw_warp.onnx_policy import read_policy_metadata
+from qw_warp.onnx_policy import OnnxPolicy, read_policy_metadata
 from qw_warp.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
 
 STICKS = ("lx", "ly", "rx", "ry")
@@ -207,8 +218,9 @@ class SimRobot:
             k: [] for k in ("speed", "low", "force", "actuator_force", "qvel", "others")
         }
         self.steps: dict[str, list[Any]] = {k: [] for k in ("lin_vel", "yaw", "height", "force", "fell")}
-        self.log: dict[str, list[Any]] = {"time": [], "q": [], "kp": [], "kd": []}
-        """Every command applied: when (s), its targets and gains ``[29]``."""
+        self.log: dict[str, list[Any]] = {"time": [], "q": [], "kp": [], "kd": [], "tilt": []}
+        """Every command applied: when (s), its targets and gains ``[29]``, and the pelvis's tilt then
+        (rad)."""
 
     def state(self) -> RobotState | None:
         """What the robot publishes now (``None`` when silent or lost)."""
@@ -276,6 +288,7 @@ class SimRobot:
                 for key, value in (("q", self.applied.q), ("kp", self.applied.kp), ("kd", self.applied.kd)):
                     self.log[key].append(value.tolist())
                 self.log["time"].append(self.time)
+                self.log["tilt"].append(tilt(d.qpos[3:7]))
             d.ctrl[self.actuator] = self._torque()
             d.xfrc_applied[base] = self._gantry() if self.time < o.gantry_s else 0.0
             if o.push_at is not None and o.push_at <= self.time < o.push_at + PUSH_S:
@@ -381,3 +394,20 @@ class InProcessLink:
         self.robot.receive(cmd)
         self.robot.advance(self.robot.control_dt)
         self.last = self.robot.state()
+
+
+def walk_in_process(
+    folder: pathlib.Path,
+    remote: ScriptedRemote,
+    seconds: float,
+    options: SimOptions,
+    limits: SafetyLimits,
+    measure_from: float | None = None,
+) -> tuple[SimRobot, G1Runner, LoopReport]:
+    """The runner and the simulated robot of ``sim_robot.py --lockstep`` / ``deploy_g1.py --lockstep``
+    in one process, without DDS: the same steps, with nothing between them but a function call."""
+    robot = SimRobot(folder, options, remote, measure_from)
+    runner = G1Runner(OnnxPolicy(folder), limits)
+    steps = int(round(seconds / runner.dt))
+    report = control_loop(runner, InProcessLink(robot), steps, lockstep=True, say=lambda line: None)
+    return robot, runner, report

@@ -177,16 +177,19 @@ def main(args: DeployArgs) -> None:
     runner = G1Runner(policy, limits, Sticks(command_ranges(policy.meta), deadband=args.deadband))
     kit = g1_dds.connect(args.net, args.domain)
     link = g1_dds.RobotLink(kit)
-    first = link.wait_newer(-1, args.wait_s)
-    if first is None:
-        raise ConfigError(
-            f"no LowState_ arrived on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} "
-            f"--domain {args.domain}): is the robot (or sim_robot.py) on and in this domain?"
-        )
-    kind = check_robot_motors(runner.layout, first.mode_machine)
-    print(plan(runner, kind, args), flush=True)
-    steps = None if args.seconds is None else int(round(args.seconds / runner.dt))
-    report = control_loop(runner, link, steps, args.lockstep, lambda line: print(line, flush=True))
+    try:
+        first = link.wait_newer(-1, args.wait_s)
+        if first is None:
+            raise ConfigError(
+                f"no LowState_ arrived on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} "
+                f"--domain {args.domain}): is the robot (or sim_robot.py) on and in this domain?"
+            )
+        kind = check_robot_motors(runner.layout, first.mode_machine)
+        print(plan(runner, kind, args), flush=True)
+        steps = None if args.seconds is None else int(round(args.seconds / runner.dt))
+        report = control_loop(runner, link, steps, args.lockstep, lambda line: print(line, flush=True))
+    finally:
+        link.close()
     figures = report.lateness_figures()
     if figures:
         print(

@@ -220,6 +220,8 @@ def main(args: SimArgs) -> None:
                 time.sleep(0.0002)
     except KeyboardInterrupt:
         pass
+    finally:
+        commands.close()
     fallen = robot.fallen()
     print(
         f"sim_robot: {robot.time:.2f} s simulated, {counts['received']} LowCmd_ applied, "
