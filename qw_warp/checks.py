@@ -113,10 +113,9 @@ def check_policy_folder(path: pathlib.Path, flag: str) -> dict[str, Any]:
     Raises:
         ConfigError: naming ``flag`` and what is wrong.
     """
-    # The exporter and onnx load in about a second; only a policy check needs them.
-    import onnx
+    import onnx  # loads in about a second; only a policy check needs it
 
-    from qw_warp.export import METADATA_FILE, ONNX_FILE
+    from qw_warp.onnx_policy import METADATA_FILE, ONNX_FILE
 
     if not path.is_dir():
         raise ConfigError(

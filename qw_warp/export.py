@@ -26,10 +26,9 @@ from onnx import TensorProto, helper, numpy_helper
 from qw_warp.agents.networks import VELOCITY_DIM, ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState
 from qw_warp.files import write_atomically
+from qw_warp.onnx_policy import METADATA_FILE, ONNX_FILE
 
 OPSET = 17
-ONNX_FILE = "policy.onnx"
-METADATA_FILE = "policy.json"
 POLICY_FORMAT = "qw-warp policy 2"
 """Schema of ``policy.json``. Version 2 added what a runner needs beyond the observation layout: the
 simulation to rebuild (``simulation``), the PD model, the held joints' effort limits, the nominal

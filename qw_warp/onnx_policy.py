@@ -21,7 +21,9 @@ import numpy as np
 
 from qw_warp.errors import ConfigError
 
-POLICY_FILES = ("policy.onnx", "policy.json")
+ONNX_FILE = "policy.onnx"
+METADATA_FILE = "policy.json"
+POLICY_FILES = (ONNX_FILE, METADATA_FILE)
 OBSERVATION_TERMS = (
     "base_ang_vel",
     "projected_gravity",

@@ -38,9 +38,9 @@ from qw_warp.g1_runner import (
     G1Runner,
     LoopReport,
     MotorCommand,
-    Remote,
     RobotState,
     SafetyLimits,
+    ScriptedRemote,
     control_loop,
     tilt,
 )
@@ -48,7 +48,6 @@ from qw_warp.model import build_model
 from qw_warp.onnx_policy import OnnxPolicy, read_policy_metadata
 from qw_warp.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
 
-STICKS = ("lx", "ly", "rx", "ry")
 PUSH_S = 0.2
 """How long ``push_at`` pushes (s)."""
 GANTRY_SPRING = (2000.0, 200.0)
@@ -57,69 +56,6 @@ GANTRY_DAMPER = (200.0, 10.0)
 tilt."""
 JOINT_FAULT_RAD = 0.5
 """How far past its range ``joint_fault_at`` reports the left knee (rad)."""
-DEMO_REMOTE = [
-    {"t": 0.5, "keys": ["start"]},
-    {"t": 0.7},
-    {"t": 4.0, "keys": ["A"]},
-    {"t": 4.2, "ly": 0.43},
-]
-"""The remote when no script is given: stand up at 0.5 s (on the gantry, which lets go at 3.5 s), walk
-at 4 s, at 0.4 m/s from 4.2 s (``ly`` 0.43 past the 0.05 deadband of a policy whose vx range ends at
-1 m/s)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class ScriptedRemote:
-    """The remote over time: from each entry's ``t`` (s since the runner's first ``LowCmd_``) until the
-    next, the sticks it names (others keep their value) and the keys it lists held down."""
-
-    entries: tuple[tuple[float, Remote], ...]
-
-    @classmethod
-    def from_entries(cls, entries: Any, where: str) -> ScriptedRemote:
-        """From a list of ``{"t": s, "lx"/"ly"/"rx"/"ry": [-1, 1], "keys": [...]}`` objects in time order;
-        ``ConfigError`` naming ``where`` for anything else."""
-        from qw_warp.g1_runner import REMOTE_KEYS
-
-        if not isinstance(entries, list) or not entries:
-            raise ConfigError(f"{where}: a scripted remote is a non-empty JSON list of entries")
-        sticks = dict.fromkeys(STICKS, 0.0)
-        out, last = [], -np.inf
-        for i, entry in enumerate(entries):
-            if not isinstance(entry, dict):
-                raise ConfigError(f"{where}: entry {i} is not an object")
-            unknown = set(entry) - {"t", "keys", *STICKS}
-            if unknown:
-                raise ConfigError(f"{where}: entry {i} has unknown field(s) {', '.join(sorted(unknown))}")
-            t = entry.get("t")
-            if not isinstance(t, int | float) or isinstance(t, bool) or not np.isfinite(t) or t < last:
-                raise ConfigError(f"{where}: entry {i} needs a finite time t (s) no earlier than the last")
-            for name in STICKS:
-                if name in entry:
-                    value = entry[name]
-                    if not isinstance(value, int | float) or isinstance(value, bool) or not -1 <= value <= 1:
-                        raise ConfigError(f"{where}: entry {i}'s {name} must be a number in [-1, 1]")
-                    sticks[name] = float(value)
-            keys = entry.get("keys", [])
-            if not isinstance(keys, list) or any(key not in REMOTE_KEYS for key in keys):
-                raise ConfigError(f"{where}: entry {i}'s keys must be a list of {', '.join(REMOTE_KEYS)}")
-            out.append((float(t), Remote(keys=frozenset(keys), **sticks)))
-            last = t
-        return cls(tuple(out))
-
-    @classmethod
-    def read(cls, path: pathlib.Path) -> ScriptedRemote:
-        from qw_warp.files import read_json
-
-        return cls.from_entries(read_json(path, "--remote"), f"--remote {path}")
-
-    def at(self, t: float) -> Remote:
-        current = Remote()
-        for start, remote in self.entries:
-            if start > t:
-                break
-            current = remote
-        return current
 
 
 @dataclasses.dataclass(frozen=True)

@@ -91,7 +91,7 @@ class SimArgs:
 def validate(args: SimArgs) -> tuple[dict, object]:
     """Every argument checked before DDS starts; policy.json and the scripted remote."""
     from qw_warp.g1_dds import check_interface
-    from qw_warp.sim_robot import DEMO_REMOTE, ScriptedRemote
+    from qw_warp.g1_runner import DEMO_REMOTE, ScriptedRemote
 
     meta = check_policy_folder(args.policy, "POLICY")
     check_finite(args.domain, "--domain", 0, 232, integer=True)

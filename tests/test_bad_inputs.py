@@ -132,6 +132,10 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "report-other": _report({"baseline": {}}),
     "report-main-list": _report(["quiet K=1"]),
     "report-entry-empty": _report({"quiet K=1": {"falls": 0}}),
+    "remote-key": _file("remote.json", '[{"t": 0.5, "keys": ["Z"]}]'),
+    "remote-unordered": _file("remote.json", '[{"t": 2.0}, {"t": 1.0}]'),
+    "remote-stick": _file("remote.json", '[{"t": 0.0, "ly": 2}]'),
+    "remote-field": _file("remote.json", '[{"t": 0.0, "vx": 0.4}]'),
 }
 """``@name`` -> how to build it in the case's folder (``@name/rest`` names a path below it)."""
 
@@ -155,6 +159,7 @@ POLICY_FIXTURES: dict[str, Callable[[pathlib.Path], object]] = {
     "policy-no-env-config": _policy_json(lambda m: m.pop("env_config")),
     "policy-env-config-unknown": _policy_json(lambda m: m["env_config"].update(loudness=1.0)),
     "policy-onnx-truncated": _truncate("policy.onnx"),
+    "policy-no-ranges": _policy_json(lambda m: [entry.pop("joint_range") for entry in m["pd_gains"]]),
 }
 """``@name`` -> how to spoil a copy of the untrained policy, made as the folder ``name`` in the case's
 folder."""
@@ -469,8 +474,67 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy", "--fast"], "unknown option(s) --fast"),
     (["@policy", "second"], "unknown option(s) second"),
 ]
+LO = ("--net", "lo")
+NOBODY = ("--domain", "231", "--wait-s", "0.3")  # a domain where no robot answers, should a case slip
+DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, but the one that waits for it
+    ([*LO], "Missing from"),
+    (["missing", *LO], "POLICY missing is not a folder"),
+    (["@file", *LO], "POLICY file.txt is not a folder"),
+    (["@empty", *LO], "POLICY empty is incomplete: it has no policy.onnx"),
+    (["@policy-no-onnx", *LO], "is incomplete: it has no policy.onnx"),
+    (["@policy-json-broken", *LO], "POLICY policy-json-broken/policy.json"),
+    (["@policy-json-list", *LO], "holds no JSON object"),
+    (["@policy-keys", *LO], "is incomplete: it has no history_length"),
+    (["@policy-joints", *LO], "pd_gains do not follow its joint_names"),
+    (["@policy-no-ranges", *LO], "gives no joint ranges"),
+    (["@policy-history", *LO], "expected an input history [batch, 5, obs]"),
+    (["@policy-onnx-truncated", *LO], "is not an ONNX model onnxruntime can load"),
+    (["@policy"], "--net"),
+    (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
+    (["@policy", *LO, "--domain", "300"], "--domain must be an integer in [0, 232], got 300"),
+    (["@policy", *LO, "--max-tilt", "0"], "--max-tilt must be a finite number in (0, 1.5], got 0.0"),
+    (["@policy", *LO, "--stand-speed", "nan"], "--stand-speed must be a finite number in (0, 5], got nan"),
+    (["@policy", *LO, "--lost-after", "0.5"], "--lost-after must be a finite number in [1, 50], got 0.5"),
+    (["@policy", *LO, "--seconds", "-1"], "--seconds must be a finite number in (0, 86400], got -1.0"),
+    (["@policy", *LO, "--deadband", "0.5"], "--deadband must be a finite number in [0, 0.5), got 0.5"),
+    (["@policy", *LO, "--out", "@empty"], "--out empty is a folder, not a file"),
+    (["@policy", *LO, "--out", "missing/run.json"], "does not exist"),
+    (["@policy", *LO, "--fast"], "unknown option(s) --fast"),
+    (["@policy", *LO, *NOBODY], "no LowState_ arrived on rt/lowstate within 0.3 s"),
+]
+SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop before DDS starts
+    ([], "Missing from"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["@policy", "--domain", "-1"], "--domain must be an integer in [0, 232], got -1"),
+    (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
+    (["@policy", "--physics-hz", "500"], "--physics-hz must be a finite number in [1000, 20000], got 500.0"),
+    (["@policy", "--physics-hz", "1010"], "must be a whole multiple of the policy's 50 Hz"),
+    (["@policy", "--state-hz", "10"], "--state-hz must be a finite number in [50, 1000], got 10.0"),
+    (["@policy", "--drop", "1"], "--drop must be a finite number in [0, 1), got 1.0"),
+    (["@policy", "--noise-q", "nan"], "--noise-q must be a finite number in [0, 10], got nan"),
+    (["@policy", "--latency-ms", "-5"], "--latency-ms must be a finite number in [0, 1000], got -5.0"),
+    (["@policy", "--push-at", "inf"], "--push-at must be a finite number in [0, 86400], got inf"),
+    (["@policy", "--mode-machine", "300"], "--mode-machine must be an integer in [0, 255], got 300"),
+    (["@policy", "--remote", "missing.json"], "--remote missing.json"),
+    (["@policy", "--remote", "@json-object"], "a scripted remote is a non-empty JSON list of entries"),
+    (["@policy", "--remote", "@remote-key"], "entry 0's keys must be a list of R1, L1"),
+    (
+        ["@policy", "--remote", "@remote-unordered"],
+        "entry 1 needs a finite time t (s) no earlier than the last",
+    ),
+    (["@policy", "--remote", "@remote-stick"], "entry 0's ly must be a number in [-1, 1]"),
+    (["@policy", "--remote", "@remote-field"], "entry 0 has unknown field(s) vx"),
+    (["@policy", "--measure-from", "1"], "--measure-from measures for --out; give --out too"),
+    (["@policy", "--out", "@empty"], "--out empty is a folder, not a file"),
+    (["@policy", "--fast"], "unknown option(s) --fast"),
+]
 CASES = [
     *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],
+    *[("deploy_g1.py", args, message) for args, message in DEPLOY_CASES],
+    *[("sim_robot.py", ["--domain", "231", *args], message) for args, message in SIM_CASES],
     *[("train_warp.py", [*TRAIN_DEFAULTS, *args], message) for args, message in TRAIN_CASES],
     *[("train_warp.py", [*args, "--iterations", "2"], message) for args, message in RESUME_CASES],
     *[("export_onnx.py", args, message) for args, message in EXPORT_CASES],

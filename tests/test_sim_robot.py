@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qw_warp.g1_runner import MotorLayout, SafetyLimits
-from qw_warp.sim_robot import ScriptedRemote, SimOptions, walk_in_process
+from qw_warp.g1_runner import MotorLayout, SafetyLimits, ScriptedRemote
+from qw_warp.sim_robot import SimOptions, walk_in_process
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 QUIET = ROOT / "policies" / "quiet"
