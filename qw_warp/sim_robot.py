@@ -300,6 +300,10 @@ class SimRobot:
         h_max = self.config.noise_penalty.h_max
         return summarize(recording, 0, warmup_s, tuple(self.meta["joint_names"]), h_max)
 
+    def forward_velocity(self) -> list[float]:
+        """The pelvis's forward velocity (m/s, base frame) at every recorded control step."""
+        return [float(v[0]) for v in self.steps["lin_vel"]]
+
     def fallen(self) -> bool:
         """Whether the robot lies on the floor now (the env's termination rule)."""
         _, others = contact_measurements(self.model, self.data, self.layout)

@@ -208,16 +208,20 @@ def main(args: SimArgs) -> None:
                     robot.advance(robot.control_dt)
                     publish()
         else:
-            start, next_state = time.monotonic(), 0.0
+            start, next_state, step = time.monotonic(), 0.0, 1.0 / args.physics_hz
             while not ended():
                 while (got := commands.next(0.0)) is not None:
                     take(got[0])
-                while robot.time < time.monotonic() - start and not ended():
-                    robot.advance(1.0 / args.physics_hz)
-                    if robot.time >= next_state - 1e-9:
-                        publish()
-                        next_state += 1.0 / args.state_hz
-                time.sleep(0.0002)
+                behind = time.monotonic() - start - robot.time
+                if behind < step:
+                    time.sleep(step - behind)
+                    continue
+                # Catch up with the clock, then publish the state reached: behind it (a loaded
+                # machine), states go out less often rather than later.
+                robot.advance(min(int(behind / step), robot.substeps) * step)
+                if robot.time >= next_state - 1e-9:
+                    publish()
+                    next_state = max(next_state + 1.0 / args.state_hz, robot.time)
     except KeyboardInterrupt:
         pass
     finally:
@@ -241,6 +245,7 @@ def main(args: SimArgs) -> None:
             from qw_warp.report import slim
 
             result["summary"] = slim(robot.summary(np.asarray(meta["nominal_command"], float)))
+            result["forward_velocity"] = robot.forward_velocity()
         write_json(args.out, result)
 
 

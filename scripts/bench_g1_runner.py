@@ -1,0 +1,211 @@
+"""Benchmark: the G1 runner's loop lateness on this machine, and its walk over DDS beside the same
+simulator stepped in-process and beside training's physics.
+
+    python scripts/bench_g1_runner.py --out docs/benchmarks/g1_runner.json --figure docs/robot_walk.png
+
+Three walks of the shipped quiet policy with the default remote of sim_robot.py (stand up on the
+gantry, hold, then 10 s at 0.4 m/s with K = 1):
+  * over DDS in real time: ``sim_robot.py`` and ``deploy_g1.py`` as two processes on the loopback
+    interface, as the robot and its computer; the runner's lateness (how late each LowCmd_ leaves
+    after its 50 Hz deadline: p50, p99, the worst) is measured here;
+  * the same simulated robot and runner in one process in lockstep, without DDS (``walk_in_process``);
+  * ``play_mujoco.py``'s walk at training's physics: MuJoCo's position actuators at 200 Hz, their
+    damping integrated implicitly, against sim_robot's explicit motor-driver law at 1 kHz.
+The walks' speed and touchdown impact velocities come from the evaluation's summary (FootMeter); the
+figure shows the forward velocity of the first two and the impact velocities of all three.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+from typing import Any
+
+import numpy as np
+
+from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from qw_warp.cli import run
+from qw_warp.errors import ConfigError
+
+SCRIPTS = pathlib.Path(__file__).resolve().parent
+WALK_S = 14.2
+"""The default remote stands up from 0.5 s and walks from 4 s: 10 s of walking."""
+WALK_STARTS_S = 4.02
+MEASURE_FROM_S = 6.2
+"""The walks are measured from 2 s after the A button (the evaluation's warm-up)."""
+FEET = ("left", "right", "both")
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchArgs:
+    policy: pathlib.Path = SCRIPTS.parent / "policies" / "quiet"
+    """Policy folder."""
+    net: str = "lo"
+    """Network interface for DDS."""
+    domain: int = 90
+    """DDS domain id of the run."""
+    state_hz: float = 500.0
+    """sim_robot.py's LowState_ rate (the robot's: 500 Hz)."""
+    out: pathlib.Path | None = None
+    """Write the figures as JSON here."""
+    figure: pathlib.Path | None = None
+    """Draw the walks here (PNG)."""
+
+
+def validate(args: BenchArgs) -> dict[str, Any]:
+    from qw_warp.g1_dds import check_interface
+    from qw_warp.g1_runner import MotorLayout
+
+    meta = check_policy_folder(args.policy, "--policy")
+    MotorLayout.from_policy(meta)
+    check_finite(args.domain, "--domain", 0, 232, integer=True)
+    check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)
+    for flag, path in (("--out", args.out), ("--figure", args.figure)):
+        if path is not None:
+            check_output_file(path, flag)
+    if args.figure is not None and args.figure.suffix != ".png":
+        raise ConfigError(f"--figure {args.figure}: the figure is a PNG file (.png)")
+    check_interface(args.net)
+    return meta
+
+
+def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """sim_robot.py and deploy_g1.py in real time; their ``--out`` JSONs."""
+    net = ["--net", args.net, "--domain", str(args.domain)]
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            str(SCRIPTS / "sim_robot.py"),
+            str(args.policy),
+            *net,
+            "--seconds",
+            f"{WALK_S + 0.02:g}",
+        ]
+        + ["--state-hz", f"{args.state_hz:g}", "--measure-from", f"{MEASURE_FROM_S:g}", "--out", "sim.json"],
+        cwd=folder,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        if not sim.stdout.readline().startswith("sim_robot:"):
+            raise ConfigError(f"sim_robot.py did not start: {sim.stderr.read()[-2000:]}")
+        deploy = subprocess.run(
+            [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy), *net]
+            + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"],
+            cwd=folder,
+            capture_output=True,
+            text=True,
+        )
+        if deploy.returncode:
+            raise ConfigError(f"deploy_g1.py failed: {deploy.stderr[-2000:]}")
+        _, err = sim.communicate(timeout=600)
+        if sim.returncode:
+            raise ConfigError(f"sim_robot.py failed: {err[-2000:]}")
+    finally:
+        sim.kill()
+    return json.loads((folder / "sim.json").read_text()), json.loads((folder / "deploy.json").read_text())
+
+
+def walk_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    impacts = summary["impacts"]
+    return {
+        "vx": summary["tracking"]["vx"]["mean"],
+        "falls": summary["falls"],
+        "touchdown_velocity": {f: impacts[f]["touchdown"]["velocity"]["mean"] for f in FEET},
+        "touchdowns": {f: impacts[f]["touchdown"]["events"] for f in FEET},
+        "impact_velocity": {f: impacts[f]["impacts"]["velocity"]["mean"] for f in FEET},
+    }
+
+
+def draw(
+    path: pathlib.Path, walks: dict[str, dict[str, Any]], series: dict[str, list[float]], dt: float
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (speed, impacts) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [2, 1]})
+    for name, vx in series.items():
+        t = MEASURE_FROM_S - WALK_STARTS_S + dt * (1 + np.arange(len(vx)))
+        speed.plot(t, vx, label=name, lw=1.2)
+    speed.axhline(0.4, color="k", lw=0.6, ls=":", label="command 0.4 m/s")
+    speed.set(xlabel="time since the A button (s)", ylabel="pelvis forward velocity (m/s)")
+    speed.legend(fontsize=8, loc="lower right")
+    width = 0.8 / len(walks)
+    for i, (name, figures) in enumerate(walks.items()):
+        values = [figures["touchdown_velocity"][f] for f in FEET]
+        impacts.bar(np.arange(len(FEET)) + (i - (len(walks) - 1) / 2) * width, values, width, label=name)
+    impacts.set_xticks(range(len(FEET)), FEET)
+    impacts.set(ylabel="touchdown impact velocity (m/s)")
+    impacts.legend(fontsize=7, loc="lower right")
+    fig.suptitle(
+        "quiet policy, K = 1, 0.4 m/s: sim_robot.py over DDS, the same simulator in-process, training physics"
+    )
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def main(args: BenchArgs) -> None:
+    meta = validate(args)
+    from qw_warp.evaluate import Setting, summarize
+    from qw_warp.files import write_atomically
+    from qw_warp.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote
+    from qw_warp.provenance import machine
+    from qw_warp.sim2sim import walk_mujoco
+    from qw_warp.sim_robot import SimOptions, walk_in_process
+
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        sim, deploy = over_dds(args, pathlib.Path(tmp))
+    load_after = os.getloadavg()
+    remote = ScriptedRemote.from_entries(DEMO_REMOTE, "the default remote")
+    robot, _, _ = walk_in_process(args.policy, remote, WALK_S, SimOptions(), SafetyLimits(), MEASURE_FROM_S)
+    nominal = np.asarray(meta["nominal_command"], float)
+    recording, _ = walk_mujoco(args.policy, [Setting(vx=0.4, k=1.0)], 1, 10.0, noise=False)
+    h_max = meta["env_config"]["noise_penalty"]["h_max"]
+    training = summarize(recording, 0, 2.0, tuple(meta["joint_names"]), h_max)
+    walks = {
+        "sim_robot over DDS, real time": walk_figures(sim["summary"]),
+        "sim_robot in-process, lockstep": walk_figures(robot.summary(nominal)),
+        "training physics (play_mujoco)": walk_figures(training),
+    }
+    lateness = deploy["lateness"]
+    print(
+        f"runner loop lateness over {lateness['steps']} steps: p50 {lateness['p50_ms']:.2f} ms, "
+        f"p99 {lateness['p99_ms']:.2f} ms, worst {lateness['worst_ms']:.2f} ms, {lateness['missed']} "
+        f"deadlines missed by more than a period (load average {load_before[0]:.1f} -> {load_after[0]:.1f})"
+    )
+    print(f"{'walk':34s} {'vx (m/s)':>9s} {'falls':>5s} " + " ".join(f"{'TD v ' + f:>12s}" for f in FEET))
+    for name, w in walks.items():
+        v = w["touchdown_velocity"]
+        print(f"{name:34s} {w['vx']:9.3f} {w['falls']:5d} " + " ".join(f"{v[f]:12.3f}" for f in FEET))
+    transitions = [f"{t['from']} -> {t['to']}: {t['cause']}" for t in deploy["transitions"]]
+    result = {
+        "machine": {**machine(), "cores": os.cpu_count(), "load_average": [load_before, load_after]},
+        "policy": str(args.policy),
+        "state_hz": args.state_hz,
+        "lateness_ms": lateness,
+        "transitions": transitions,
+        "walks": walks,
+    }
+    if args.out is not None:
+        write_atomically(args.out, (json.dumps(result, indent=2) + "\n").encode())
+    if args.figure is not None:
+        series = {
+            "sim_robot over DDS, real time": sim["forward_velocity"],
+            "sim_robot in-process, lockstep": robot.forward_velocity(),
+        }
+        draw(args.figure, walks, series, robot.control_dt)
+
+
+if __name__ == "__main__":
+    run(main, BenchArgs, description=__doc__)
