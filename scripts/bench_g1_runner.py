@@ -43,7 +43,7 @@ FEET = ("left", "right", "both")
 
 @dataclasses.dataclass(frozen=True)
 class BenchArgs:
-    policy: pathlib.Path = SCRIPTS.parent / "policies" / "quiet"
+    policy: pathlib.Path = pathlib.Path("policies/quiet")
     """Policy folder."""
     net: str = "lo"
     """Network interface for DDS."""

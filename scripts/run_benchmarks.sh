@@ -26,3 +26,5 @@ if [ "$device" = cuda ]; then
   WARP_CACHE_PATH=$(mktemp -d) python "$here/bench_env.py" --device cuda --num-envs 1024 --repeats 2 \
     --out "$out/bench_env_nocache.json" 2>&1 | grep --line-buffered -v '^Module ' | tail -4 | tee "$out/bench_env_nocache.log"
 fi
+# The G1 runner over DDS on loopback (CPU only, whatever the device): its real-time lateness and walks.
+python "$here/bench_g1_runner.py" --out "$out/g1_runner.json" --figure "$out/robot_walk.png" 2>&1 | tee "$out/g1_runner.log"
