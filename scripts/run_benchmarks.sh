@@ -27,4 +27,4 @@ if [ "$device" = cuda ]; then
     --out "$out/bench_env_nocache.json" 2>&1 | grep --line-buffered -v '^Module ' | tail -4 | tee "$out/bench_env_nocache.log"
 fi
 # The G1 runner over DDS on loopback (CPU only, whatever the device): its real-time lateness and walks.
-python "$here/bench_g1_runner.py" --out "$out/g1_runner.json" --figure "$out/robot_walk.png" 2>&1 | tee "$out/g1_runner.log"
+python "$here/bench_g1_runner.py" --policy "$here/../policies/quiet" --out "$out/g1_runner.json" --figure "$out/robot_walk.png" 2>&1 | tee "$out/g1_runner.log"
