@@ -96,7 +96,7 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
         if not sim.stdout.readline().startswith("sim_robot:"):
             raise ConfigError(f"sim_robot.py did not start: {sim.stderr.read()[-2000:]}")
         deploy = subprocess.run(
-            [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy), *net]
+            [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy.resolve()), *net]
             + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"],
             cwd=folder,
             capture_output=True,
