@@ -81,7 +81,7 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
         [
             sys.executable,
             str(SCRIPTS / "sim_robot.py"),
-            str(args.policy),
+            str(args.policy.resolve()),
             *net,
             "--seconds",
             f"{WALK_S + 0.02:g}",
