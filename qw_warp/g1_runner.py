@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import os
 import pathlib
 import struct
 import time
@@ -565,6 +566,16 @@ class Link(Protocol):
         """The first state with a tick past ``tick``, or ``None`` after ``timeout`` s."""
 
     def send(self, cmd: MotorCommand) -> None: ...
+
+
+def use_realtime_priority(priority: int) -> None:
+    """Run this process under Linux's ``SCHED_FIFO`` at ``priority`` (1-99) so that other work on the
+    machine does not delay its deadlines; ``ConfigError`` where that is not permitted (it needs root
+    or ``CAP_SYS_NICE``)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as err:
+        raise ConfigError(f"--rt-priority {priority}: SCHED_FIFO is not available here ({err})") from None
 
 
 LOCKSTEP_WAIT_S = 1.0

@@ -55,6 +55,8 @@ class BenchArgs:
     """Write the figures as JSON here."""
     figure: pathlib.Path | None = None
     """Draw the walks here (PNG)."""
+    rt_priority: int = 0
+    """Run both processes under SCHED_FIFO at this priority (``--rt-priority`` of the two scripts)."""
 
 
 def validate(args: BenchArgs) -> dict[str, Any]:
@@ -65,6 +67,7 @@ def validate(args: BenchArgs) -> dict[str, Any]:
     MotorLayout.from_policy(meta)
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)
+    check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
     for flag, path in (("--out", args.out), ("--figure", args.figure)):
         if path is not None:
             check_output_file(path, flag)
@@ -76,7 +79,7 @@ def validate(args: BenchArgs) -> dict[str, Any]:
 
 def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """sim_robot.py and deploy_g1.py in real time; their ``--out`` JSONs."""
-    net = ["--net", args.net, "--domain", str(args.domain)]
+    net = ["--net", args.net, "--domain", str(args.domain), "--rt-priority", str(args.rt_priority)]
     sim = subprocess.Popen(
         [
             sys.executable,
@@ -193,6 +196,7 @@ def main(args: BenchArgs) -> None:
         "machine": {**machine(), "cores": os.cpu_count(), "load_average": [load_before, load_after]},
         "policy": str(args.policy),
         "state_hz": args.state_hz,
+        "rt_priority": args.rt_priority,
         "lateness_ms": lateness,
         "transitions": transitions,
         "walks": walks,

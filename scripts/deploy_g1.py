@@ -55,6 +55,9 @@ class DeployArgs:
     """Fastest joint motion of the stand-up (rad/s)."""
     deadband: float = 0.05
     """Stick deadband (of full stick)."""
+    rt_priority: int = 0
+    """Run under Linux's SCHED_FIFO at this priority (1-99; root or CAP_SYS_NICE), as a robot's runner
+    should; 0: the normal scheduler."""
     out: pathlib.Path | None = None
     """Write the run (transitions, the command at every step, loop lateness) here as JSON."""
 
@@ -120,6 +123,7 @@ def validate(args: DeployArgs) -> dict[str, Any]:
     check_finite(args.stand_s, "--stand-s", 0.5, 60.0)
     check_finite(args.stand_speed, "--stand-speed", 0.0, 5.0, low_open=True)
     check_finite(args.deadband, "--deadband", 0.0, 0.5, high_open=True)
+    check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
     if args.out is not None:
         check_output_file(args.out, "--out")
     check_interface(args.net)
@@ -163,6 +167,7 @@ def main(args: DeployArgs) -> None:
         check_robot_motors,
         command_ranges,
         control_loop,
+        use_realtime_priority,
     )
     from qw_warp.onnx_policy import OnnxPolicy
 
@@ -175,6 +180,8 @@ def main(args: DeployArgs) -> None:
         stand_speed=args.stand_speed,
     )
     runner = G1Runner(policy, limits, Sticks(command_ranges(policy.meta), deadband=args.deadband))
+    if args.rt_priority:
+        use_realtime_priority(args.rt_priority)
     kit = g1_dds.connect(args.net, args.domain)
     link = g1_dds.RobotLink(kit)
     try:

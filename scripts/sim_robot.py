@@ -86,6 +86,9 @@ class SimArgs:
     """Measure the walk from then (s) for --out."""
     out: pathlib.Path | None = None
     """Write what was applied (and the measured walk) here as JSON."""
+    rt_priority: int = 0
+    """Run under Linux's SCHED_FIFO at this priority (1-99; root or CAP_SYS_NICE); 0: the normal
+    scheduler."""
 
 
 def validate(args: SimArgs) -> tuple[dict, object]:
@@ -115,6 +118,7 @@ def validate(args: SimArgs) -> tuple[dict, object]:
         check_finite(value, flag, 0.0, 10.0)
     check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
     check_finite(args.mode_machine, "--mode-machine", 0, 255, integer=True)
+    check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
     check_finite(args.push_n, "--push-n", -5000.0, 5000.0)
     for flag, value in (
         ("--push-at", args.push_at),
@@ -143,6 +147,10 @@ def main(args: SimArgs) -> None:
     from qw_warp import g1_dds
     from qw_warp.sim_robot import SimOptions, SimRobot, write_json
 
+    if args.rt_priority:
+        from qw_warp.g1_runner import use_realtime_priority
+
+        use_realtime_priority(args.rt_priority)
     kit = g1_dds.connect(args.net, args.domain)
     options = SimOptions(
         physics_hz=args.physics_hz,
