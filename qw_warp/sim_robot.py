@@ -150,10 +150,11 @@ class SimRobot:
         self.applied: MotorCommand | None = None
         self.pending: list[tuple[float, MotorCommand]] = []
         self.measure_from = measure_from
-        self.series: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("speed", "low", "force", "actuator_force", "qvel", "others")
-        }
-        self.steps: dict[str, list[Any]] = {k: [] for k in ("lin_vel", "yaw", "height", "force", "fell")}
+        self.series: dict[str, list[Any]] = {"before": [], "actuator_force": [], "qvel": []}
+        """Per recorded physics step: the state it started from (``qpos``, ``qvel``, the solver's warm
+        start, ``ctrl``, the force on the pelvis), and its actuator forces and joint velocities after."""
+        self.steps: dict[str, list[np.ndarray]] = {"qpos": [], "qvel": []}
+        """The state at the end of every recorded control step."""
         self.log: dict[str, list[Any]] = {"time": [], "q": [], "kp": [], "kd": [], "tilt": []}
         """Every command applied: when (s), its targets and gains ``[29]``, and the pelvis's tilt then
         (rad)."""
@@ -229,65 +230,76 @@ class SimRobot:
             d.xfrc_applied[base] = self._gantry() if self.time < o.gantry_s else 0.0
             if o.push_at is not None and o.push_at <= self.time < o.push_at + PUSH_S:
                 d.xfrc_applied[base, 1] += o.push_n
-            qvel_before = d.qvel.copy()
+            record = self.measure_from is not None and self.time + 0.5 / o.physics_hz > self.measure_from
+            if record:  # copies only: the measurements are made afterwards, off the clock (summary)
+                before = (
+                    d.qpos.copy(),
+                    d.qvel.copy(),
+                    d.qacc_warmstart.copy(),
+                    d.ctrl.copy(),
+                    d.xfrc_applied[base].copy(),
+                )
             mujoco.mj_step(model, d)
             self.time += 1.0 / o.physics_hz
-            if self.measure_from is not None and self.time > self.measure_from + 1e-9:
-                self._record(qvel_before)
-
-    def _record(self, qvel_before: np.ndarray) -> None:
-        """One physics step's measurements (as ``walk_mujoco`` takes them), and the control step's."""
-        model, d, layout = self.model, self.data, self.layout
-        position, velocity = corner_measurements(model, d, layout, qvel_before)
-        force, others = contact_measurements(model, d, layout)
-        s = self.series
-        s["speed"].append(np.maximum(0.0, -velocity[..., 2].min(axis=1)))
-        s["low"].append(position[..., 2].min(axis=1))
-        s["force"].append(force)
-        s["actuator_force"].append(d.actuator_force.copy())
-        s["qvel"].append(d.qvel.copy())
-        s["others"].append(others)
-        if len(s["speed"]) % self.substeps == 0:
-            rotation = d.xmat[layout.base_body].reshape(3, 3)
-            self.steps["lin_vel"].append(rotation.T @ d.qvel[:3])
-            self.steps["yaw"].append(d.qvel[5])
-            self.steps["height"].append(d.qpos[2])
-            self.steps["force"].append(force)
-            others = int(np.sum(s["others"][-self.substeps :]))
-            self.steps["fell"].append(has_fallen(d, self.config.termination, others))
+            if record:
+                self.series["before"].append(before)
+                self.series["actuator_force"].append(d.actuator_force.copy())
+                self.series["qvel"].append(d.qvel.copy())
+                if len(self.series["qvel"]) % self.substeps == 0:
+                    self.steps["qpos"].append(d.qpos.copy())
+                    self.steps["qvel"].append(d.qvel.copy())
 
     def summary(self, command: np.ndarray, warmup_s: float = 0.0) -> dict[str, Any]:
-        """The recorded walk summarised as the evaluation summarises one (``summarize``), its impacts
-        through ``FootMeter``; ``command`` ``[5]`` is what the tracking figures compare with."""
-        n = len(self.steps["lin_vel"])
+        """The recorded walk summarised as the evaluation summarises one (``summarize``); ``command``
+        ``[5]`` is what the tracking figures compare with.
+
+        Each recorded physics step is measured as ``walk_mujoco`` measures it, on the state it started
+        from (``mj_forward`` on it gives the kinematics, contacts and contact forces that ``mj_step``
+        computed): sole corners by ``mj_jac``, sole forces by ``mj_contactForce``, fed to FootMeter."""
+        model, layout, substeps = self.model, self.layout, self.substeps
+        n = len(self.steps["qpos"])
         if n == 0:
             raise ConfigError("nothing was recorded (the walk ended before --measure-from)")
-        meter = FootMeter(self.config, self.model, self.layout, 1, self.model.opt.timestep)
-        s = {k: np.asarray(v[: n * self.substeps]) for k, v in self.series.items()}
+        meter = FootMeter(self.config, model, layout, 1, model.opt.timestep)
+        scratch = mujoco.MjData(model)
         rows, done = [], np.zeros((n, 1))
+        lin_vel, forces = np.zeros((n, 3)), np.zeros((n, 2))
         fallen = False
         for step in range(n):
             meter.start_step()
-            span = slice(step * self.substeps, (step + 1) * self.substeps)
-            for substep, i in enumerate(range(span.start, span.stop)):
+            floor_contacts = 0
+            for substep in range(substeps):
+                i = step * substeps + substep
+                qpos, qvel, warmstart, ctrl, push = self.series["before"][i]
+                scratch.qpos[:], scratch.qvel[:], scratch.qacc_warmstart[:] = qpos, qvel, warmstart
+                scratch.ctrl[:], scratch.xfrc_applied[layout.base_body] = ctrl, push
+                mujoco.mj_forward(model, scratch)
+                position, velocity = corner_measurements(model, scratch, layout, qvel)
+                forces[step], others = contact_measurements(model, scratch, layout)
+                floor_contacts += others
+                low = position[..., 2].min(axis=1)
                 meter.substep(
                     substep,
-                    s["speed"][i][None],
-                    s["low"][i][None],
-                    s["force"][i][None],
-                    s["actuator_force"][i][None],
-                    s["qvel"][i][None],
+                    np.maximum(0.0, -velocity[..., 2].min(axis=1))[None],
+                    low[None],
+                    forces[step][None],
+                    self.series["actuator_force"][i][None],
+                    self.series["qvel"][i][None],
                 )
-            if self.steps["fell"][step] and not fallen:
+            scratch.qpos[:] = self.steps["qpos"][step]
+            if has_fallen(scratch, self.config.termination, floor_contacts) and not fallen:
                 fallen, done[step] = True, 1.0
-            rows.append(meter.info_row(s["low"][span.stop - 1][None], np.array([command[4]]), done[step]))
-        force = np.asarray(self.steps["force"])[:, None]
+            rotation = np.zeros(9)
+            mujoco.mju_quat2Mat(rotation, self.steps["qpos"][step][3:7])
+            lin_vel[step] = rotation.reshape(3, 3).T @ self.steps["qvel"][step][:3]
+            rows.append(meter.info_row(low[None], np.array([command[4]]), done[step]))
+        force = forces[:, None]
         threshold = self.config.noise_penalty.contact_force_threshold
         recording = Recording(
             info=np.stack(rows),
-            base_lin_vel=np.asarray(self.steps["lin_vel"])[:, None],
-            yaw_rate=np.asarray(self.steps["yaw"])[:, None],
-            base_height=np.asarray(self.steps["height"])[:, None],
+            base_lin_vel=lin_vel[:, None],
+            yaw_rate=np.array([q[5] for q in self.steps["qvel"]])[:, None],
+            base_height=np.array([q[2] for q in self.steps["qpos"]])[:, None],
             foot_force=force,
             foot_contact=(force > threshold).astype(float),
             corner_vel=np.zeros((n, 1, 2, 4, 3)),
@@ -301,8 +313,13 @@ class SimRobot:
         return summarize(recording, 0, warmup_s, tuple(self.meta["joint_names"]), h_max)
 
     def forward_velocity(self) -> list[float]:
-        """The pelvis's forward velocity (m/s, base frame) at every recorded control step."""
-        return [float(v[0]) for v in self.steps["lin_vel"]]
+        """The pelvis's forward velocity (m/s, base frame) at the end of every recorded control step."""
+        out = []
+        rotation = np.zeros(9)
+        for qpos, qvel in zip(self.steps["qpos"], self.steps["qvel"], strict=True):
+            mujoco.mju_quat2Mat(rotation, qpos[3:7])
+            out.append(float((rotation.reshape(3, 3).T @ qvel[:3])[0]))
+        return out
 
     def fallen(self) -> bool:
         """Whether the robot lies on the floor now (the env's termination rule)."""
