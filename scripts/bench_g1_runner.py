@@ -57,6 +57,8 @@ class BenchArgs:
     """Draw the walks here (PNG)."""
     rt_priority: int = 0
     """Run both processes under SCHED_FIFO at this priority (``--rt-priority`` of the two scripts)."""
+    runs: int = 3
+    """Real-time walks over DDS (each its own pair of processes): on a shared machine they differ."""
 
 
 def validate(args: BenchArgs) -> dict[str, Any]:
@@ -68,6 +70,7 @@ def validate(args: BenchArgs) -> dict[str, Any]:
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)
     check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
+    check_finite(args.runs, "--runs", 1, 100, integer=True)
     for flag, path in (("--out", args.out), ("--figure", args.figure)):
         if path is not None:
             check_output_file(path, flag)
@@ -166,49 +169,64 @@ def main(args: BenchArgs) -> None:
     from qw_warp.sim2sim import walk_mujoco
     from qw_warp.sim_robot import SimOptions, walk_in_process
 
-    load_before = os.getloadavg()
-    with tempfile.TemporaryDirectory() as tmp:
-        sim, deploy = over_dds(args, pathlib.Path(tmp))
-    load_after = os.getloadavg()
+    runs = []
+    for _ in range(args.runs):
+        load_before = os.getloadavg()[0]
+        with tempfile.TemporaryDirectory() as tmp:
+            sim, deploy = over_dds(args, pathlib.Path(tmp))
+        runs.append((sim, deploy, [load_before, os.getloadavg()[0]]))
     remote = ScriptedRemote.from_entries(DEMO_REMOTE, "the default remote")
     robot, _, _ = walk_in_process(args.policy, remote, WALK_S, SimOptions(), SafetyLimits(), MEASURE_FROM_S)
     nominal = np.asarray(meta["nominal_command"], float)
     recording, _ = walk_mujoco(args.policy, [Setting(vx=0.4, k=1.0)], 1, 10.0, noise=False)
     h_max = meta["env_config"]["noise_penalty"]["h_max"]
     training = summarize(recording, 0, 2.0, tuple(meta["joint_names"]), h_max)
-    walks = {
-        "sim_robot over DDS, real time": walk_figures(sim["summary"]),
+    reference = {
         "sim_robot in-process, lockstep": walk_figures(robot.summary(nominal)),
         "training physics (play_mujoco)": walk_figures(training),
     }
-    lateness = deploy["lateness"]
-    print(
-        f"runner loop lateness over {lateness['steps']} steps: p50 {lateness['p50_ms']:.2f} ms, "
-        f"p99 {lateness['p99_ms']:.2f} ms, worst {lateness['worst_ms']:.2f} ms, {lateness['missed']} "
-        f"deadlines missed by more than a period (load average {load_before[0]:.1f} -> {load_after[0]:.1f})"
-    )
+    real_time = []
+    for i, (sim, deploy, load) in enumerate(runs):
+        lateness = deploy["lateness"]
+        real_time.append(
+            {
+                "lateness_ms": lateness,
+                "load_average": load,
+                "transitions": [f"{t['from']} -> {t['to']}: {t['cause']}" for t in deploy["transitions"]],
+                "walk": walk_figures(sim["summary"]),
+            }
+        )
+        print(
+            f"run {i + 1}: runner loop lateness over {lateness['steps']} steps: p50 "
+            f"{lateness['p50_ms']:.2f} ms, p99 {lateness['p99_ms']:.2f} ms, "
+            f"worst {lateness['worst_ms']:.2f} ms, "
+            f"{lateness['missed']} deadlines missed by more than a period (load average {load[0]:.1f} -> "
+            f"{load[1]:.1f}); " + "; ".join(real_time[-1]["transitions"][3:])
+        )
+    walks = {f"over DDS, real time, run {i + 1}": r["walk"] for i, r in enumerate(real_time)} | reference
     print(f"{'walk':34s} {'vx (m/s)':>9s} {'falls':>5s} " + " ".join(f"{'TD v ' + f:>12s}" for f in FEET))
     for name, w in walks.items():
         v = w["touchdown_velocity"]
         print(f"{name:34s} {w['vx']:9.3f} {w['falls']:5d} " + " ".join(f"{v[f]:12.3f}" for f in FEET))
-    transitions = [f"{t['from']} -> {t['to']}: {t['cause']}" for t in deploy["transitions"]]
     result = {
-        "machine": {**machine(), "cores": os.cpu_count(), "load_average": [load_before, load_after]},
+        "machine": {**machine(), "cores": os.cpu_count()},
         "policy": str(args.policy),
         "state_hz": args.state_hz,
         "rt_priority": args.rt_priority,
-        "lateness_ms": lateness,
-        "transitions": transitions,
-        "walks": walks,
+        "real_time_runs": real_time,
+        "walks": reference,
     }
     if args.out is not None:
         write_atomically(args.out, (json.dumps(result, indent=2) + "\n").encode())
     if args.figure is not None:
+        walked = [i for i, r in enumerate(real_time) if r["walk"]["falls"] == 0]
+        shown = walked[0] if walked else 0
+        name = f"over DDS, real time, run {shown + 1}"
         series = {
-            "sim_robot over DDS, real time": sim["forward_velocity"],
+            name: runs[shown][0]["forward_velocity"],
             "sim_robot in-process, lockstep": robot.forward_velocity(),
         }
-        draw(args.figure, walks, series, robot.control_dt)
+        draw(args.figure, {name: walks[name]} | reference, series, robot.control_dt)
 
 
 if __name__ == "__main__":

@@ -219,7 +219,12 @@ def main(args: DeployArgs) -> None:
                 for t in runner.transitions
             ],
             "lateness": figures,
-            "steps": {"time": report.time, "state": report.state, "command": report.command},
+            "steps": {
+                "time": report.time,
+                "state": report.state,
+                "command": report.command,
+                "lateness_s": report.lateness,
+            },
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         write_atomically(args.out, (json.dumps(result) + "\n").encode())
