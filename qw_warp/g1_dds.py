@@ -10,13 +10,15 @@ definitions are the SDK's own.
 
 from __future__ import annotations
 
+import os
 import queue
 import socket
+import sys
 import threading
 import time
 import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -51,6 +53,15 @@ def sdk() -> Any:
         new_state=default.unitree_hg_msg_dds__LowState_,
         crc=CRC(),
     )
+
+
+def leave(status: int) -> NoReturn:
+    """End the process now with ``status``, its output flushed, skipping the interpreter's shutdown:
+    Cyclone DDS's Python binding can crash (SIGSEGV) when its entities are torn down at shutdown while
+    its threads still deliver samples, which would turn a finished run or a refusal into a crash."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 def check_interface(net: str) -> None:

@@ -49,14 +49,14 @@ class BenchArgs:
     """Network interface for DDS."""
     domain: int = 90
     """DDS domain id of the run."""
-    state_hz: float = 500.0
-    """sim_robot.py's LowState_ rate (the robot's: 500 Hz)."""
+    state_hz: float = 250.0
+    """sim_robot.py's LowState_ rate (its default; the robot's is 500 Hz)."""
     out: pathlib.Path | None = None
     """Write the figures as JSON here."""
     figure: pathlib.Path | None = None
     """Draw the walks here (PNG)."""
     rt_priority: int = 0
-    """Run both processes under SCHED_FIFO at this priority (``--rt-priority`` of the two scripts)."""
+    """Run the runner under SCHED_FIFO at this priority (``deploy_g1.py --rt-priority``); 0: normal."""
     runs: int = 3
     """Real-time walks over DDS (each its own pair of processes): on a shared machine they differ."""
 
@@ -82,7 +82,7 @@ def validate(args: BenchArgs) -> dict[str, Any]:
 
 def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """sim_robot.py and deploy_g1.py in real time; their ``--out`` JSONs."""
-    net = ["--net", args.net, "--domain", str(args.domain), "--rt-priority", str(args.rt_priority)]
+    net = ["--net", args.net, "--domain", str(args.domain)]
     sim = subprocess.Popen(
         [
             sys.executable,
@@ -103,7 +103,8 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
             raise ConfigError(f"sim_robot.py did not start: {sim.stderr.read()[-2000:]}")
         deploy = subprocess.run(
             [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy.resolve()), *net]
-            + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"],
+            + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"]
+            + ["--rt-priority", str(args.rt_priority)],
             cwd=folder,
             capture_output=True,
             text=True,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import sys
 import time
 from typing import Any
 
@@ -26,7 +27,7 @@ import tyro
 
 from qw_warp.checks import POLICY_KEYS, check_finite, check_output_file
 from qw_warp.cli import run
-from qw_warp.errors import ConfigError
+from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,9 +165,7 @@ def main(args: DeployArgs) -> None:
         G1Runner,
         SafetyLimits,
         Sticks,
-        check_robot_motors,
         command_ranges,
-        control_loop,
         use_realtime_priority,
     )
     from qw_warp.onnx_policy import OnnxPolicy
@@ -184,6 +183,19 @@ def main(args: DeployArgs) -> None:
         use_realtime_priority(args.rt_priority)
     kit = g1_dds.connect(args.net, args.domain)
     link = g1_dds.RobotLink(kit)
+    try:
+        run_on(args, runner, link)
+    except QwWarpError as err:  # refused once DDS runs: the same one line, then the same way out
+        print(error_line(err), file=sys.stderr)
+        g1_dds.leave(EXIT_STATUS)
+    g1_dds.leave(0)
+
+
+def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
+    """Wait for the robot, check it, say what will happen, run, report."""
+    from qw_warp import g1_dds
+    from qw_warp.g1_runner import check_robot_motors, control_loop
+
     try:
         first = link.wait_newer(-1, args.wait_s)
         if first is None:

@@ -11,7 +11,7 @@ model is play_mujoco.py's, from the policy's ``policy.json``. Time starts at the
 ``LowCmd_``: the remote script and the faults count from there; the pelvis hangs from a gantry until
 ``--gantry-s``.
 
-In real time (the default) it publishes ``LowState_`` at ``--state-hz`` (the robot's 500 Hz). With
+In real time (the default) it publishes ``LowState_`` at ``--state-hz`` (250 Hz; the robot's is 500). With
 ``--lockstep`` it advances one control period per ``LowCmd_`` and then publishes one ``LowState_``:
 with ``deploy_g1.py --lockstep`` the walk is the same on any machine, however loaded. ``--out`` writes
 what it applied and, with ``--measure-from``, the walk's speed and foot impacts (the evaluation's
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -29,7 +30,7 @@ import tyro
 
 from qw_warp.checks import check_finite, check_output_file, check_policy_folder
 from qw_warp.cli import run
-from qw_warp.errors import ConfigError
+from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
 
 LOCKSTEP_IDLE_S = 2.0
 """A lockstep simulation ends when no LowCmd_ has come for this long (the runner has stopped)."""
@@ -56,8 +57,9 @@ class SimArgs:
     """The pelvis hangs from a gantry until then (s); 0: none."""
     physics_hz: float = 1000.0
     """Physics steps and motor-driver updates per second (>= 1000, a multiple of the control rate)."""
-    state_hz: float = 500.0
-    """LowState_ messages per second in real time."""
+    state_hz: float = 250.0
+    """LowState_ messages per second in real time. The robot sends 500; the SDK's CRC takes about 0.5 ms
+    of Python per LowState_, so on 2 cores the simulator keeps up with the clock more surely at 250."""
     latency_ms: float = 0.0
     """Each LowCmd_ takes effect this long after it arrives."""
     drop: float = 0.0
@@ -86,9 +88,6 @@ class SimArgs:
     """Measure the walk from then (s) for --out."""
     out: pathlib.Path | None = None
     """Write what was applied (and the measured walk) here as JSON."""
-    rt_priority: int = 0
-    """Run under Linux's SCHED_FIFO at this priority (1-99; root or CAP_SYS_NICE); 0: the normal
-    scheduler."""
 
 
 def validate(args: SimArgs) -> tuple[dict, object]:
@@ -118,7 +117,6 @@ def validate(args: SimArgs) -> tuple[dict, object]:
         check_finite(value, flag, 0.0, 10.0)
     check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
     check_finite(args.mode_machine, "--mode-machine", 0, 255, integer=True)
-    check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
     check_finite(args.push_n, "--push-n", -5000.0, 5000.0)
     for flag, value in (
         ("--push-at", args.push_at),
@@ -145,13 +143,21 @@ def validate(args: SimArgs) -> tuple[dict, object]:
 def main(args: SimArgs) -> None:
     meta, remote = validate(args)
     from qw_warp import g1_dds
+
+    kit = g1_dds.connect(args.net, args.domain)
+    try:
+        simulate(args, meta, remote, kit)
+    except QwWarpError as err:  # after DDS started: the same one line, then the same way out
+        print(error_line(err), file=sys.stderr)
+        g1_dds.leave(EXIT_STATUS)
+    g1_dds.leave(0)
+
+
+def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
+    """Serve the runner until the end, then write ``--out``."""
+    from qw_warp import g1_dds
     from qw_warp.sim_robot import SimOptions, SimRobot, write_json
 
-    if args.rt_priority:
-        from qw_warp.g1_runner import use_realtime_priority
-
-        use_realtime_priority(args.rt_priority)
-    kit = g1_dds.connect(args.net, args.domain)
     options = SimOptions(
         physics_hz=args.physics_hz,
         latency_s=args.latency_ms / 1e3,
