@@ -34,6 +34,7 @@ import enum
 import math
 import os
 import pathlib
+import signal
 import struct
 import time
 from collections.abc import Callable
@@ -576,6 +577,16 @@ def use_realtime_priority(priority: int) -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (AttributeError, OSError) as err:
         raise ConfigError(f"--rt-priority {priority}: SCHED_FIFO is not available here ({err})") from None
+
+
+def stop_on_terminate() -> None:
+    """Make SIGTERM (``kill``) interrupt this process as Ctrl-C does, so that a runner told to stop
+    goes to damping (and a simulator writes its ``--out``) before it exits."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 LOCKSTEP_WAIT_S = 1.0

@@ -166,6 +166,7 @@ def main(args: DeployArgs) -> None:
         SafetyLimits,
         Sticks,
         command_ranges,
+        stop_on_terminate,
         use_realtime_priority,
     )
     from qw_warp.onnx_policy import OnnxPolicy
@@ -179,6 +180,7 @@ def main(args: DeployArgs) -> None:
         stand_speed=args.stand_speed,
     )
     runner = G1Runner(policy, limits, Sticks(command_ranges(policy.meta), deadband=args.deadband))
+    stop_on_terminate()
     if args.rt_priority:
         use_realtime_priority(args.rt_priority)
     kit = g1_dds.connect(args.net, args.domain)

@@ -143,7 +143,9 @@ def validate(args: SimArgs) -> tuple[dict, object]:
 def main(args: SimArgs) -> None:
     meta, remote = validate(args)
     from qw_warp import g1_dds
+    from qw_warp.g1_runner import stop_on_terminate
 
+    stop_on_terminate()
     kit = g1_dds.connect(args.net, args.domain)
     try:
         simulate(args, meta, remote, kit)
