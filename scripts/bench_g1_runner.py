@@ -43,8 +43,8 @@ FEET = ("left", "right", "both")
 
 @dataclasses.dataclass(frozen=True)
 class BenchArgs:
-    policy: pathlib.Path = pathlib.Path("policies/quiet")
-    """Policy folder."""
+    policy: pathlib.Path = SCRIPTS.parent / "policies" / "quiet"
+    """Policy folder (default: the shipped quiet policy)."""
     net: str = "lo"
     """Network interface for DDS."""
     domain: int = 90
@@ -211,7 +211,7 @@ def main(args: BenchArgs) -> None:
         print(f"{name:34s} {w['vx']:9.3f} {w['falls']:5d} " + " ".join(f"{v[f]:12.3f}" for f in FEET))
     result = {
         "machine": {**machine(), "cores": os.cpu_count()},
-        "policy": str(args.policy),
+        "policy": os.path.relpath(args.policy.resolve(), SCRIPTS.parent),
         "state_hz": args.state_hz,
         "rt_priority": args.rt_priority,
         "real_time_runs": real_time,
