@@ -323,6 +323,120 @@ class FootMeter:
         return row
 
 
+@dataclasses.dataclass(frozen=True)
+class MujocoWalkModel:
+    """The C MuJoCo simulation of a policy: its env config (``stiff_contact_config``'s with ``stiff``),
+    the compiled model and its layout, and the physics substeps per control step."""
+
+    config: EnvConfig
+    model: mujoco.MjModel
+    layout: RobotLayout
+    substeps: int
+    control_dt: float
+
+
+def mujoco_walk_model(meta: dict[str, Any], stiff: bool = False) -> MujocoWalkModel:
+    """The G1 model of ``policy.json``'s ``env_config`` (with ``stiff``: the stiff-contact reference)."""
+    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+    solref = None
+    if stiff:
+        env_config, solref = stiff_contact_config(env_config)
+    model, layout = build_model(env_config)
+    if solref is not None:
+        model.geom_solref[:] = solref
+    control_dt = 1.0 / meta["control_rate_hz"]
+    substeps = int(round(control_dt / model.opt.timestep))
+    if abs(substeps * model.opt.timestep - control_dt) > 1e-9:
+        raise ConfigError("policy.json's control rate is not a whole number of physics steps")
+    return MujocoWalkModel(env_config, model, layout, substeps, control_dt)
+
+
+def start_walks(
+    sim: MujocoWalkModel, walks: int, rng: np.random.Generator, noise: bool
+) -> list[mujoco.MjData]:
+    """``walks`` walks at the standing pose, each with its own uniform joint noise
+    (``randomization.init_joint_noise``, drawn from ``rng`` walk after walk; none without ``noise``)."""
+    joint_noise = sim.config.randomization.init_joint_noise if noise else 0.0
+    datas = []
+    for _ in range(walks):
+        data = mujoco.MjData(sim.model)
+        data.qpos[:] = sim.layout.qpos_stand
+        data.qpos[sim.layout.leg_qpos_adr] += rng.uniform(-joint_noise, joint_noise, size=12)
+        data.ctrl[:] = sim.layout.ctrl_stand
+        mujoco.mj_forward(sim.model, data)
+        datas.append(data)
+    return datas
+
+
+def observation_noise_levels(config: EnvConfig, noise: bool) -> np.ndarray:
+    """The training's observation noise levels for :class:`PolicyRunner` (zeros without ``noise``)."""
+    obs = config.observations
+    if not (obs.noise and noise):
+        return np.zeros(4)
+    return np.array([obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise])
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsStep:
+    """What one control step's physics measured, per walk: ``info`` ``[walks, len(INFO_FIELDS)]`` (the
+    env's layout), the lowest corner heights and sole forces ``[walks, 2]`` of its last substep,
+    ``fell`` ``[walks]`` (1 for a walk that fell in it) and per substep the sole forces and fastest
+    corner speeds ``[substeps, walks, 2]``."""
+
+    info: np.ndarray
+    low: np.ndarray
+    force: np.ndarray
+    fell: np.ndarray
+    substep_force: np.ndarray
+    substep_speed: np.ndarray
+
+
+def step_physics(
+    sim: MujocoWalkModel, datas: list[mujoco.MjData], alive: np.ndarray, meter: FootMeter, k: np.ndarray
+) -> PhysicsStep:
+    """The physics substeps of one control step for every walk still ``alive`` (the PD targets and
+    external forces set), measured by ``meter``, then the fall check of the env's termination rule."""
+    model, layout = sim.model, sim.layout
+    walks = len(datas)
+    term = sim.config.termination
+    meter.start_step()
+    floor_contacts = np.zeros(walks, int)
+    forces, speeds = np.zeros((sim.substeps, walks, 2)), np.zeros((sim.substeps, walks, 2))
+    low = np.zeros((walks, 2))
+    for substep in range(sim.substeps):
+        speed, force = speeds[substep], forces[substep]
+        for w, data in enumerate(datas):
+            if not alive[w]:
+                continue
+            qvel_before = data.qvel.copy()
+            mujoco.mj_step(model, data)
+            # mj_step leaves the kinematics and contacts of the state it integrated from, as
+            # mujoco_warp.step does: the corner and force measurements describe that state.
+            position, velocity = corner_measurements(model, data, layout, qvel_before)
+            speed[w] = np.maximum(0.0, -velocity[..., 2].min(axis=1))
+            low[w] = position[..., 2].min(axis=1)
+            force[w], others = contact_measurements(model, data, layout)
+            floor_contacts[w] += others
+        actuator_force = np.stack([d.actuator_force for d in datas])
+        qvel = np.stack([d.qvel for d in datas])
+        meter.substep(substep, speed, low, force, actuator_force, qvel)
+    fell = np.zeros(walks)
+    cos_max_tilt = math.cos(term.max_tilt)
+    for w, data in enumerate(datas):
+        if not alive[w]:
+            continue
+        up = -(base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0]))[2]
+        if (
+            data.qpos[2] < term.min_base_height
+            or up < cos_max_tilt
+            or floor_contacts[w] > 0
+            or not np.all(np.isfinite(data.qpos))
+        ):
+            fell[w] = 1.0
+    info = meter.info_row(low, k, fell)
+    return PhysicsStep(info, low, forces[-1].copy(), fell, forces, speeds)
+
+
 def walk_mujoco(
     folder: pathlib.Path,
     settings: list[Setting],
@@ -347,40 +461,15 @@ def walk_mujoco(
     Returns the ``Recording`` (base velocity in the base frame, as the env's) and the series.
     """
     meta = read_policy_metadata(folder)
-    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
-    solref = None
-    if stiff:
-        env_config, solref = stiff_contact_config(env_config)
-    model, layout = build_model(env_config)
-    if solref is not None:
-        model.geom_solref[:] = solref
-    control_dt = 1.0 / meta["control_rate_hz"]
-    substeps = int(round(control_dt / model.opt.timestep))
-    if abs(substeps * model.opt.timestep - control_dt) > 1e-9:
-        raise ConfigError("policy.json's control rate is not a whole number of physics steps")
+    sim = mujoco_walk_model(meta, stiff)
+    env_config, model, layout = sim.config, sim.model, sim.layout
+    control_dt = sim.control_dt
     height = nominal_height(env_config)
     commands = np.repeat(np.array([s.command(height) for s in settings]), episodes, axis=0)
     walks = len(commands)
-    rng = np.random.default_rng(seed)
-    datas = []
-    joint_noise = env_config.randomization.init_joint_noise if noise else 0.0
-    for _ in range(walks):
-        data = mujoco.MjData(model)
-        data.qpos[:] = layout.qpos_stand
-        data.qpos[layout.leg_qpos_adr] += rng.uniform(-joint_noise, joint_noise, size=12)
-        data.ctrl[:] = layout.ctrl_stand
-        mujoco.mj_forward(model, data)
-        datas.append(data)
-    obs = env_config.observations
-    levels = (
-        [obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise]
-        if obs.noise and noise
-        else [0.0] * 4
-    )
-    runner = PolicyRunner(folder, model, walks, np.asarray(levels), seed=seed + 1)
+    datas = start_walks(sim, walks, np.random.default_rng(seed), noise)
+    runner = PolicyRunner(folder, model, walks, observation_noise_levels(env_config, noise), seed=seed + 1)
     meter = FootMeter(env_config, model, layout, walks, model.opt.timestep)
-    term = env_config.termination
-    cos_max_tilt = math.cos(term.max_tilt)
     steps = int(round(seconds / control_dt))
     push_y = np.repeat([s.push_y for s in settings], episodes)
     push_start = np.repeat([int(round(s.push_start_s / control_dt)) for s in settings], episodes)
@@ -398,53 +487,24 @@ def walk_mujoco(
         for w, data in enumerate(datas):
             data.xfrc_applied[base, :] = 0.0
             data.xfrc_applied[base, 1] = push_y[w] if pushing[w] else 0.0
-        meter.start_step()
-        floor_contacts = np.zeros(walks, int)
-        for substep in range(substeps):
-            speed, low, force = np.zeros((walks, 2)), np.zeros((walks, 2)), np.zeros((walks, 2))
-            for w, data in enumerate(datas):
-                if not alive[w]:
-                    continue
-                qvel_before = data.qvel.copy()
-                mujoco.mj_step(model, data)
-                # mj_step leaves the kinematics and contacts of the state it integrated from, as
-                # mujoco_warp.step does: the corner and force measurements describe that state.
-                position, velocity = corner_measurements(model, data, layout, qvel_before)
-                speed[w] = np.maximum(0.0, -velocity[..., 2].min(axis=1))
-                low[w] = position[..., 2].min(axis=1)
-                force[w], others = contact_measurements(model, data, layout)
-                floor_contacts[w] += others
-            actuator_force = np.stack([d.actuator_force for d in datas])
-            qvel = np.stack([d.qvel for d in datas])
-            meter.substep(substep, speed, low, force, actuator_force, qvel)
-            if series:
-                trace["force"].append(force[0].copy())
-                trace["speed"].append(speed[0].copy())
-        fell = np.zeros(walks)
-        done = np.zeros(walks)
-        for w, data in enumerate(datas):
-            if not alive[w]:
-                continue
-            up = -(base_rotation(data.qpos).T @ np.array([0.0, 0.0, -1.0]))[2]
-            if (
-                data.qpos[2] < term.min_base_height
-                or up < cos_max_tilt
-                or floor_contacts[w] > 0
-                or not np.all(np.isfinite(data.qpos))
-            ):
-                fell[w] = done[w] = 1.0
+        measured = step_physics(sim, datas, alive, meter, commands[:, 4])
+        if series:
+            trace["force"].extend(measured.substep_force[:, 0].copy())
+            trace["speed"].extend(measured.substep_speed[:, 0].copy())
         lin_vel = np.stack([base_rotation(d.qpos).T @ d.qvel[:3] for d in datas])
-        columns["info"].append(meter.info_row(low, commands[:, 4], fell))
+        columns["info"].append(measured.info)
         columns["lin_vel"].append(lin_vel)
         columns["yaw"].append(np.array([d.qvel[5] for d in datas]))
         columns["height"].append(np.array([d.qpos[2] for d in datas]))
-        columns["force"].append(force)
-        columns["contact"].append((force > env_config.noise_penalty.contact_force_threshold).astype(float))
+        columns["force"].append(measured.force)
+        columns["contact"].append(
+            (measured.force > env_config.noise_penalty.contact_force_threshold).astype(float)
+        )
         columns["corners"].append(np.zeros((walks, 2, 4, 3)))
-        columns["done"].append(done)
+        columns["done"].append(measured.fell)
         if video is not None:
             video.offer(step, datas[0].qpos)
-        alive &= done == 0
+        alive &= measured.fell == 0
     recording = Recording(
         info=np.stack(columns["info"]),
         base_lin_vel=np.stack(columns["lin_vel"]),
