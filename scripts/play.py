@@ -128,7 +128,7 @@ def main(args: PlayArgs) -> None:
     loop = PlayLoop(policies, seed=args.seed, stiff=args.stiff)
     defaults = default_command(loop.robots[0].meta)
     loop.command[:] = [defaults[i] if value is None else value for i, value in enumerate(command)]
-    loop.request_speed(args.speed)
+    loop.speed = args.speed
     if viewer == "native":
         from qw_warp.viewer.native import run_native
 

@@ -86,7 +86,7 @@ class PolicyWalks:
     both share one ``FootMeter``. Every walk starts from the same state (``start_walks`` with ``seed``).
     """
 
-    def __init__(self, folder: pathlib.Path, seed: int, stiff: bool, offset_y: float):
+    def __init__(self, folder: pathlib.Path, seed: int, stiff: bool, offset_y: float, keep_s: float):
         self.folder = folder
         self.meta = read_policy_metadata(folder)
         self.sim: MujocoWalkModel = mujoco_walk_model(self.meta, stiff)
@@ -99,7 +99,10 @@ class PolicyWalks:
         self.command_scale = np.asarray(self.meta["observation_scales"]["command"], float)
         self.seed = seed
         self.offset = np.array([0.0, offset_y, 0.0])
-        self.rows: collections.deque[dict[str, np.ndarray]] = collections.deque()
+        self.rows: collections.deque[dict[str, np.ndarray]] = collections.deque(
+            maxlen=max(1, int(round(keep_s / self.sim.control_dt)))
+        )
+        """What ``walk_mujoco`` records, per control step of the last ``keep_s`` since the start."""
         self.restart()
 
     def restart(self) -> None:
@@ -323,8 +326,10 @@ class PlayLoop:
         window_s: float = 4.0,
         plot_every_s: float = 0.1,
     ):
+        keep_s = max(history_s, window_s)
         self.robots = [
-            PolicyWalks(folder, seed, stiff, offset_y=float(i)) for i, folder in enumerate(policies)
+            PolicyWalks(folder, seed, stiff, offset_y=float(i), keep_s=keep_s)
+            for i, folder in enumerate(policies)
         ]
         self.control_dt = self.robots[0].sim.control_dt
         first = self.robots[0].meta

@@ -74,6 +74,13 @@ class WebViewer:
     def _build_scene(self) -> None:
         scene = self.server.scene
         scene.set_up_direction("+z")
+        # Image-based lighting and shadows cost a browser without a GPU most: 30 frames a second
+        # instead of one in software WebGL.
+        scene.configure_environment_map(None)
+        scene.configure_default_lights(cast_shadow=False)
+        scene.add_light_hemisphere(
+            "/sky", sky_color=(255, 255, 255), ground_color=(120, 120, 130), intensity=2.0
+        )
         scene.add_grid("/floor", width=40.0, height=40.0, cell_size=0.5, section_size=1.0, plane="xy")
         self.body_frames: list[dict[int, Any]] = []
         for r, pose in enumerate(self.poses):
@@ -98,6 +105,8 @@ class WebViewer:
                         color=geom_rgb(model, g),
                         position=model.geom_pos[g],
                         wxyz=model.geom_quat[g],
+                        cast_shadow=False,
+                        receive_shadow=False,
                     )
                 if body in corners:
                     scene.add_point_cloud(
@@ -139,6 +148,13 @@ class WebViewer:
             self._follow(np.array(snapshot.qpos[0][:3]))
         self.frames_sent += 1
 
+    def show_robots(self, visible: bool) -> None:
+        """Show or hide every robot (its meshes and sole corners)."""
+        with self.server.atomic():
+            for frames in self.body_frames:
+                for frame in frames.values():
+                    frame.visible = visible
+
     def _follow(self, pelvis: np.ndarray) -> None:
         """Move every client's camera with the first robot's pelvis (the user's orbit is kept)."""
         anchor = np.array([pelvis[0], pelvis[1], 0.0])
@@ -176,24 +192,6 @@ class WebViewer:
                 )
                 slider.on_update(lambda event, name=name: loop.request_command(name, event.target.value))
                 self.sliders[name] = slider
-        with gui.add_folder("Push"):
-            self.push_force = gui.add_slider("force (N)", min=0.0, max=300.0, step=10.0, initial_value=100.0)
-            self.push_direction = gui.add_slider(
-                "direction (deg, 90 = to its left)", min=-180.0, max=180.0, step=15.0, initial_value=90.0
-            )
-            push = gui.add_button("Push for 0.5 s")
-            push.on_click(lambda _: loop.request_push(Push(self.push_force.value, self.push_direction.value)))
-        with gui.add_folder("Simulation"):
-            self.pause = gui.add_button("Pause")
-            self.pause.on_click(lambda _: self._toggle_pause())
-            step = gui.add_button("Single step (paused)")
-            step.on_click(lambda _: loop.request_single_step())
-            reset = gui.add_button("Reset")
-            reset.on_click(lambda _: loop.request_reset())
-            labels = tuple(f"{s:g} x real time" for s in SPEEDS)
-            speed = gui.add_dropdown("speed", options=labels, initial_value=labels[0])
-            speed.on_update(lambda event: loop.request_speed(SPEEDS[labels.index(event.target.value)]))
-            self.follow = gui.add_checkbox("camera follows the robot", initial_value=True)
         history = loop.history
         time_scale = {"x": up.Scale(time=False, auto=False, range=(-history.history_s, 0.0))}
         x_axis = up.Axis(label="seconds ago")
@@ -214,9 +212,9 @@ class WebViewer:
                 data=tuple(empty for _ in event_series),
                 series=tuple(event_series),
                 title="impact velocity of each landing (m/s)",
-                scales={**time_scale, "y": up.Scale(auto=True)},
+                scales={**time_scale, "y": up.Scale(auto=False, range=(0.0, 1.0))},
                 axes=(x_axis, up.Axis(label="m/s")),
-                aspect=2.0,
+                aspect=2.6,
             )
             window = f"last {history.window_s:g} s"
             velocity_series = [up.Series(label="t")]
@@ -229,9 +227,9 @@ class WebViewer:
                 data=tuple(empty for _ in velocity_series),
                 series=tuple(velocity_series),
                 title=f"mean impact velocity, {window} (m/s)",
-                scales={**time_scale, "y": up.Scale(auto=True)},
+                scales={**time_scale, "y": up.Scale(auto=False, range=(0.0, 1.0))},
                 axes=(x_axis, up.Axis(label="m/s")),
-                aspect=2.0,
+                aspect=2.6,
             )
             level_series = [up.Series(label="t")]
             for r, name in enumerate(self.names):
@@ -240,10 +238,35 @@ class WebViewer:
                 data=tuple(empty for _ in level_series),
                 series=tuple(level_series),
                 title=f"impulse sound proxy vs {self.names[0]} at K = 0, {window} (dB)",
-                scales={**time_scale, "y": up.Scale(auto=True)},
+                scales={**time_scale, "y": up.Scale(auto=False, range=(0.0, 1.0))},
                 axes=(x_axis, up.Axis(label="dB")),
-                aspect=2.0,
+                aspect=2.6,
             )
+
+        with gui.add_folder("Push"):
+            self.push_force = gui.add_slider("force (N)", min=0.0, max=300.0, step=10.0, initial_value=100.0)
+            self.push_direction = gui.add_slider(
+                "direction (deg, 90 = to its left)", min=-180.0, max=180.0, step=15.0, initial_value=90.0
+            )
+            push = gui.add_button("Push for 0.5 s")
+            push.on_click(lambda _: loop.request_push(Push(self.push_force.value, self.push_direction.value)))
+        with gui.add_folder("Simulation"):
+            self.pause = gui.add_button("Resume" if loop.paused else "Pause")
+            self.pause.on_click(lambda _: self._toggle_pause())
+            step = gui.add_button("Single step (paused)")
+            step.on_click(lambda _: loop.request_single_step())
+            reset = gui.add_button("Reset")
+            reset.on_click(lambda _: loop.request_reset())
+            labels = tuple(f"{s:g} x real time" for s in SPEEDS)
+            speed = gui.add_dropdown("speed", options=labels, initial_value=labels[SPEEDS.index(loop.speed)])
+            speed.on_update(lambda event: loop.request_speed(SPEEDS[labels.index(event.target.value)]))
+            self.follow = gui.add_checkbox("camera follows the robot", initial_value=True)
+
+    def _set_y_range(self, plot: Any, values: np.ndarray, floor: float | None) -> None:
+        current = tuple(plot.scales["y"].get("range", (0.0, 0.0)))
+        wanted = y_range(values, current, floor)
+        if wanted != current:  # rarely: a new range redraws the plot from scratch
+            plot.scales = {**plot.scales, "y": {"auto": False, "range": wanted}}
 
     def _toggle_pause(self) -> None:
         paused = self.pause.label == "Pause"
@@ -262,13 +285,16 @@ class WebViewer:
             for t, r, foot, velocity in events:
                 values[2 * r + foot, row[t]] = velocity
             self.events_plot.data = (np.array(times) - now, *values)
+            self._set_y_range(self.events_plot, values, 0.0)
         if running:
             times = np.array([t for t, _, _, _ in running]) - now
             velocity = np.array([v for _, v, _, _ in running]).T
             reference = np.array([ref for _, _, ref, _ in running])
             level = np.array([db for _, _, _, db in running]).T
             self.velocity_plot.data = (times, *velocity, reference)
+            self._set_y_range(self.velocity_plot, np.concatenate([velocity.ravel(), reference]), 0.0)
             self.level_plot.data = (times, *level)
+            self._set_y_range(self.level_plot, level, None)
         self.status.content = status_text(snapshot, self.names)
         self.plots_sent += 1
 
@@ -284,11 +310,14 @@ class WebViewer:
 
     def _draw(self) -> None:
         next_frame = next_plot = time.perf_counter()
+        drawn = np.zeros(0)
         while not self._stop.is_set():
             now = time.perf_counter()
             snapshot = self.loop.snapshot()
-            if now >= next_frame:
+            pose = np.concatenate(snapshot.qpos)
+            if now >= next_frame and not np.array_equal(pose, drawn):  # nothing moved while paused
                 self.draw_robots(snapshot)
+                drawn = pose
                 next_frame = max(next_frame + 1.0 / self.frame_rate, now)
             if now >= next_plot:
                 self.draw_plots(snapshot)
@@ -309,6 +338,22 @@ class WebViewer:
             thread.join(5.0)
         with contextlib.redirect_stdout(io.StringIO()):  # Viser's goodbye line
             self.server.stop()
+
+
+def y_range(values: np.ndarray, current: tuple[float, float], floor: float | None) -> tuple[float, float]:
+    """A plot's y range for ``values`` (NaN where a series has no value; uPlot cannot range those
+    itself): ``current`` while the finite values fill more than a third of it and stay inside, else a
+    new one with a margin (from ``floor`` up where given)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return current
+    low, high = float(finite.min()), float(finite.max())
+    span = current[1] - current[0]
+    if current[0] <= low and high <= current[1] and high - low > span / 3:
+        return current
+    margin = max(0.1 * (high - low), 0.05)
+    low = floor if floor is not None else math.floor((low - margin) * 20) / 20
+    return low, math.ceil((high + margin) * 20) / 20
 
 
 def status_text(snapshot: Snapshot, names: tuple[str, ...]) -> str:
