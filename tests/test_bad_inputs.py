@@ -16,6 +16,7 @@ import math
 import os
 import pathlib
 import shutil
+import socket
 import subprocess
 from collections.abc import Callable
 from typing import Any
@@ -166,6 +167,8 @@ BENCH_TRAIN_DEFAULTS = ("--device", "cpu", "--num-envs", "2", "--iterations", "1
 BENCH_SCALING_DEFAULTS = ("--device", "cpu", "--num-gpus", "1", "--envs-per-gpu", "2", "--iterations", "1")
 EVALUATE_DEFAULTS = ("--quick", "--no-mujoco", "--episodes", "1", "--duration-s", "0.1", "--warmup-s", "0")
 PLAY_DEFAULTS = ("--seconds", "0.1", "--warmup-s", "0", "--episodes", "1")  # out: none, or --out/--video
+# The viewer writes nothing; a slipped input serves a page for 0.1 s and fails by its exit status.
+VIEWER_DEFAULTS = ("--viewer", "web", "--duration-s", "0.1", "--no-open-browser")
 ROLLOUT_DEFAULTS = (
     "--episodes",
     "1",
@@ -376,6 +379,29 @@ PLAY_CASES = [
     (["@policy", "--report", "@report-entry-empty"], "its 'quiet K=1' is not an evaluation summary"),
     (["@policy", "--fast"], "unknown option(s) --fast"),
 ]
+VIEWER_CASES = [
+    ([], "Missing from"),
+    (["missing"], "POLICY missing is not a folder"),
+    (["@file"], "POLICY file.txt is not a folder"),
+    (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
+    (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
+    (["@policy", "--compare", "missing"], "--compare missing is not a folder"),
+    (["@policy", "--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy", "--vx", "5"], "--vx must be a finite number in ["),
+    (["@policy", "--vy", "-1"], "--vy must be a finite number in ["),
+    (["@policy", "--yaw-rate", "nan"], "--yaw-rate must be a finite number in ["),
+    (["@policy", "--height", "0.5"], "(POLICY's command range in policy.json)"),
+    (["@policy", "--k", "1.5"], "--k must be a finite number in [0, 1], got 1.5"),
+    (["@policy", "--port", "0"], "--port must be an integer in [1, 65535], got 0"),
+    (["@policy", "--port", "70000"], "--port must be an integer in [1, 65535], got 70000"),
+    (["@policy", "--port", "@busy-port"], "is in use on 127.0.0.1; pick another with --port"),
+    (["@policy", "--speed", "2"], "--speed must be one of 1, 0.5, 0.25, 0.1, 0.05, got 2"),
+    (["@policy", "--viewer", "vr"], "invalid choice 'vr'"),
+    (["@policy", "--duration-s", "0"], "--duration-s must be a finite number in (0,"),
+    (["@policy", "--seed", "-1"], "--seed must be an integer in [0, 2.14748e+09], got -1"),
+    (["@policy", "--fast"], "unknown option(s) --fast"),
+]
 ROLLOUT_CASES = [  # writes nothing when it runs either: a slipped input fails by its exit status
     (["--episodes", "0"], "--episodes must be an integer in [1, 65536], got 0"),
     (["--episodes", "two"], "--episodes"),
@@ -483,6 +509,7 @@ CASES = [
     ],
     *[("evaluate.py", [*EVALUATE_DEFAULTS, *args], message) for args, message in EVALUATE_CASES],
     *[("play_mujoco.py", [*PLAY_DEFAULTS, *args], message) for args, message in PLAY_CASES],
+    *[("play.py", [*VIEWER_DEFAULTS, *args], message) for args, message in VIEWER_CASES],
     *[("rollout.py", [*ROLLOUT_DEFAULTS, *args], message) for args, message in ROLLOUT_CASES],
     *[
         ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, *args], message)
@@ -542,10 +569,14 @@ def outcomes(
         if any(_uses_policy(list(args)) for _, args in cases)
         else None
     )
+    busy = socket.socket()  # @busy-port: a port something listens on
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    port = str(busy.getsockname()[1])
     prepared = []
     for script, args in sorted(cases):
         folder = tmp_path_factory.mktemp("case")
-        argv = [_resolve(token, folder, lambda: policy) for token in args]
+        argv = [port if token == "@busy-port" else _resolve(token, folder, lambda: policy) for token in args]
         prepared.append(((script, args), folder, argv))
 
     def run_case(folder: pathlib.Path, script: str, argv: list[str]) -> Outcome:
@@ -555,7 +586,7 @@ def outcomes(
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     workers = max(1, min(4, cores))
-    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+    with busy, concurrent.futures.ThreadPoolExecutor(workers) as pool:
         futures = {key: pool.submit(run_case, folder, key[0], argv) for key, folder, argv in prepared}
     return {key: future.result() for key, future in futures.items()}
 
