@@ -169,6 +169,7 @@ EVALUATE_DEFAULTS = ("--quick", "--no-mujoco", "--episodes", "1", "--duration-s"
 PLAY_DEFAULTS = ("--seconds", "0.1", "--warmup-s", "0", "--episodes", "1")  # out: none, or --out/--video
 # The viewer writes nothing; a slipped input serves a page for 0.1 s and fails by its exit status.
 VIEWER_DEFAULTS = ("--viewer", "web", "--duration-s", "0.1", "--no-open-browser")
+BENCH_PLAY_DEFAULTS = ("--seconds", "0.1", "--warmup-s", "0", "--no-browser")  # out: none, or --out
 ROLLOUT_DEFAULTS = (
     "--episodes",
     "1",
@@ -402,6 +403,25 @@ VIEWER_CASES = [
     (["@policy", "--seed", "-1"], "--seed must be an integer in [0, 2.14748e+09], got -1"),
     (["@policy", "--fast"], "unknown option(s) --fast"),
 ]
+BENCH_PLAY_CASES = [
+    (["--policy", "missing"], "--policy missing is not a folder"),
+    (["--policy", "@file"], "--policy file.txt is not a folder"),
+    (["--policy", "@empty"], "--policy empty has no policy.onnx"),
+    (["--policy", "@policy-json-broken"], "--policy policy-json-broken/policy.json"),
+    (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["--compare", "missing"], "--compare missing is not a folder"),
+    (["--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--seconds", "0"], "--seconds must be a finite number in (0, 3600], got 0.0"),
+    (["--seconds", "nan"], "--seconds must be a finite number in (0, 3600], got nan"),
+    (["--warmup-s", "-1"], "--warmup-s must be a finite number in [0, 3600], got -1.0"),
+    (["--seed", "-1"], "--seed must be an integer in [0, 2.14748e+09], got -1"),
+    (["--window", "100", "100"], "--window 100 100: each side must be 320-4096 pixels"),
+    (["--out", "@empty"], "--out empty is a folder, not a file"),
+    (["--out", "missing/play.json"], "does not exist"),
+    (["--out", "/proc/qw-warp-play.json"], "/proc is not writable"),
+    (["--fast"], "unknown option(s) --fast"),
+    (["extra"], "unknown option(s) extra"),
+]
 ROLLOUT_CASES = [  # writes nothing when it runs either: a slipped input fails by its exit status
     (["--episodes", "0"], "--episodes must be an integer in [1, 65536], got 0"),
     (["--episodes", "two"], "--episodes"),
@@ -510,6 +530,7 @@ CASES = [
     *[("evaluate.py", [*EVALUATE_DEFAULTS, *args], message) for args, message in EVALUATE_CASES],
     *[("play_mujoco.py", [*PLAY_DEFAULTS, *args], message) for args, message in PLAY_CASES],
     *[("play.py", [*VIEWER_DEFAULTS, *args], message) for args, message in VIEWER_CASES],
+    *[("bench_play.py", [*BENCH_PLAY_DEFAULTS, *args], message) for args, message in BENCH_PLAY_CASES],
     *[("rollout.py", [*ROLLOUT_DEFAULTS, *args], message) for args, message in ROLLOUT_CASES],
     *[
         ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, *args], message)
