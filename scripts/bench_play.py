@@ -25,12 +25,13 @@ from bench_env import Column, table_header, table_row, write_results
 from qw_warp.checks import check_finite, check_output_file, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
+from qw_warp.provenance import ROOT
 
 
 @dataclasses.dataclass(frozen=True)
 class BenchArgs:
-    policy: str = "policies/quiet"
-    """Policy folder to play."""
+    policy: str = str(ROOT / "policies" / "quiet")
+    """Policy folder to play (default: this checkout's shipped quiet policy)."""
     compare: str | None = None
     """Also measure it beside this policy (as ``play.py --compare``)."""
     seconds: float = 10.0
