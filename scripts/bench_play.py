@@ -15,6 +15,7 @@ For the policy alone and, with ``--compare``, beside a second one, it measures:
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import socket
 import time
@@ -60,6 +61,7 @@ COLUMNS: tuple[Column, ...] = (
     ("frames/s sent", "frames_per_s", 1, ".1f"),
     ("plots/s sent", "plots_per_s", 1, ".1f"),
     ("browser fps", "browser_fps", 1, ".1f"),
+    ("load", "load_average_1min", 1, ".1f"),
 )
 
 
@@ -116,6 +118,7 @@ def measure(args: BenchArgs, policies: list[pathlib.Path]) -> dict[str, Any]:
     step_s = (time.perf_counter() - started) / steps
     row: dict[str, Any] = {
         "policies": " + ".join(p.name for p in policies),
+        "load_average_1min": os.getloadavg()[0],  # other work on the machine's cores, as it started
         "command": command,
         "step_ms": 1e3 * step_s,
         "max_real_time_factor": loop.control_dt / step_s,
@@ -180,7 +183,8 @@ def main(args: BenchArgs) -> list[dict[str, Any]]:
     print(
         "RTF: simulated seconds per wall-clock second (max: the loop unpaced; web: paced at 1x while the "
         "viewer draws to the browser). frames/s sent: robot poses the server sent (at most 30); browser "
-        "fps: frames the page rendered (software WebGL where no GPU is)"
+        "fps: frames the page rendered (software WebGL where no GPU is); load: the machine's 1-minute load "
+        "average as the row started"
     )
     return rows
 

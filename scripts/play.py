@@ -42,13 +42,13 @@ class PlayArgs:
     compare: pathlib.Path | None = None
     """A second policy folder, walked a metre to the left under the same commands."""
     vx: float | None = None
-    """Initial forward velocity command (m/s); default: the policy's nominal command (standing)."""
+    """Initial forward velocity command (m/s); default: 0.4, the evaluation's main setting."""
     vy: float | None = None
     """Initial lateral velocity command (m/s)."""
     yaw_rate: float | None = None
     """Initial yaw rate command (rad/s)."""
     height: float | None = None
-    """Initial base height command (m)."""
+    """Initial base height command (m); default: the policy's nominal height."""
     k: float | None = None
     """Initial K; default: the top of the policy's K range."""
     speed: float = 1.0

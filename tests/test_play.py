@@ -81,7 +81,9 @@ def test_reset_restores_the_start_state() -> None:
     loop.request_reset()
     after = loop.step()  # the reset is applied at the next step, which then walks from the start
     np.testing.assert_array_equal(after.qpos[0], first)
-    assert after.time_s == pytest.approx(loop.control_dt) and after.session_s == pytest.approx(32 * loop.control_dt)
+    assert after.time_s == pytest.approx(loop.control_dt) and after.session_s == pytest.approx(
+        32 * loop.control_dt
+    )
     loop.reset()
     for data, qpos in zip(loop.robots[0].datas, start, strict=True):
         np.testing.assert_array_equal(data.qpos, qpos)

@@ -61,10 +61,13 @@ def command_ranges(meta: dict[str, Any]) -> np.ndarray:
 
 
 def default_command(meta: dict[str, Any]) -> np.ndarray:
-    """``policy.json``'s nominal command (standing at the nominal height), K at the top of its range."""
+    """The evaluation's main setting (``Setting()``: 0.4 m/s forward) at ``policy.json``'s nominal
+    height, K at the top of its range; each held to the policy's ranges."""
+    ranges = command_ranges(meta)
     command = np.array(meta["nominal_command"], float)
-    command[4] = command_ranges(meta)[4, 1]
-    return command
+    command[0] = Setting().vx
+    command[4] = ranges[4, 1]
+    return np.clip(command, ranges[:, 0], ranges[:, 1])
 
 
 @dataclasses.dataclass(frozen=True)
