@@ -87,11 +87,15 @@ def run_native(loop: PlayLoop, duration_s: float | None = None, frame_rate: floa
     options, perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
     print(KEY_HELP, flush=True)
     with mujoco.viewer.launch_passive(
-        first.model, first.data, key_callback=lambda key: handle_key(loop, key), show_left_ui=False
+        first.model,
+        first.data,
+        key_callback=lambda key: handle_key(loop, key),
+        show_left_ui=False,
+        show_right_ui=False,
     ) as viewer:
         viewer.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         viewer.cam.trackbodyid = first.layout.base_body
-        viewer.cam.distance, viewer.cam.elevation, viewer.cam.azimuth = 3.0, -15.0, 135.0
+        viewer.cam.distance, viewer.cam.elevation, viewer.cam.azimuth = 4.0, -15.0, 135.0
         thread.start()
         while viewer.is_running() and thread.is_alive():
             started = time.perf_counter()
@@ -109,10 +113,16 @@ def run_native(loop: PlayLoop, duration_s: float | None = None, frame_rate: floa
                         mujoco.mjtCatBit.mjCAT_DYNAMIC,
                         viewer.user_scn,
                     )
-                viewer.set_texts(
-                    (mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, *overlay(loop))
-                )
+            # Not under viewer.lock(): set_texts takes the viewer's own lock (a crash inside ours).
+            viewer.set_texts(
+                (mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, *overlay(loop))
+            )
             viewer.sync()
             time.sleep(max(0.0, 1.0 / frame_rate - (time.perf_counter() - started)))
     stop.set()
     thread.join(5.0)
+    # Closing returns before the viewer's own thread has destroyed its window; an interpreter that
+    # exits meanwhile crashes in it. That thread is named after its target (_launch_internal).
+    for viewer_thread in threading.enumerate():
+        if viewer_thread.name.endswith("(_launch_internal)"):
+            viewer_thread.join(5.0)
