@@ -26,3 +26,7 @@ if [ "$device" = cuda ]; then
   WARP_CACHE_PATH=$(mktemp -d) python "$here/bench_env.py" --device cuda --num-envs 1024 --repeats 2 \
     --out "$out/bench_env_nocache.json" 2>&1 | grep --line-buffered -v '^Module ' | tail -4 | tee "$out/bench_env_nocache.log"
 fi
+# The interactive viewer (C MuJoCo, on the CPU whatever the device): headless Chromium where installed.
+browser=--browser; { [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; } || browser=--no-browser
+python "$here/bench_play.py" --compare "$here/../policies/baseline" $browser --out "$out/bench_play.json" 2>&1 \
+  | grep --line-buffered -v '^Module ' | tee "$out/bench_play.log"

@@ -69,3 +69,27 @@ def test_bench_scaling_writes_one_row_per_process_count(tmp_path: pathlib.Path) 
     assert abs(two["speedup"] - two["train_steps_per_s"] / one["train_steps_per_s"]) < 1e-12
     assert abs(two["efficiency"] - two["speedup"] / 2) < 1e-12
     assert "efficiency %" in result.stdout
+
+
+def test_bench_play_writes_one_row_per_configuration(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "play.json"
+    command = [
+        sys.executable,
+        str(ROOT / "scripts" / "bench_play.py"),
+        "--compare",
+        str(ROOT / "policies" / "baseline"),
+    ]
+    result = subprocess.run(
+        [*command, "--seconds", "0.4", "--warmup-s", "0", "--no-browser", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads(out.read_text())
+    assert report["machine"]["card"] == "cpu" and "web RTF" in result.stdout
+    rows = report["rows"]
+    assert [row["policies"] for row in rows] == ["quiet", "quiet + baseline"]
+    for row in rows:
+        assert abs(row["max_real_time_factor"] - 20.0 / row["step_ms"]) < 1e-9  # 50 Hz control steps
+        assert row["web_real_time_factor"] > 0 and row["frames_per_s"] > 0 and row["plots_per_s"] > 0
