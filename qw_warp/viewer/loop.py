@@ -305,10 +305,6 @@ class PlotHistory:
         )
         return velocity, reference_velocity, level
 
-    def clear(self) -> None:
-        self.events.clear()
-        self.running.clear()
-
 
 class PlayLoop:
     """The viewer's simulation: one ``PolicyWalks`` per policy (the first at y = 0, each next one a
@@ -346,7 +342,6 @@ class PlayLoop:
             max(1, int(round(plot_every_s / self.control_dt))),
         )
         self.falls = [0] * len(self.robots)
-        self.steps = 0
         self.steps_since_reset = 0
         self.session_steps = 0
         self.paused = False
@@ -418,7 +413,6 @@ class PlayLoop:
             if fell[0]:
                 self.falls[r] += 1
                 self.fallen_at = self.steps_since_reset if self.fallen_at is None else self.fallen_at
-        self.steps += 1
         self.steps_since_reset += 1
         self.session_steps += 1
         with self._lock:
@@ -435,13 +429,13 @@ class PlayLoop:
 
     def _take_snapshot(self) -> Snapshot:
         now = time.perf_counter()
-        self._rtf_marks.append((now, self.steps))
+        self._rtf_marks.append((now, self.session_steps))
         while len(self._rtf_marks) > 2 and self._rtf_marks[0][0] < now - 1.0:
             self._rtf_marks.popleft()
         (t0, s0), (t1, s1) = self._rtf_marks[0], self._rtf_marks[-1]
         rtf = (s1 - s0) * self.control_dt / (t1 - t0) if t1 > t0 else 0.0
         return Snapshot(
-            step=self.steps,
+            step=self.session_steps,
             time_s=self.steps_since_reset * self.control_dt,
             session_s=self.session_steps * self.control_dt,
             qpos=tuple(robot.datas[0].qpos.copy() for robot in self.robots),
