@@ -28,3 +28,7 @@ if [ "$device" = cuda ]; then
 fi
 # The G1 runner over DDS on loopback (CPU only, whatever the device): its real-time lateness and walks.
 python "$here/bench_g1_runner.py" --policy "$here/../policies/quiet" --out "$out/g1_runner.json" --figure "$out/robot_walk.png" 2>&1 | tee "$out/g1_runner.log"
+# The interactive viewer (C MuJoCo, on the CPU whatever the device): headless Chromium where installed.
+browser=--browser; { [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; } || browser=--no-browser
+python "$here/bench_play.py" --compare "$here/../policies/baseline" $browser --out "$out/bench_play.json" 2>&1 \
+  | grep --line-buffered -v '^Module ' | tee "$out/bench_play.log"
