@@ -14,7 +14,6 @@ is checked against the JAX policy with onnxruntime on random histories (``verify
 
 from __future__ import annotations
 
-import json
 import pathlib
 from typing import Any
 
@@ -25,7 +24,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from qw_warp.agents.networks import VELOCITY_DIM, ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState
-from qw_warp.files import write_atomically
+from qw_warp.files import write_atomically, write_json
 from qw_warp.onnx_policy import METADATA_FILE, ONNX_FILE
 
 OPSET = 17
@@ -159,5 +158,5 @@ def write_policy(
     directory.mkdir(parents=True, exist_ok=True)
     onnx_path, json_path = directory / ONNX_FILE, directory / METADATA_FILE
     write_atomically(onnx_path, model.SerializeToString())
-    write_atomically(json_path, (json.dumps(metadata, indent=2) + "\n").encode())
+    write_json(json_path, metadata)
     return onnx_path, json_path

@@ -18,6 +18,11 @@ def write_atomically(path: pathlib.Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def write_json(path: pathlib.Path, data: Any) -> None:
+    """``data`` as indented JSON text to ``path``, atomically; numpy scalars are written as numbers."""
+    write_atomically(path, (json.dumps(data, indent=2, default=float) + "\n").encode())
+
+
 def read_json(path: pathlib.Path, what: str) -> Any:
     """The contents of the JSON file ``path``; ``ConfigError`` naming ``what`` (e.g. the flag that gave
     the path) if it is missing, unreadable or not JSON (not UTF-8 text included)."""

@@ -14,7 +14,7 @@ from configs.serialize import from_dict, to_dict
 from configs.train import TrainConfig
 from configs.validation import validate
 from qw_warp.errors import ConfigError
-from qw_warp.files import read_json, write_atomically
+from qw_warp.files import read_json, write_json
 
 CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
@@ -26,7 +26,7 @@ RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every
 
 
 def save_config(run_dir: pathlib.Path, config: TrainConfig) -> None:
-    write_atomically(run_dir / CONFIG_FILE, (json.dumps(to_dict(config), indent=2) + "\n").encode())
+    write_json(run_dir / CONFIG_FILE, to_dict(config))
 
 
 def load_config(run_dir: pathlib.Path) -> TrainConfig:

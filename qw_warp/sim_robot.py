@@ -21,7 +21,6 @@ MuJoCo's measurements as ``qw_warp.sim2sim`` does) and summarised by ``qw_warp.e
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 from typing import Any
 
@@ -325,12 +324,6 @@ class SimRobot:
         """Whether the robot lies on the floor now (the env's termination rule)."""
         _, others = contact_measurements(self.model, self.data, self.layout)
         return has_fallen(self.data, self.config.termination, others)
-
-
-def write_json(path: pathlib.Path, data: dict[str, Any]) -> None:
-    from qw_warp.files import write_atomically
-
-    write_atomically(path, (json.dumps(data, indent=1, default=float) + "\n").encode())
 
 
 class InProcessLink:

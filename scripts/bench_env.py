@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import pathlib
 from typing import Any, Literal
 
@@ -26,7 +25,7 @@ from configs.physics import parse_setting
 from configs.validation import COUNT, Each, check_fields
 from qw_warp.checks import check_output_file
 from qw_warp.cli import run
-from qw_warp.files import write_atomically
+from qw_warp.files import write_json
 from qw_warp.provenance import machine
 
 
@@ -67,7 +66,7 @@ def write_results(path: str, args: Any, rows: list[dict[str, Any]]) -> None:
     """Where it was measured (:func:`measured_on`, with ``args.commit``), the arguments and the rows of
     a benchmark as JSON, written atomically."""
     report = {"machine": measured_on(args.commit), "args": dataclasses.asdict(args), "rows": rows}
-    write_atomically(pathlib.Path(path), (json.dumps(report, indent=2) + "\n").encode())
+    write_json(pathlib.Path(path), report)
 
 
 Column = tuple[str, str, float, str]

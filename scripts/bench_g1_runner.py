@@ -164,7 +164,7 @@ def draw(
 def main(args: BenchArgs) -> None:
     meta = validate(args)
     from qw_warp.evaluate import Setting, summarize
-    from qw_warp.files import write_atomically
+    from qw_warp.files import write_json
     from qw_warp.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote
     from qw_warp.provenance import machine
     from qw_warp.sim2sim import walk_mujoco
@@ -218,7 +218,7 @@ def main(args: BenchArgs) -> None:
         "walks": reference,
     }
     if args.out is not None:
-        write_atomically(args.out, (json.dumps(result, indent=2) + "\n").encode())
+        write_json(args.out, result)
     if args.figure is not None:
         walked = [i for i, r in enumerate(real_time) if r["walk"]["falls"] == 0]
         shown = walked[0] if walked else 0

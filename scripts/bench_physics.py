@@ -46,7 +46,6 @@ import os
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import dataclasses
-import json
 import math
 import pathlib
 import time
@@ -60,7 +59,7 @@ from configs.serialize import to_dict
 from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields
 from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
-from qw_warp.files import write_atomically
+from qw_warp.files import write_json
 from qw_warp.provenance import machine
 
 # JAX, Warp, MuJoCo Warp and the env load in seconds: each function imports what it needs, so that bad
@@ -517,7 +516,7 @@ def phase_line(row: dict[str, Any]) -> str:
 
 
 def write_results(path: pathlib.Path, report: dict[str, Any]) -> None:
-    write_atomically(path, (json.dumps(report, indent=2) + "\n").encode())
+    write_json(path, report)
 
 
 def main(args: BenchArgs) -> dict[str, Any]:

@@ -17,7 +17,6 @@ every transition with its cause.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import sys
 import time
@@ -219,7 +218,7 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
             flush=True,
         )
     if args.out is not None:
-        from qw_warp.files import write_atomically
+        from qw_warp.files import write_json
 
         result = {
             "transitions": [
@@ -241,7 +240,7 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
             },
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
-        write_atomically(args.out, (json.dumps(result) + "\n").encode())
+        write_json(args.out, result)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ says what each table holds.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 from typing import Literal
 
@@ -24,7 +23,7 @@ import tyro
 from qw_warp.checks import check_finite, check_output_dir, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import write_atomically, write_json
 from qw_warp.metrics import policy_seed, policy_variant
 
 
@@ -109,7 +108,7 @@ def main(args: EvaluateArgs) -> None:
     )
     results, figures = run_report(policies, protocol)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_atomically(args.out / "report.json", (json.dumps(results, indent=2) + "\n").encode())
+    write_json(args.out / "report.json", results)
     write_atomically(args.out / "report.md", markdown_report(results).encode())
     write_figures(results, figures, args.out, args.warmup_s)
     print(f"report: {args.out / 'report.md'}")

@@ -34,7 +34,7 @@ from configs.validation import NAMES, Number, check_fields
 from qw_warp.checks import check_output_file, check_policy_folder
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import write_json
 from qw_warp.metrics import FEET, relative_difference
 
 if TYPE_CHECKING:
@@ -197,7 +197,7 @@ def main(args: GuardArgs) -> None:
             "comparisons": comparisons,
             "passed": passed,
         }
-        write_atomically(args.out, (json.dumps(report, indent=2) + "\n").encode())
+        write_json(args.out, report)
         print(f"results: {args.out}")
     if not passed:
         raise SystemExit(1)

@@ -20,7 +20,6 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --video, read when mujoco is imported
 
 import dataclasses
-import json
 import pathlib
 
 import tyro
@@ -28,7 +27,7 @@ import tyro
 from qw_warp.checks import check_finite, check_output_file, check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import write_json
 from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, policy_variant, trained_ks
 
 
@@ -204,7 +203,7 @@ def main(args: PlayArgs) -> None:
     if video is not None and video.frames:
         video.save(args.video)
     if args.out is not None:
-        write_atomically(args.out, (json.dumps(result, indent=2) + "\n").encode())
+        write_json(args.out, result)
 
 
 if __name__ == "__main__":

@@ -158,7 +158,8 @@ def main(args: SimArgs) -> None:
 def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
     """Serve the runner until the end, then write ``--out``."""
     from qw_warp import g1_dds
-    from qw_warp.sim_robot import SimOptions, SimRobot, write_json
+    from qw_warp.files import write_json
+    from qw_warp.sim_robot import SimOptions, SimRobot
 
     options = SimOptions(
         physics_hz=args.physics_hz,

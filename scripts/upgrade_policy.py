@@ -14,7 +14,6 @@ kept, and its evaluation and targets are replaced by the report's figures for th
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 from typing import Annotated, Any
 
@@ -23,7 +22,7 @@ import tyro
 from qw_warp.checks import check_policy_folder, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.files import write_atomically
+from qw_warp.files import write_atomically, write_json
 
 CARD = "MODEL_CARD.md"
 
@@ -96,7 +95,7 @@ def main(args: UpgradeArgs) -> None:
             raise ConfigError(f"POLICY {args.folder} has no {CARD} to refresh")
     upgraded = upgraded_metadata(metadata)
     card = None if report is None else refreshed_card((args.folder / CARD).read_text(), upgraded, report)
-    write_atomically(args.folder / "policy.json", (json.dumps(upgraded, indent=2) + "\n").encode())
+    write_json(args.folder / "policy.json", upgraded)
     if card is not None:
         write_atomically(args.folder / CARD, card.encode())
     print(
