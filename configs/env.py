@@ -1,7 +1,7 @@
 """Typed configuration of the G1 quiet-walking environment.
 
 Every simulation parameter the project depends on lives here and is written into the compiled model
-by ``qw_warp.model``, whatever the menagerie file says. The three paper variants (``baseline``,
+by ``qw_warp.sim.model``, whatever the menagerie file says. The three paper variants (``baseline``,
 ``ablation``, ``quiet``) are short overrides in ``configs/variants.py``.
 """
 
@@ -43,7 +43,7 @@ class SimConfig:
             decrement (inertia-scaled) falls below this (MuJoCo's default 1e-8); MuJoCo Warp stops the
             batched solve when every world has stopped, so a larger tolerance can save iterations.
         ls_tolerance: line-search tolerance relative to the solver's (MuJoCo's default 0.01).
-        collisions: which geom pairs can collide (``qw_warp.model``). ``full``: the menagerie file's
+        collisions: which geom pairs can collide (``qw_warp.sim.model``). ``full``: the menagerie file's
             own contype/conaffinity, every pair of robot bodies that are not parent and child or
             excluded (469 robot-robot geom pairs), and the floor with every robot geom. ``walking``:
             the floor with every robot geom (soles, and whatever touches the floor in a fall), left leg
@@ -320,7 +320,7 @@ class NoisePenaltyConfig:
             one) below the threshold is a *touchdown* after a swing, which also pays the air-time
             reward; a shorter gap makes it a *re-contact* within stance (a sole that pivots at push-off
             and slaps back, the paper's "toe first touching the ground followed by rapid heel
-            tapping"). The evaluation reports both kinds and their pool (``qw_warp.evaluate``).
+            tapping"). The evaluation reports both kinds and their pool (``qw_warp.evaluation.evaluate``).
         impact_window_s: the peak force and the impulse (integral of the normal force, N s) of an impact
             event are taken over this long after its onset (s, rounded to physics substeps), or until the
             foot's next onset if that comes sooner. 20 ms covers the force rise of a landing at the

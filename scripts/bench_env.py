@@ -114,7 +114,9 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     if args.out:
         check_output_file(pathlib.Path(args.out), "--out")
     # Imported once the input is checked: bad input is refused without the seconds it takes to load.
-    from env_timing import measure_columns
+    from env_timing import TimingPlan, measure_columns
+
+    plan = TimingPlan(args.device, args.config, args.setting, args.rollout_steps, args.repeats)
 
     rows = []
     print(
@@ -123,7 +125,7 @@ def main(args: BenchArgs) -> list[dict[str, float]]:
     )
     print(table_header(COLUMNS), flush=True)
     for n in args.num_envs:
-        rows.append(measure_columns(args, n))
+        rows.append(measure_columns(plan, n))
         print(table_row(COLUMNS, rows[-1]), flush=True)
         if args.out:
             write_results(args.out, args, rows)

@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
+from qw_warp.policy.folder import check_policy_folder
 
 SCRIPTS = pathlib.Path(__file__).resolve().parent
 WALK_S = 14.2
@@ -62,8 +63,8 @@ class BenchArgs:
 
 
 def validate(args: BenchArgs) -> dict[str, Any]:
-    from qw_warp.g1_dds import check_interface
-    from qw_warp.g1_runner import MotorLayout
+    from qw_warp.robot.g1_dds import check_interface
+    from qw_warp.robot.g1_runner import MotorLayout
 
     meta = check_policy_folder(args.policy, "--policy")
     MotorLayout.from_policy(meta)
@@ -163,12 +164,12 @@ def draw(
 
 def main(args: BenchArgs) -> None:
     meta = validate(args)
-    from qw_warp.evaluate import Setting, summarize
+    from qw_warp.evaluation.evaluate import Setting, summarize
+    from qw_warp.evaluation.sim2sim import walk_mujoco
     from qw_warp.files import write_json
-    from qw_warp.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote
     from qw_warp.provenance import machine
-    from qw_warp.sim2sim import walk_mujoco
-    from qw_warp.sim_robot import SimOptions, walk_in_process
+    from qw_warp.robot.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote
+    from qw_warp.robot.sim_robot import SimOptions, walk_in_process
 
     runs = []
     for _ in range(args.runs):

@@ -5,7 +5,8 @@ The states come from the real environment: ``QuietWalkEnv`` runs ``--warmup-step
 (resets, commands, pushes and randomisation as in training) under one of two action streams, then
 ``--window-steps`` more whose start state and PD targets are recorded:
 
-  * ``walk``: the shipped policy (``--policy``, its ONNX weights through ``qw_warp.policy``) walking
+  * ``walk``: the shipped policy (``--policy``, its ONNX weights through ``qw_warp.policy.jax_policy``)
+  walking
     under the env's random commands;
   * ``random``: actions drawn from N(0, ``--random-action-std``^2) per joint and step, the exploration
     of a policy at the start of training (``PPOConfig.init_action_std``): robots flail and fall, which
@@ -57,9 +58,10 @@ from configs.env import EnvConfig, SimConfig
 from configs.physics import parse_setting
 from configs.serialize import to_dict
 from configs.validation import COUNT, NAMES, NON_NEGATIVE, Each, Number, check_fields
-from qw_warp.checks import check_output_file, check_policy_folder
+from qw_warp.checks import check_output_file
 from qw_warp.cli import run
 from qw_warp.files import write_json
+from qw_warp.policy.folder import check_policy_folder
 from qw_warp.provenance import machine
 
 # JAX, Warp, MuJoCo Warp and the env load in seconds: each function imports what it needs, so that bad
@@ -68,8 +70,8 @@ if TYPE_CHECKING:
     import mujoco_warp as mjw
     import warp as wp
 
-    from qw_warp.env import QuietWalkEnv
-    from qw_warp.policy import ShippedPolicy
+    from qw_warp.policy.jax_policy import ShippedPolicy
+    from qw_warp.sim.env import QuietWalkEnv
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -172,7 +174,7 @@ def record_states(args: BenchArgs, kind: str, env: QuietWalkEnv, policy: Shipped
     import jax
     import warp as wp
 
-    from qw_warp.env import INFO_FIELDS
+    from qw_warp.sim.env import INFO_FIELDS
 
     num_envs = env.num_envs
     history = env.reset().history
@@ -212,8 +214,8 @@ def make_physics(
     import mujoco_warp as mjw
     import warp as wp
 
-    from qw_warp.env import QuietWalkEnv
-    from qw_warp.model import build_model
+    from qw_warp.sim.env import QuietWalkEnv
+    from qw_warp.sim.model import build_model
 
     mjm, _ = build_model(dataclasses.replace(env_config, sim=sim))
     with wp.ScopedDevice(device):
@@ -524,8 +526,8 @@ def main(args: BenchArgs) -> dict[str, Any]:
     they are measured, so a call cut short by its time limit keeps what it finished."""
     settings = validate_args(args)
     warmup_sim = parse_setting(args.warmup_setting)
-    from qw_warp.env import QuietWalkEnv, resolve_device
-    from qw_warp.policy import load_policy
+    from qw_warp.policy.jax_policy import load_policy
+    from qw_warp.sim.env import QuietWalkEnv, resolve_device
 
     policy = load_policy(args.policy)
     env_config = dataclasses.replace(policy.env_config, sim=warmup_sim)

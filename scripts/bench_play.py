@@ -23,9 +23,10 @@ from typing import Any
 
 from bench_env import Column, table_header, table_row, write_results
 
-from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
+from qw_warp.policy.folder import check_policy_folder
 from qw_warp.provenance import ROOT
 
 

@@ -92,9 +92,9 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
         check_output_file(pathlib.Path(args.out), "--out")
     # Imported once the input is checked: bad input is refused without the seconds it takes to load.
     import jax
-    from env_timing import measure_env
+    from env_timing import TimingPlan, measure_env
 
-    from qw_warp.train import Trainer
+    from qw_warp.training.train import Trainer
 
     ppo = PPOConfig(matmul_precision=args.matmul_precision)
     rows = []
@@ -105,14 +105,8 @@ def main(args: TrainBenchArgs) -> list[dict[str, float]]:
     )
     print(table_header(COLUMNS), flush=True)
     for n, setting in itertools.product(args.num_envs, args.settings):
-        bench = BenchArgs(
-            device=args.device,
-            num_envs=(n,),
-            rollout_steps=ppo.num_steps,
-            config=args.config,
-            setting=setting,
-        )
-        env, _, env_row, _ = measure_env(bench, n)
+        plan = TimingPlan(args.device, args.config, setting, ppo.num_steps, BenchArgs.repeats)
+        env, _, env_row, _ = measure_env(plan, n)
         del env
         for graph_mode, rollout in itertools.product(args.graph_modes, args.rollouts):
             env_config = get_env_config(args.config)

@@ -24,9 +24,10 @@ from typing import Any
 
 import tyro
 
-from qw_warp.checks import POLICY_KEYS, check_finite, check_output_file
+from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
+from qw_warp.policy.folder import POLICY_KEYS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,8 +67,8 @@ def check_policy(folder: pathlib.Path) -> dict[str, Any]:
     """policy.json of a complete policy folder, read as the robot's computer reads it (onnxruntime, no
     project code beyond the runner)."""
     from qw_warp.files import read_json
-    from qw_warp.g1_runner import MotorLayout
-    from qw_warp.onnx_policy import POLICY_FILES
+    from qw_warp.policy.onnx_policy import POLICY_FILES
+    from qw_warp.robot.g1_runner import MotorLayout
 
     if not folder.is_dir():
         raise ConfigError(
@@ -110,7 +111,7 @@ def check_policy(folder: pathlib.Path) -> dict[str, Any]:
 
 
 def validate(args: DeployArgs) -> dict[str, Any]:
-    from qw_warp.g1_dds import check_interface
+    from qw_warp.robot.g1_dds import check_interface
 
     meta = check_policy(args.policy)
     check_finite(args.domain, "--domain", 0, 232, integer=True)
@@ -132,7 +133,7 @@ def validate(args: DeployArgs) -> dict[str, Any]:
 
 def plan(runner: Any, kind: str, args: DeployArgs) -> str:
     """What the run will do, printed before anything is sent."""
-    from qw_warp.g1_runner import G1_MOTORS
+    from qw_warp.robot.g1_runner import G1_MOTORS
 
     layout, limits, meta = runner.layout, runner.limits, runner.policy.meta
     legs = ", ".join(f"{G1_MOTORS[m].removesuffix('_joint')}={m}" for m in layout.motor[:12])
@@ -159,8 +160,9 @@ def plan(runner: Any, kind: str, args: DeployArgs) -> str:
 
 def main(args: DeployArgs) -> None:
     validate(args)
-    from qw_warp import g1_dds
-    from qw_warp.g1_runner import (
+    from qw_warp.policy.onnx_policy import OnnxPolicy
+    from qw_warp.robot import g1_dds
+    from qw_warp.robot.g1_runner import (
         G1Runner,
         SafetyLimits,
         Sticks,
@@ -168,7 +170,6 @@ def main(args: DeployArgs) -> None:
         stop_on_terminate,
         use_realtime_priority,
     )
-    from qw_warp.onnx_policy import OnnxPolicy
 
     policy = OnnxPolicy(args.policy)
     limits = SafetyLimits(
@@ -194,8 +195,8 @@ def main(args: DeployArgs) -> None:
 
 def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
     """Wait for the robot, check it, say what will happen, run, report."""
-    from qw_warp import g1_dds
-    from qw_warp.g1_runner import check_robot_motors, control_loop
+    from qw_warp.robot import g1_dds
+    from qw_warp.robot.g1_runner import check_robot_motors, control_loop
 
     try:
         first = link.wait_newer(-1, args.wait_s)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -21,14 +21,24 @@ import warp as wp
 
 from configs import get_env_config
 from configs.physics import parse_setting
-from qw_warp.env import QuietWalkEnv
+from qw_warp.sim.env import QuietWalkEnv
 
-if TYPE_CHECKING:
-    from bench_env import BenchArgs
+
+@dataclasses.dataclass(frozen=True)
+class TimingPlan:
+    """What every timed column measures: the env variant and physics setting, on which device, with
+    rollouts of how many control steps, repeated how often (``bench_env.py`` and ``bench_train.py``
+    build it from their arguments)."""
+
+    device: Literal["cuda", "cpu"]
+    config: Literal["quiet", "baseline", "ablation"]
+    setting: str
+    rollout_steps: int
+    repeats: int
 
 
 def measure_env(
-    args: BenchArgs, num_envs: int
+    plan: TimingPlan, num_envs: int
 ) -> tuple[QuietWalkEnv, dict[str, np.ndarray], dict[str, float], np.ndarray]:
     """Build, reset, compile and time the jitted ``lax.scan`` rollout of the full env step.
 
@@ -37,15 +47,15 @@ def measure_env(
     with the same actions (on the GPU the solver's iteration count, and so its cost, depends on the
     state).
     """
-    env_config = dataclasses.replace(get_env_config(args.config), sim=parse_setting(args.setting))
+    env_config = dataclasses.replace(get_env_config(plan.config), sim=parse_setting(plan.setting))
     t0 = time.perf_counter()
-    env = QuietWalkEnv(env_config, num_envs=num_envs, device=args.device, seed=0)
+    env = QuietWalkEnv(env_config, num_envs=num_envs, device=plan.device, seed=0)
     build_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     env.reset()
     first_reset_s = time.perf_counter() - t0
 
-    actions = 0.3 * jax.random.normal(jax.random.PRNGKey(0), (args.rollout_steps, num_envs, env.num_actions))
+    actions = 0.3 * jax.random.normal(jax.random.PRNGKey(0), (plan.rollout_steps, num_envs, env.num_actions))
     t0 = time.perf_counter()
     compiled = jax.jit(scan_rollout(env)).lower(actions).compile()
     jax_compile_s = time.perf_counter() - t0
@@ -53,13 +63,13 @@ def measure_env(
     compiled(actions).block_until_ready()  # first call: CUDA graph capture
     first_rollout_s = time.perf_counter() - t0
     start = env.simulator_state()
-    env_time = time_jax_windows(env, start, args.repeats, lambda: compiled(actions))
+    env_time = time_jax_windows(env, start, plan.repeats, lambda: compiled(actions))
     return (
         env,
         start,
         {
             "num_envs": num_envs,
-            "env_steps_per_s": num_envs * args.rollout_steps * args.repeats / env_time,
+            "env_steps_per_s": num_envs * plan.rollout_steps * plan.repeats / env_time,
             "env_build_s": build_s,
             "first_reset_s": first_reset_s,
             "jax_compile_s": jax_compile_s,
@@ -95,7 +105,7 @@ def time_jax_windows(
 
 
 def measure_env_loop(
-    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+    plan: TimingPlan, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
 ) -> dict[str, float]:
     """Env steps/s of the same JAX env step called from a Python loop, one jitted call per step, as
     ``PPOConfig.rollout = "host_loop"`` drives it in training.
@@ -104,7 +114,7 @@ def measure_env_loop(
     fully unrolled scan no faster than the rolled one: the cost lies in calling the Warp callable from
     inside one XLA program, not in XLA's while loop.
     """
-    steps = args.rollout_steps * args.repeats * env.num_envs
+    steps = plan.rollout_steps * plan.repeats * env.num_envs
     device_actions = jnp.asarray(actions)
     per_step = [device_actions[t] for t in range(len(actions))]
     step = jax.jit(lambda action: env.step(action).reward.sum())
@@ -115,7 +125,7 @@ def measure_env_loop(
 
     env.load_simulator_state(start)
     loop().block_until_ready()  # compile and capture the graph
-    return {"env_loop_steps_per_s": steps / time_jax_windows(env, start, args.repeats, loop)}
+    return {"env_loop_steps_per_s": steps / time_jax_windows(env, start, plan.repeats, loop)}
 
 
 def time_control_windows(
@@ -158,7 +168,7 @@ def time_control_windows(
 
 
 def measure_raw_physics(
-    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+    plan: TimingPlan, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
 ) -> float:
     """Physics steps/s of bare ``mujoco_warp.step`` on ``env``'s model and worlds (a CUDA graph on GPU).
 
@@ -172,12 +182,12 @@ def measure_raw_physics(
         for _ in range(env.config.sim.substeps):
             mjw.step(env.m, env.d)
 
-    elapsed = time_control_windows(env, start, actions, args.repeats, physics)
-    return env.num_envs * len(actions) * args.repeats * env.config.sim.substeps / elapsed
+    elapsed = time_control_windows(env, start, actions, plan.repeats, physics)
+    return env.num_envs * len(actions) * plan.repeats * env.config.sim.substeps / elapsed
 
 
 def measure_warp_step(
-    args: BenchArgs, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
+    plan: TimingPlan, env: QuietWalkEnv, start: dict[str, np.ndarray], actions: np.ndarray
 ) -> float:
     """Env steps/s of the full control step launched from Warp without JAX (a CUDA graph on GPU).
 
@@ -191,16 +201,16 @@ def measure_warp_step(
     def control_step(action: wp.array) -> None:
         env._control_step(action, *outputs)
 
-    elapsed = time_control_windows(env, start, actions, args.repeats, control_step)
-    return env.num_envs * len(actions) * args.repeats / elapsed
+    elapsed = time_control_windows(env, start, actions, plan.repeats, control_step)
+    return env.num_envs * len(actions) * plan.repeats / elapsed
 
 
-def measure_columns(args: BenchArgs, num_envs: int) -> dict[str, float]:
+def measure_columns(plan: TimingPlan, num_envs: int) -> dict[str, float]:
     """Every column of ``bench_env.py``'s table for ``num_envs`` worlds."""
-    env, start, row, actions = measure_env(args, num_envs)
-    row.update(measure_env_loop(args, env, start, actions))
-    row["warp_env_steps_per_s"] = measure_warp_step(args, env, start, actions)
-    physics_steps_per_s = measure_raw_physics(args, env, start, actions)
+    env, start, row, actions = measure_env(plan, num_envs)
+    row.update(measure_env_loop(plan, env, start, actions))
+    row["warp_env_steps_per_s"] = measure_warp_step(plan, env, start, actions)
+    physics_steps_per_s = measure_raw_physics(plan, env, start, actions)
     row["raw_physics_steps_per_s"] = physics_steps_per_s
     row["raw_env_steps_per_s"] = physics_steps_per_s / env.config.sim.substeps
     row["fraction_of_physics"] = row["env_steps_per_s"] / row["raw_env_steps_per_s"]

@@ -8,7 +8,8 @@ Each POLICY is a folder with policy.onnx and policy.json. Every policy walks at 
 trained for (the K sweep for ``quiet``), and with the full protocol also over speeds and K (the heat map
 and Table 6), base heights, lateral and yaw-rate commands and 100 N pushes; then in C MuJoCo at the
 training's physics (the sim-to-sim check) and on a stiff-contact reference (forces, impulses, sound
-proxies). Several runs of one variant (training seeds) are reported side by side. ``qw_warp.report``
+proxies). Several runs of one variant (training seeds) are reported side by side.
+``qw_warp.evaluation.report``
 says what each table holds.
 """
 
@@ -20,11 +21,12 @@ from typing import Literal
 
 import tyro
 
-from qw_warp.checks import check_finite, check_output_dir, check_policy_folder
+from qw_warp.checks import check_finite, check_output_dir
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically, write_json
-from qw_warp.metrics import policy_seed, policy_variant
+from qw_warp.policy.folder import check_policy_folder
+from qw_warp.sim.metrics import policy_seed, policy_variant
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,8 +92,8 @@ def validate(args: EvaluateArgs) -> None:
 def main(args: EvaluateArgs) -> None:
     validate(args)
     # Imported once the input is checked: bad input is refused without the seconds they take to load.
-    from qw_warp.policy import load_policy
-    from qw_warp.report import Protocol, markdown_report, run_report, write_figures
+    from qw_warp.evaluation.report import Protocol, markdown_report, run_report, write_figures
+    from qw_warp.policy.jax_policy import load_policy
 
     policies = [load_policy(p) for p in args.policies]
     protocol = Protocol(

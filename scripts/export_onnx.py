@@ -17,7 +17,7 @@ import tyro
 
 from qw_warp.checks import check_output_dir
 from qw_warp.cli import run
-from qw_warp.run_folder import check_run_folder
+from qw_warp.training.run_folder import check_run_folder
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +30,7 @@ def main(args: ExportArgs) -> None:
     check_run_folder(args.run_dir, "RUN_DIR", needs_checkpoint=True)
     check_output_dir(args.run_dir, "RUN_DIR")
     # Imported once the input is checked: bad input is refused without the seconds it takes to load.
-    from qw_warp.train import export_run
+    from qw_warp.training.train import export_run
 
     onnx_path, json_path, error = export_run(args.run_dir)
     print(f"wrote {onnx_path} and {json_path} (max |onnx - jax| = {error:.1e})")

@@ -31,14 +31,15 @@ from configs.env import SimConfig
 from configs.physics import parse_setting
 from configs.serialize import to_dict
 from configs.validation import NAMES, Number, check_fields
-from qw_warp.checks import check_output_file, check_policy_folder
+from qw_warp.checks import check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_json
-from qw_warp.metrics import FEET, relative_difference
+from qw_warp.policy.folder import check_policy_folder
+from qw_warp.sim.metrics import FEET, relative_difference
 
 if TYPE_CHECKING:
-    from qw_warp.policy import ShippedPolicy
+    from qw_warp.policy.jax_policy import ShippedPolicy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -92,7 +93,8 @@ def validate(args: GuardArgs) -> dict[str, SimConfig]:
 
 
 def guard_figures(main: dict[str, Any]) -> dict[str, float]:
-    """The figures the guard compares, from one main setting's summary (``qw_warp.evaluate.summarize``)."""
+    """The figures the guard compares, from one main setting's summary
+    (``qw_warp.evaluation.evaluate.summarize``)."""
     figures: dict[str, float] = {}
     for foot in FEET:
         events = main["impacts"][foot]
@@ -134,9 +136,9 @@ def with_physics(policy: ShippedPolicy, sim: SimConfig) -> ShippedPolicy:
 
 def main(args: GuardArgs) -> None:
     settings = validate(args)
-    from qw_warp.policy import load_policy
+    from qw_warp.evaluation.report import Protocol, run_report
+    from qw_warp.policy.jax_policy import load_policy
     from qw_warp.provenance import machine
-    from qw_warp.report import Protocol, run_report
 
     policy = load_policy(args.policy)
     protocol = Protocol(

@@ -23,9 +23,10 @@ from typing import Literal
 
 import tyro
 
-from qw_warp.checks import check_finite, check_policy_folder
+from qw_warp.checks import check_finite
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
+from qw_warp.policy.folder import check_policy_folder
 from qw_warp.viewer.options import SPEEDS, check_port_free, display_available
 
 

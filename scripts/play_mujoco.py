@@ -24,11 +24,12 @@ import pathlib
 
 import tyro
 
-from qw_warp.checks import check_finite, check_output_file, check_policy_folder, read_json_object
+from qw_warp.checks import check_finite, check_output_file, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_json
-from qw_warp.metrics import FEET, SIM2SIM_TOLERANCE, policy_variant, trained_ks
+from qw_warp.policy.folder import check_policy_folder
+from qw_warp.sim.metrics import FEET, SIM2SIM_TOLERANCE, policy_variant, trained_ks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,9 +148,9 @@ def main(args: PlayArgs) -> None:
     meta, k, evaluation = validate(args)
     label = label_of(args, meta, k)
     # Imported once the input is checked: bad input is refused without the seconds they take to load.
-    from qw_warp.evaluate import Setting, summarize
-    from qw_warp.report import sim2sim_check, slim
-    from qw_warp.sim2sim import VideoWriter, walk_mujoco
+    from qw_warp.evaluation.evaluate import Setting, summarize
+    from qw_warp.evaluation.report import sim2sim_check, slim
+    from qw_warp.evaluation.sim2sim import VideoWriter, walk_mujoco
 
     video = None
     if args.video is not None:

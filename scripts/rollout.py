@@ -7,7 +7,7 @@
 
 With policies (the default), each walks ``--episodes`` independent episodes at 0.4 m/s and prints per
 foot the impact velocity of every contact onset, touchdowns and re-contacts per second, and falls
-(the evaluation's definitions, ``qw_warp.evaluate``). With ``--actions zero`` or ``random`` the env
+(the evaluation's definitions, ``qw_warp.evaluation.evaluate``). With ``--actions zero`` or ``random`` the env
 runs without a policy (the PD holds the standing pose, which is not passively stable: the robot tips
 over after a second or so) and every reward term is printed.
 """
@@ -23,9 +23,10 @@ import numpy as np
 import tyro
 
 from configs.validation import validate
-from qw_warp.checks import check_finite, check_policy_folder
+from qw_warp.checks import check_finite
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
+from qw_warp.policy.folder import check_policy_folder
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = (ROOT / "policies" / "quiet", ROOT / "policies" / "baseline")
@@ -80,9 +81,9 @@ def validate_args(args: RolloutArgs) -> None:
 
 
 def walk_policies(args: RolloutArgs) -> None:
-    from qw_warp.evaluate import Setting, record, summarize
-    from qw_warp.metrics import FEET, trained_ks
-    from qw_warp.policy import load_policy
+    from qw_warp.evaluation.evaluate import Setting, record, summarize
+    from qw_warp.policy.jax_policy import load_policy
+    from qw_warp.sim.metrics import FEET, trained_ks
 
     t0 = time.perf_counter()
     rows = []
@@ -127,8 +128,8 @@ def bare_env(args: RolloutArgs) -> None:
     import jax.numpy as jnp
 
     from configs import get_env_config
-    from qw_warp.env import INFO_FIELDS, QuietWalkEnv
     from qw_warp.kernels.rewards import REWARD_TERMS
+    from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv
 
     config = get_env_config(args.config)
     validate(config)

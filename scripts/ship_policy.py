@@ -20,11 +20,12 @@ from typing import Annotated, Any
 
 import tyro
 
-from qw_warp.cards import evaluation_section, targets_section, use_section
-from qw_warp.checks import check_output_dir, check_policy_folder, read_json_object
+from qw_warp.checks import check_output_dir, read_json_object
 from qw_warp.cli import run
+from qw_warp.evaluation.cards import evaluation_section, targets_section, use_section
 from qw_warp.files import read_json, write_atomically
-from qw_warp.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
+from qw_warp.policy.folder import check_policy_folder
+from qw_warp.training.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
 
 DESCRIPTIONS = {
     "quiet": "the proposed method: noise penalty (Eq. 12) on the fastest-descending sole corner, "

@@ -28,9 +28,10 @@ import time
 import numpy as np
 import tyro
 
-from qw_warp.checks import check_finite, check_output_file, check_policy_folder
+from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
+from qw_warp.policy.folder import check_policy_folder
 
 LOCKSTEP_IDLE_S = 2.0
 """A lockstep simulation ends when no LowCmd_ has come for this long (the runner has stopped)."""
@@ -92,8 +93,8 @@ class SimArgs:
 
 def validate(args: SimArgs) -> tuple[dict, object]:
     """Every argument checked before DDS starts; policy.json and the scripted remote."""
-    from qw_warp.g1_dds import check_interface
-    from qw_warp.g1_runner import DEMO_REMOTE, ScriptedRemote
+    from qw_warp.robot.g1_dds import check_interface
+    from qw_warp.robot.g1_runner import DEMO_REMOTE, ScriptedRemote
 
     meta = check_policy_folder(args.policy, "POLICY")
     check_finite(args.domain, "--domain", 0, 232, integer=True)
@@ -142,8 +143,8 @@ def validate(args: SimArgs) -> tuple[dict, object]:
 
 def main(args: SimArgs) -> None:
     meta, remote = validate(args)
-    from qw_warp import g1_dds
-    from qw_warp.g1_runner import stop_on_terminate
+    from qw_warp.robot import g1_dds
+    from qw_warp.robot.g1_runner import stop_on_terminate
 
     stop_on_terminate()
     kit = g1_dds.connect(args.net, args.domain)
@@ -157,9 +158,9 @@ def main(args: SimArgs) -> None:
 
 def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
     """Serve the runner until the end, then write ``--out``."""
-    from qw_warp import g1_dds
     from qw_warp.files import write_json
-    from qw_warp.sim_robot import SimOptions, SimRobot
+    from qw_warp.robot import g1_dds
+    from qw_warp.robot.sim_robot import SimOptions, SimRobot
 
     options = SimOptions(
         physics_hz=args.physics_hz,
@@ -259,7 +260,7 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
             "applied": robot.log,
         }
         if args.measure_from is not None:
-            from qw_warp.report import slim
+            from qw_warp.evaluation.report import slim
 
             result["summary"] = slim(robot.summary(np.asarray(meta["nominal_command"], float)))
             result["forward_velocity"] = robot.forward_velocity()

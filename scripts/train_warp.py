@@ -16,7 +16,7 @@ flags may change, and any other config flag is refused.
 Every value is checked (``configs.validation``, ``Cluster.validate``, ``--out``) before anything is
 written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2.
 
-Several GPUs (``qw_warp.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
+Several GPUs (``qw_warp.training.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
 host, each simulating ``num_envs / N`` worlds, and averages the PPO gradients over them; the run
 equals the one-GPU run with the same ``--num-envs`` and ``--seed`` up to float rounding, and writes one
 run folder. Over several hosts, every host runs the same command with ``--coordinator HOST:PORT``
@@ -38,9 +38,9 @@ from configs.variants import VARIANTS
 from qw_warp.agents.ppo import validate_config
 from qw_warp.checks import check_output_dir
 from qw_warp.cli import run
-from qw_warp.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
 from qw_warp.errors import ConfigError
-from qw_warp.run_folder import CONFIG_FILE, RUN_LENGTH_FIELDS, check_run_folder, save_config
+from qw_warp.training.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
+from qw_warp.training.run_folder import CONFIG_FILE, RUN_LENGTH_FIELDS, check_run_folder, save_config
 
 DEVICES = ("cuda", "cpu")
 CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out")
@@ -180,7 +180,7 @@ def main(args: TrainArgs, argv: list[str]) -> None:
         launch_workers(cluster, config, run_dir, argv)
         return
     # Imported once the input is checked: bad input is refused without the seconds it takes to load.
-    from qw_warp.train import Trainer
+    from qw_warp.training.train import Trainer
 
     with fail_fast(cluster):
         initialize(cluster, config.device)

@@ -2,7 +2,8 @@
 
     python scripts/upgrade_policy.py policies/quiet --report docs/results/report.json
 
-``policy.json`` is rewritten in today's format (``qw_warp.export.POLICY_FORMAT``) from the env config it
+``policy.json`` is rewritten in today's format (``qw_warp.policy.export.POLICY_FORMAT``) from the env config
+it
 holds: the deployment fields and the ``simulation`` section a runner needs are derived from that config
 exactly as an export would derive them, while ``onnx`` and ``training`` are kept. ``policy.onnx`` is
 not touched. With ``--report``, ``MODEL_CARD.md`` is refreshed: its description (from the policy's own
@@ -19,10 +20,11 @@ from typing import Annotated, Any
 
 import tyro
 
-from qw_warp.checks import check_policy_folder, read_json_object
+from qw_warp.checks import read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically, write_json
+from qw_warp.policy.folder import check_policy_folder
 
 CARD = "MODEL_CARD.md"
 
@@ -39,9 +41,9 @@ def upgraded_metadata(metadata: dict[str, Any]) -> dict[str, Any]:
     """``metadata`` in today's format: every field derived from its ``env_config`` regenerated."""
     from configs.env import EnvConfig
     from configs.serialize import from_dict
-    from qw_warp.env import deployment_metadata
-    from qw_warp.export import POLICY_FORMAT
-    from qw_warp.model import build_model
+    from qw_warp.policy.export import POLICY_FORMAT
+    from qw_warp.sim.env import deployment_metadata
+    from qw_warp.sim.model import build_model
 
     config = from_dict(EnvConfig, metadata["env_config"], where="policy.json env_config")
     derived = deployment_metadata(config, *build_model(config))
@@ -66,7 +68,7 @@ def recorded_recipe(metadata: dict[str, Any]) -> str:
 def refreshed_card(card: str, metadata: dict[str, Any], report: dict[str, Any] | None) -> str:
     """``card`` with its description and ``## Use`` written from today's ``metadata``, its training
     section kept, and (with ``report``) its evaluation and targets replaced by the report's."""
-    from qw_warp.cards import evaluation_section, targets_section, use_section
+    from qw_warp.evaluation.cards import evaluation_section, targets_section, use_section
 
     variant = metadata["training"]["config"]
     title = card.splitlines()[0]

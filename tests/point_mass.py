@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from configs.ppo import PPOConfig
 from qw_warp.agents.ppo import TrainState, init_train_state
-from qw_warp.transition import EnvStep
+from qw_warp.sim.transition import EnvStep
 
 N_OBS = 4
 N_PRIV = 5

@@ -1,7 +1,7 @@
 """Which geom pairs can collide: ``SimConfig.collisions`` ``walking`` (the pairs walking needs) and
 ``full`` (the menagerie file's own set).
 
-The expected pairs are written out here from geom names, independently of ``qw_warp.model``'s group
+The expected pairs are written out here from geom names, independently of ``qw_warp.sim.model``'s group
 table, and checked three ways: by MuJoCo's pair filter rule on the compiled model, against the pair
 list MuJoCo Warp's ``put_model`` precomputes for its broadphase, and by the contacts C MuJoCo finds in
 random poses pressed into the floor.
@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 import warp as wp
 
-import qw_warp.model
+import qw_warp.sim.model
 from configs.env import EnvConfig, SimConfig
 from configs.serialize import from_dict, to_dict
 from qw_warp.errors import ConfigError, ModelError
-from qw_warp.model import FLOOR_GEOM, build_model, load_robot_spec
-from qw_warp.policy import load_policy
+from qw_warp.policy.jax_policy import load_policy
+from qw_warp.sim.model import FLOOR_GEOM, build_model, load_robot_spec
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -202,12 +202,14 @@ def test_the_default_is_walking_and_older_files_load_as_full():
 
 
 def test_a_collision_geom_in_no_group_or_in_two_is_an_error(monkeypatch):
-    groups = dict(qw_warp.model.WALKING_COLLISION_GROUPS)
+    groups = dict(qw_warp.sim.model.WALKING_COLLISION_GROUPS)
     for changed, error in (
         ({"hands": ("*_elbow_yaw_collision", "*_wrist_collision")}, "left_hand_collision.*matches 0 groups"),
         ({"trunk": (*groups["trunk"], "left_hand_collision")}, "left_hand_collision.*matches 2 groups"),
     ):
-        monkeypatch.setattr(qw_warp.model, "WALKING_COLLISION_GROUPS", tuple({**groups, **changed}.items()))
+        monkeypatch.setattr(
+            qw_warp.sim.model, "WALKING_COLLISION_GROUPS", tuple({**groups, **changed}.items())
+        )
         with pytest.raises(ModelError, match=error):
             build_model(config("walking"))
     with pytest.raises(ConfigError, match="sim.collisions"):

@@ -1,4 +1,4 @@
-"""The K curriculum's gate (``qw_warp.curriculum``) on hand-made iteration statistics."""
+"""The K curriculum's gate (``qw_warp.training.curriculum``) on hand-made iteration statistics."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import pytest
 
 from configs.env import NoisePenaltyConfig
-from qw_warp.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
+from qw_warp.training.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
 
 CONFIG = NoisePenaltyConfig(
     k_curriculum=True, k_curriculum_step=0.1, k_curriculum_tracking=0.75, k_curriculum_fall_rate=0.1

@@ -113,7 +113,7 @@ def test_env_split_into_two_with_world_offsets_equals_one_env() -> None:
 
     from configs import get_env_config
     from configs.env import RandomizationConfig
-    from qw_warp.env import QuietWalkEnv
+    from qw_warp.sim.env import QuietWalkEnv
 
     config = dataclasses.replace(
         get_env_config("quiet"),

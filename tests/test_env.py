@@ -21,13 +21,13 @@ from test_noise_penalty import reference_cost
 
 from configs import get_env_config
 from configs.env import CommandConfig, GaitConfig, RandomizationConfig, SimConfig, TerminationConfig
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv
 from qw_warp.errors import ConfigError, SimulationError
 from qw_warp.kernels.episode import K_BINS
 from qw_warp.kernels.foot_contact import TOUCHDOWN_COUNT
 from qw_warp.kernels.gait import in_descent, swing_target_height
 from qw_warp.kernels.rewards import REWARD_TERMS
-from qw_warp.model import build_spec
+from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.sim.model import build_spec
 
 NUM_ENVS = 4
 GRAVITY = 9.81

@@ -19,15 +19,15 @@ from configs.env import EnvConfig
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import NormalizerState, init_normalizer
-from qw_warp.env import INFO_FIELDS, deployment_metadata
-from qw_warp.evaluate import Recording, Setting, summarize, swing_clearances
-from qw_warp.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.evaluation.evaluate import Recording, Setting, summarize, swing_clearances
+from qw_warp.evaluation.report import check_targets
+from qw_warp.evaluation.stats import mean_ci, relative_level_db
 from qw_warp.kernels.observations import observation_terms, terms_size
-from qw_warp.metrics import FEET
-from qw_warp.model import build_model
-from qw_warp.policy import load_policy
-from qw_warp.report import check_targets
-from qw_warp.stats import mean_ci, relative_level_db
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.policy.jax_policy import load_policy
+from qw_warp.sim.env import INFO_FIELDS, deployment_metadata
+from qw_warp.sim.metrics import FEET
+from qw_warp.sim.model import build_model
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HISTORY = 6

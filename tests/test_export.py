@@ -12,7 +12,7 @@ import pytest
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import NormalizerState
-from qw_warp.export import policy_to_onnx, verify_onnx
+from qw_warp.policy.export import policy_to_onnx, verify_onnx
 
 HISTORY, N_OBS, N_PRIV = 6, 47, 85
 

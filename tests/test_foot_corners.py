@@ -1,7 +1,7 @@
 """The foot kernels (``qw_warp.kernels.foot_contact``) against independent references.
 
 * Corner positions and velocities (Eq. 2) of ``foot_substep`` against the C MuJoCo path of the
-  sim-to-sim runner (``qw_warp.sim2sim.corner_measurements``: ``mj_jac`` at the corner points), on
+  sim-to-sim runner (``qw_warp.evaluation.sim2sim.corner_measurements``: ``mj_jac`` at the corner points), on
   random states and on the states of a recorded walk of the shipped quiet policy.
 * Eq. 12's inputs on hand-built kinematic states (``xpos``, ``xmat``, ``xipos``, ``cvel``,
   ``subtree_com`` written directly), checked against velocities computed by hand as ``v + w x r``:
@@ -24,7 +24,7 @@ import pytest
 import warp as wp
 
 from configs.env import EnvConfig, RandomizationConfig
-from qw_warp.env import QuietWalkEnv
+from qw_warp.evaluation.sim2sim import corner_measurements
 from qw_warp.kernels.foot_contact import (
     EVENT_KINDS,
     EVENT_STATS,
@@ -35,9 +35,9 @@ from qw_warp.kernels.foot_contact import (
     make_foot_buffers,
 )
 from qw_warp.kernels.noise_penalty import noise_penalty_cost
-from qw_warp.model import build_model
-from qw_warp.policy import load_policy
-from qw_warp.sim2sim import corner_measurements
+from qw_warp.policy.jax_policy import load_policy
+from qw_warp.sim.env import QuietWalkEnv
+from qw_warp.sim.model import build_model
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 NWORLD = 4

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from qw_warp.errors import ConfigError
-from qw_warp.g1_runner import (
+from qw_warp.policy.onnx_policy import OnnxPolicy
+from qw_warp.robot.g1_runner import (
     G1_MOTORS,
     G1Runner,
     MotorLayout,
@@ -31,7 +32,6 @@ from qw_warp.g1_runner import (
     fault,
     parse_remote,
 )
-from qw_warp.onnx_policy import OnnxPolicy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 QUIET = ROOT / "policies" / "quiet"
@@ -200,12 +200,12 @@ import sys
 sys.modules.update(jax=None, warp=None, mujoco=None, mujoco_warp=None)
 import pathlib
 import numpy as np
-from qw_warp import g1_dds
-from qw_warp.g1_runner import G1Runner, SafetyLimits, State
-from qw_warp.onnx_policy import OnnxPolicy
+from qw_warp.robot import g1_dds
+from qw_warp.robot.g1_runner import G1Runner, SafetyLimits, State
+from qw_warp.policy.onnx_policy import OnnxPolicy
 sys.path.insert(0, {str(ROOT / "tests")!r})
 from test_g1_runner import standing
-from qw_warp.g1_runner import Remote
+from qw_warp.robot.g1_runner import Remote
 runner = G1Runner(OnnxPolicy(pathlib.Path({str(QUIET)!r})), SafetyLimits())
 runner.state = State.HOLD
 cmd = runner.step(standing(Remote(keys=frozenset({{"A"}}))), 0.0)

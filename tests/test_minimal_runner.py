@@ -3,7 +3,8 @@ against the project's own model, runner and evaluation.
 
 If ``policy.json`` (format ``qw-warp policy 2``) says enough to rebuild the simulation, an outsider's
 runner that knows nothing of ``qw_warp`` builds the same MjModel, walks the same trajectory and counts
-the same impacts as the project's C MuJoCo machinery (``qw_warp.sim2sim``), and its walk of the shipped
+the same impacts as the project's C MuJoCo machinery (``qw_warp.evaluation.sim2sim``), and its walk of the
+shipped
 quiet policy lands as fast as the Warp evaluation in ``docs/results/report.json`` says.
 """
 
@@ -31,14 +32,14 @@ from configs.ppo import PPOConfig
 from configs.serialize import from_dict
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import init_normalizer
-from qw_warp.env import deployment_metadata
-from qw_warp.evaluate import Setting
-from qw_warp.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.evaluation.evaluate import Setting
+from qw_warp.evaluation.sim2sim import PolicyRunner, walk_mujoco
 from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.kernels.observations import observation_terms, privileged_terms, terms_size
-from qw_warp.metrics import FEET
-from qw_warp.model import build_model
-from qw_warp.sim2sim import PolicyRunner, walk_mujoco
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.sim.env import deployment_metadata
+from qw_warp.sim.metrics import FEET
+from qw_warp.sim.model import build_model
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED_QUIET = ROOT / "policies" / "quiet"
@@ -278,7 +279,8 @@ def event_sums(events: list[minimal_runner.Event], after_s: float) -> dict[str, 
 def test_walk_and_impacts_equal_walk_mujoco(which: str, quiet_format2: pathlib.Path, untrained) -> None:
     """At 0.4 m/s, K = 1: five seconds of the shipped quiet policy (touchdowns), and the untrained
     policy until ``walk_mujoco`` calls its fall (re-contacts and touchdowns as it collapses). The
-    minimal runner gives the same pelvis heights as ``qw_warp.sim2sim.walk_mujoco`` and the same impact
+    minimal runner gives the same pelvis heights as ``qw_warp.evaluation.sim2sim.walk_mujoco`` and the same
+    impact
     events as its Warp ``foot_statistics`` (counts, velocity sums, closed windows' peak force and
     impulse, per foot and kind)."""
     folder, seconds = (quiet_format2, 5.0) if which == "quiet" else (untrained, 3.0)

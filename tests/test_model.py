@@ -10,7 +10,7 @@ import pytest
 
 from configs.env import LEG_JOINTS, EnvConfig, RobotConfig, SimConfig
 from qw_warp.errors import ModelError
-from qw_warp.model import build_model, build_spec
+from qw_warp.sim.model import build_model, build_spec
 
 
 @pytest.fixture(scope="module")

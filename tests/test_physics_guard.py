@@ -10,7 +10,7 @@ from script_runs import ROOT, SCRIPTS, import_script, run
 
 from configs.physics import parse_setting
 from configs.serialize import to_dict
-from qw_warp.policy import load_policy
+from qw_warp.policy.jax_policy import load_policy
 
 guard = import_script("physics_guard")
 

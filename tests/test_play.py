@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from script_runs import ROOT, SCRIPTS, import_script
 
-from qw_warp.metrics import FEET
+from qw_warp.sim.metrics import FEET
 from qw_warp.viewer.loop import FALL_RESET_S, PlayLoop, Push
 from qw_warp.viewer.native import KEY_EQUAL, KEY_INSERT, KEY_SPACE, KEY_UP, handle_key
 

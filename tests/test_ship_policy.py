@@ -3,7 +3,7 @@ proxy and the targets that concern it, and never a better figure than the report
 
 from __future__ import annotations
 
-from qw_warp.cards import evaluation_section, targets_section
+from qw_warp.evaluation.cards import evaluation_section, targets_section
 
 
 def _main(left: float, right: float) -> dict:

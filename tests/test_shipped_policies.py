@@ -10,9 +10,9 @@ import numpy as np
 import onnxruntime
 import pytest
 
-from qw_warp.evaluate import Setting, summarize
-from qw_warp.policy import load_policy
-from qw_warp.sim2sim import walk_mujoco
+from qw_warp.evaluation.evaluate import Setting, summarize
+from qw_warp.evaluation.sim2sim import walk_mujoco
+from qw_warp.policy.jax_policy import load_policy
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHIPPED = sorted(path.parent for path in (ROOT / "policies").glob("*/policy.onnx"))

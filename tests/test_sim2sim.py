@@ -20,11 +20,11 @@ from configs.env import GaitConfig
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import init_normalizer
-from qw_warp.env import QuietWalkEnv
-from qw_warp.evaluate import Setting, summarize
-from qw_warp.export import POLICY_FORMAT, policy_to_onnx, write_policy
-from qw_warp.report import sim2sim_check
-from qw_warp.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
+from qw_warp.evaluation.evaluate import Setting, summarize
+from qw_warp.evaluation.report import sim2sim_check
+from qw_warp.evaluation.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.sim.env import QuietWalkEnv
 
 PLAY = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
 

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qw_warp.g1_runner import MotorLayout, SafetyLimits, ScriptedRemote
-from qw_warp.sim_robot import SimOptions, walk_in_process
+from qw_warp.robot.g1_runner import MotorLayout, SafetyLimits, ScriptedRemote
+from qw_warp.robot.sim_robot import SimOptions, walk_in_process
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 QUIET = ROOT / "policies" / "quiet"
@@ -326,8 +326,8 @@ def test_a_lowcmd_with_a_bad_crc_moves_nothing(tmp_path: pathlib.Path) -> None:
     sender = f"""
 import time
 import numpy as np
-from qw_warp import g1_dds
-from qw_warp.g1_runner import MotorCommand
+from qw_warp.robot import g1_dds
+from qw_warp.robot.g1_runner import MotorCommand
 kit = g1_dds.connect("lo", {domain(7)})
 link = g1_dds.RobotLink(kit)
 assert link.wait_newer(-1, 60) is not None

@@ -13,7 +13,7 @@ import pytest
 from script_runs import SCRIPTS, error_line, run
 
 from configs.env import NoisePenaltyConfig
-from qw_warp.train import touchdown_text
+from qw_warp.training.train import touchdown_text
 
 TRAIN = SCRIPTS / "train_warp.py"
 EXPORT = SCRIPTS / "export_onnx.py"
@@ -40,8 +40,8 @@ def _params(run_dir: pathlib.Path, step: int | None = None) -> dict[str, np.ndar
     """The policy parameters of checkpoint ``step`` (default: the newest) of a run."""
     from configs.ppo import PPOConfig  # noqa: F401  (import check: the package is installed)
     from qw_warp.agents.networks import make_actor_critic
-    from qw_warp.checkpoint import Checkpointer
-    from qw_warp.train import load_config
+    from qw_warp.training.checkpoint import Checkpointer
+    from qw_warp.training.train import load_config
 
     config = load_config(run_dir)
     policy = Checkpointer(run_dir / "checkpoints").restore_policy(make_actor_critic(config.ppo, 12), step)
@@ -57,7 +57,7 @@ def _pretend_saved_on_cuda(step_dir: pathlib.Path) -> None:
     The trainer now saves host arrays, which record no device; this is how the checkpoints of the
     one-process trainer before it (device arrays) look when written on a GPU.
     """
-    from qw_warp.checkpoint import MANIFEST, _checksums
+    from qw_warp.training.checkpoint import MANIFEST, _checksums
 
     metadata_file = step_dir / "state" / "_METADATA"
     metadata = json.loads(metadata_file.read_text())
@@ -100,7 +100,7 @@ def test_train_checkpoint_export_resume_and_corruption(tmp_path: pathlib.Path) -
     actions, velocity = session.run(None, {"history": history.astype(np.float32)})
     assert actions.shape == (3, 12) and velocity.shape == (3, 3)
     # The commands (the last 5 values) bypass the running normaliser (PPOConfig.normalize_commands).
-    from qw_warp.policy import load_policy
+    from qw_warp.policy.jax_policy import load_policy
 
     weights = load_policy(run_dir).weights
     np.testing.assert_array_equal(weights["normalizer.mean"][-5:], 0.0)

@@ -1,4 +1,4 @@
-"""The per-iteration log line (``qw_warp.train.summarize``) against hand-computed episode figures."""
+"""The per-iteration log line (``qw_warp.training.train.summarize``) against hand-computed episode figures."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from qw_warp.env import INFO_FIELDS
 from qw_warp.kernels.rewards import REWARD_TERMS
-from qw_warp.train import k_bins_text, summarize
+from qw_warp.sim.env import INFO_FIELDS
+from qw_warp.training.train import k_bins_text, summarize
 
 
 def test_episode_figures_are_per_episode_and_in_seconds() -> None:

@@ -1,7 +1,7 @@
 """Reductions over the worlds of every device, so that the learner's numbers do not depend on the split.
 
 Under ``jax.shard_map`` each device holds an equal share of the ``B`` worlds and the devices are named
-by the mesh axis ``axis_name`` (``qw_warp.distributed.AXIS``); with ``axis_name=None`` there is one
+by the mesh axis ``axis_name`` (``qw_warp.training.distributed.AXIS``); with ``axis_name=None`` there is one
 device and these are the plain reductions. A mean over all samples is the mean of the per-device means,
 since every device holds equally many samples (shard_map splits evenly).
 """

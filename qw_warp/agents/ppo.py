@@ -12,7 +12,7 @@ shuffles its own ``T`` steps and hands ``T / num_minibatches`` of them to each m
 minibatch holds the same number of samples of every world.
 
 Several devices: with ``axis_name`` the iteration runs under ``jax.shard_map``, each device holding
-an equal share of the worlds (``qw_warp.distributed``). It then computes what one device holding all
+an equal share of the worlds (``qw_warp.training.distributed``). It then computes what one device holding all
 worlds computes, up to float rounding: a world's action noise and minibatch order come from keys folded
 with its *global* index (``collectives.world_keys``), so a global minibatch is the union of the
 per-device ones and, all being equally large, ``pmean`` of the per-device gradients is the gradient of
@@ -56,7 +56,7 @@ from qw_warp.agents.losses import adaptive_learning_rate, compute_gae, normalize
 from qw_warp.agents.networks import ActorCritic, ActorCriticParams, make_actor_critic
 from qw_warp.agents.normalizer import NormalizerState, init_normalizer, update_normalizer
 from qw_warp.errors import ConfigError
-from qw_warp.transition import EnvStep
+from qw_warp.sim.transition import EnvStep
 
 EnvState = TypeVar("EnvState")
 Metrics = dict[str, jax.Array]

@@ -254,7 +254,7 @@ K_BIN_STATS: tuple[str, ...] = ("k_bin", "tracking_vx_k_bin", "ended_k_bin", "fe
 """Per K bin ``b``: ``k_bin_b`` is 1 for a world whose K lies in bin ``b``; ``tracking_vx_k_bin_b``,
 ``ended_k_bin_b`` and ``fell_k_bin_b`` are the world's vx-tracking score, whether its episode ended, and
 whether it fell, each times that indicator (means over worlds and steps give each bin's tracking and fall
-rate: ``qw_warp.train.summarize``)."""
+rate: ``qw_warp.training.train.summarize``)."""
 INFO_SCALARS: tuple[str, ...] = (
     "v_max_left",
     "v_max_right",
@@ -280,7 +280,7 @@ INFO_SCALARS: tuple[str, ...] = (
     *(f"{stat}_{b}" for stat in K_BIN_STATS for b in range(K_BINS)),
 )
 """Leading columns of the step's ``info``; the impact-event sums (``foot_contact.EVENT_STATS`` per foot
-and kind) and 4 x 12 joint extremes follow (see ``qw_warp.env.info_fields``).
+and kind) and 4 x 12 joint extremes follow (see ``qw_warp.sim.env.info_fields``).
 
 ``tracking_vx`` is the vx-tracking score exp(-(vx_cmd - vx)^2 / sigma) in [0, 1]; ``upper_k`` is 1 for
 a world whose K lies in the upper half of the K range now sampled, and ``tracking_vx_upper_k`` their

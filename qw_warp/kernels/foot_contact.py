@@ -1,7 +1,7 @@
 """Foot-corner kinematics, foot-ground contact and impact events, per physics substep (Section 2.1).
 
 These kernels are the one definition of every foot quantity the project reports: training's rewards,
-the Warp evaluation and the C MuJoCo sim-to-sim runner (``qw_warp.sim2sim``, which feeds the same
+the Warp evaluation and the C MuJoCo sim-to-sim runner (``qw_warp.evaluation.sim2sim``, which feeds the same
 ``foot_statistics`` function the contact forces and corner speeds it gets from MuJoCo's own API).
 
 Which state the outputs describe: ``mujoco_warp.step`` computes positions, velocities (``xpos``,

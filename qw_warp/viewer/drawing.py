@@ -1,5 +1,5 @@
 """What both front ends draw of a policy's robot: its visual model (the simulated G1 with its meshes,
-``qw_warp.model.build_model(visual=True)``, which has the same joints), posed from the simulation's
+``qw_warp.sim.model.build_model(visual=True)``, which has the same joints), posed from the simulation's
 ``qpos`` and moved sideways by the policy's offset in the viewer."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from configs.env import EnvConfig
-from qw_warp.model import RobotLayout, build_model
+from qw_warp.sim.model import RobotLayout, build_model
 
 
 class RobotPose:

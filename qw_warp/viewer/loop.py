@@ -6,7 +6,8 @@ command, a push, reset, pause, single step, speed) and read snapshots of its sta
 applied at the start of the next control step, on the loop's thread.
 
 The simulation is the sim-to-sim runner's, not a copy of it: C MuJoCo models and start states from
-``qw_warp.sim2sim`` (``mujoco_walk_model``, ``start_walks``), the policy through its ``PolicyRunner``
+``qw_warp.evaluation.sim2sim`` (``mujoco_walk_model``, ``start_walks``), the policy through its
+``PolicyRunner``
 and each control step's physics and foot measurements through ``step_physics`` and its
 ``FootMeter``, exactly as ``scripts/play_mujoco.py`` walks (``tests/test_play.py`` checks that the
 same episode measures the same). Every policy shown walks its own simulation; a policy trained on a
@@ -15,8 +16,8 @@ reference of the impact velocity and the impulse sound proxy (``PlotHistory``).
 
 The figures the plots show come from the evaluation's own definitions: the impact events of the foot
 kernels (the ``<kind>_count_<foot>`` and ``<kind>_velocity_<foot>`` columns of each step's ``info``),
-their running mean and impulse energy rate from ``qw_warp.evaluate.event_sums`` and
-``impact_figures``, and the level in dB from ``qw_warp.stats.relative_level_db``.
+their running mean and impulse energy rate from ``qw_warp.evaluation.evaluate.event_sums`` and
+``impact_figures``, and the level in dB from ``qw_warp.evaluation.stats.relative_level_db``.
 """
 
 from __future__ import annotations
@@ -32,11 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from qw_warp.env import INFO_FIELDS
-from qw_warp.evaluate import PUSH_DURATION_S, Recording, Setting, event_sums, impact_figures
-from qw_warp.kernels.foot_contact import EVENT_KINDS
-from qw_warp.metrics import FEET
-from qw_warp.sim2sim import (
+from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, event_sums, impact_figures
+from qw_warp.evaluation.sim2sim import (
     FootMeter,
     MujocoWalkModel,
     PolicyRunner,
@@ -47,7 +45,10 @@ from qw_warp.sim2sim import (
     start_walks,
     step_physics,
 )
-from qw_warp.stats import relative_level_db
+from qw_warp.evaluation.stats import relative_level_db
+from qw_warp.kernels.foot_contact import EVENT_KINDS
+from qw_warp.sim.env import INFO_FIELDS
+from qw_warp.sim.metrics import FEET
 from qw_warp.viewer.options import COMMANDS, SPEEDS
 
 FALL_RESET_S = 1.0

@@ -1,5 +1,6 @@
-"""Constants and small rules of the evaluation, shared by the Warp evaluation (``qw_warp.evaluate``),
-the C MuJoCo runner (``qw_warp.sim2sim``) and the report (``qw_warp.report``)."""
+"""Constants and small rules of the evaluation, shared by the Warp evaluation
+(``qw_warp.evaluation.evaluate``),
+the C MuJoCo runner (``qw_warp.evaluation.sim2sim``) and the report (``qw_warp.evaluation.report``)."""
 
 from __future__ import annotations
 

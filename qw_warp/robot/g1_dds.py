@@ -3,7 +3,7 @@
 The G1 publishes ``unitree_hg`` ``LowState_`` on ``rt/lowstate`` (500 Hz) and applies the ``LowCmd_``
 it receives on ``rt/lowcmd``; both carry a CRC32 over their packed fields, computed by the SDK's
 ``CRC``, and the robot drops a ``LowCmd_`` whose CRC is wrong. This module converts them to and from
-``qw_warp.g1_runner``'s :class:`RobotState` and :class:`MotorCommand`, for the runner
+``qw_warp.robot.g1_runner``'s :class:`RobotState` and :class:`MotorCommand`, for the runner
 (``scripts/deploy_g1.py``) and for the simulated robot (``scripts/sim_robot.py``) alike. The message
 definitions are the SDK's own.
 """
@@ -23,7 +23,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from qw_warp.errors import ConfigError
-from qw_warp.g1_runner import G1_MOTORS, MotorCommand, RobotState, encode_remote, parse_remote
+from qw_warp.robot.g1_runner import G1_MOTORS, MotorCommand, RobotState, encode_remote, parse_remote
 
 LOWSTATE_TOPIC = "rt/lowstate"
 LOWCMD_TOPIC = "rt/lowcmd"
@@ -196,7 +196,7 @@ def publisher(kit: Any, topic: str, message_type: Any) -> Any:
 
 
 class RobotLink:
-    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.g1_runner.Link``). A
+    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.robot.g1_runner.Link``). A
     ``LowState_`` whose CRC is wrong is ignored, as if it had not come."""
 
     def __init__(self, kit: Any):

@@ -11,7 +11,7 @@ Run folder layout (``RUN_DIR``)::
     policy.onnx      the deployed policy (at the end, or by scripts/export_onnx.py)
     policy.json      what the robot-side runner needs beside it
 
-In a run over several processes (``qw_warp.distributed``) process 0 alone writes this folder, and its
+In a run over several processes (``qw_warp.training.distributed``) process 0 alone writes this folder, and its
 checkpoints hold the state of every world of every process.
 """
 
@@ -40,9 +40,17 @@ from qw_warp.agents.ppo import (
     init_train_state,
     train_state_specs,
 )
-from qw_warp.checkpoint import Checkpointer
-from qw_warp.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
-from qw_warp.distributed import (
+from qw_warp.errors import CheckpointError, ConfigError, SimulationError
+from qw_warp.files import write_atomically
+from qw_warp.kernels.episode import K_BINS
+from qw_warp.kernels.foot_contact import EVENT_KINDS
+from qw_warp.kernels.rewards import REWARD_TERMS
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
+from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, overflow_message, resolve_device
+from qw_warp.sim.model import build_model
+from qw_warp.training.checkpoint import Checkpointer
+from qw_warp.training.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
+from qw_warp.training.distributed import (
     AXIS,
     agree,
     agree_float,
@@ -55,15 +63,7 @@ from qw_warp.distributed import (
     local_worlds,
     to_global,
 )
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, overflow_message, resolve_device
-from qw_warp.errors import CheckpointError, ConfigError, SimulationError
-from qw_warp.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
-from qw_warp.files import write_atomically
-from qw_warp.kernels.episode import K_BINS
-from qw_warp.kernels.foot_contact import EVENT_KINDS
-from qw_warp.kernels.rewards import REWARD_TERMS
-from qw_warp.model import build_model
-from qw_warp.run_folder import (
+from qw_warp.training.run_folder import (
     CHECKPOINT_DIR,
     METRICS_FILE,
     RUN_LENGTH_FIELDS,
@@ -276,7 +276,8 @@ def k_bins_text(scalars: dict[str, float]) -> str:
 class Trainer:
     """Everything one run needs; :meth:`run` trains from scratch or from the newest checkpoint.
 
-    In a run over several processes (``qw_warp.distributed``, initialised before) every process builds
+    In a run over several processes (``qw_warp.training.distributed``, initialised before) every process
+    builds
     one: it simulates worlds ``world_offset ... world_offset + num_envs / num_processes - 1`` and the
     PPO iteration runs under ``shard_map`` over the processes' devices. With one process the mesh has
     one device and nothing else changes. Process 0 alone writes the run folder, with every world's state

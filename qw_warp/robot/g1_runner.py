@@ -1,9 +1,9 @@
 """The G1 runner: a safety state machine around the policy, driven by the robot's state and its remote.
 
 It knows the G1 (its 29 motors by joint name, its types by ``mode_machine``) and ``policy.json``; it
-knows nothing of DDS: ``qw_warp.g1_dds`` turns ``LowState_`` into :class:`RobotState` and
+knows nothing of DDS: ``qw_warp.robot.g1_dds`` turns ``LowState_`` into :class:`RobotState` and
 :class:`MotorCommand` into ``LowCmd_``, and ``scripts/deploy_g1.py`` runs the loop. Like the policy it
-steps (``qw_warp.onnx_policy``), it needs numpy and onnxruntime only.
+steps (``qw_warp.policy.onnx_policy``), it needs numpy and onnxruntime only.
 
 States, each a name in the log::
 
@@ -43,7 +43,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from qw_warp.errors import ConfigError
-from qw_warp.onnx_policy import OnnxPolicy, projected_gravity
+from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity
 
 G1_MOTORS = (
     "left_hip_pitch_joint",
@@ -557,7 +557,7 @@ class G1Runner:
 
 
 class Link(Protocol):
-    """Where the runner's states come from and its commands go (``qw_warp.g1_dds.RobotLink``)."""
+    """Where the runner's states come from and its commands go (``qw_warp.robot.g1_dds.RobotLink``)."""
 
     def latest(self, since: float) -> RobotState | None:
         """The latest robot state, its ``received`` on the clock that started at ``since``

@@ -2,8 +2,8 @@
 
 The runner side reads only ``policy.json`` (joint order, standing pose, scales, gains, rates, command
 layout) and ``policy.onnx`` (through onnxruntime), with the observation builder and policy stepper that
-the robot runner uses too (``qw_warp.onnx_policy``). The simulator side is the same G1 model, built by
-``qw_warp.model`` from the env config stored in ``policy.json``, stepped by ``mujoco.mj_step``. Per
+the robot runner uses too (``qw_warp.policy.onnx_policy``). The simulator side is the same G1 model, built by
+``qw_warp.sim.model`` from the env config stored in ``policy.json``, stepped by ``mujoco.mj_step``. Per
 policy step (50 Hz): build ``o_t`` (Eq. 3, with the training's observation noise), shift the history,
 run the ONNX policy, set the PD targets (Eq. 5), then the physics substeps.
 
@@ -12,7 +12,8 @@ from ``mj_jac`` at the corner points, sole forces from ``mj_contactForce``. They
 same Warp function that defines the impact events, Eq. 12's inputs and the joint extremes in training
 (``foot_statistics_substep``, ``joint_extremes``, on Warp's CPU device), so that both simulators are
 measured by one definition (``tests/test_sim2sim.py`` checks the MuJoCo measurements against the
-Warp kernels on random states to 1e-5). The output is a ``qw_warp.evaluate.Recording``, summarised by
+Warp kernels on random states to 1e-5). The output is a ``qw_warp.evaluation.evaluate.Recording``, summarised
+by
 the same code as the Warp evaluation.
 
 ``stiff_contact_config`` makes the reference for forces and sound: a 1 ms physics step with the PD
@@ -32,14 +33,14 @@ import warp as wp
 
 from configs.env import EnvConfig, TerminationConfig
 from configs.serialize import from_dict
-from qw_warp.env import INFO_FIELDS, event_fields
 from qw_warp.errors import ConfigError
-from qw_warp.evaluate import PUSH_DURATION_S, Recording, Setting, nominal_height
+from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, nominal_height
 from qw_warp.kernels.foot_contact import foot_statistics_substep, make_foot_buffers
 from qw_warp.kernels.joint_extremes import joint_extremes
-from qw_warp.metrics import FEET, foot_event_substeps
-from qw_warp.model import RobotLayout, build_model
-from qw_warp.onnx_policy import OnnxPolicy, projected_gravity, read_policy_metadata
+from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity, read_policy_metadata
+from qw_warp.sim.env import INFO_FIELDS, event_fields
+from qw_warp.sim.metrics import FEET, foot_event_substeps
+from qw_warp.sim.model import RobotLayout, build_model
 
 STIFF_TIMESTEP_S = 0.001
 STIFF_CONTACT_TIMECONST_S = 0.003
@@ -70,7 +71,7 @@ def base_rotation(qpos: np.ndarray) -> np.ndarray:
 
 
 class PolicyRunner(OnnxPolicy):
-    """:class:`qw_warp.onnx_policy.OnnxPolicy` for walks simulated in C MuJoCo: the observation read
+    """:class:`qw_warp.policy.onnx_policy.OnnxPolicy` for walks simulated in C MuJoCo: the observation read
     from each walk's ``MjData``, the targets written to its position actuators.
 
     Args:
@@ -398,7 +399,7 @@ def walk_mujoco(
     (``randomization.init_joint_noise``) drawn from its own seed, sees the training's observation noise,
     and is pushed as its setting says; a walk that falls stops there. Without ``noise`` every walk starts
     from the standing pose itself and observes without noise, as the Warp evaluation's paired reference
-    does (``qw_warp.evaluate.evaluation_config``). With ``stiff`` the physics is
+    does (``qw_warp.evaluation.evaluate.evaluation_config``). With ``stiff`` the physics is
     ``stiff_contact_config``'s. ``video`` renders walk 0. With ``series``, also returns walk 0's
     per-substep sole forces and fastest corner speeds (``force``, ``speed`` ``[S, 2]``, ``time`` ``[S]``).
 

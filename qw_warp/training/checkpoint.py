@@ -33,7 +33,7 @@ class Checkpointer:
     """Save and restore the run's checkpoints under ``directory`` (``RUN_DIR/checkpoints``).
 
     Only the process that creates it touches the files (in a run over several processes that is
-    process 0, with the data of all of them: ``qw_warp.distributed``), so orbax synchronises with no
+    process 0, with the data of all of them: ``qw_warp.training.distributed``), so orbax synchronises with no
     other process.
     """
 

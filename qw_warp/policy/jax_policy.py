@@ -1,7 +1,7 @@
 """Shipped policies (``policy.onnx`` + ``policy.json``) read back as JAX functions.
 
 The evaluation runs a policy inside the same jitted rollout as training, so it reads the weights of
-the ONNX graph that ``qw_warp.export`` wrote (initialisers named ``normalizer.*``, ``encoder.*`` and
+the ONNX graph that ``qw_warp.policy.export`` wrote (initialisers named ``normalizer.*``, ``encoder.*`` and
 ``actor.*``) and applies them with the same arithmetic. ``tests/test_policy.py`` checks it against
 onnxruntime on the file itself.
 """
@@ -22,9 +22,9 @@ from onnx import numpy_helper
 from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
-from qw_warp.export import METADATA_FILE, ONNX_FILE
 from qw_warp.kernels.observations import observation_terms, terms_size
-from qw_warp.metrics import policy_variant
+from qw_warp.policy.export import METADATA_FILE, ONNX_FILE
+from qw_warp.sim.metrics import policy_variant
 
 
 def _layers(weights: dict[str, np.ndarray], prefix: str) -> list[tuple[jax.Array, jax.Array]]:
@@ -94,7 +94,7 @@ def load_policy(path: str | pathlib.Path) -> ShippedPolicy:
     """Read ``policy.onnx`` and ``policy.json`` from a folder (or the ONNX file's folder).
 
     Raises:
-        ConfigError: if either file is missing or not one that ``qw_warp.export`` wrote.
+        ConfigError: if either file is missing or not one that ``qw_warp.policy.export`` wrote.
     """
     path = pathlib.Path(path)
     folder = path.parent if path.suffix == ".onnx" else path

@@ -1,7 +1,8 @@
 """The shipped policy as every runner runs it: observation, history, ONNX inference and joint targets.
 
 One builder of the observation from ``policy.json`` serves the C MuJoCo sim-to-sim runner
-(``qw_warp.sim2sim.PolicyRunner``), the robot runner (``qw_warp.g1_runner``) and the viewer. It needs
+(``qw_warp.evaluation.sim2sim.PolicyRunner``), the robot runner (``qw_warp.robot.g1_runner``) and the viewer.
+It needs
 numpy and onnxruntime only (neither JAX nor Warp, nor MuJoCo): on the robot's computer it reads
 nothing but ``policy.json`` and ``policy.onnx``.
 

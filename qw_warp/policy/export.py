@@ -25,7 +25,7 @@ from onnx import TensorProto, helper, numpy_helper
 from qw_warp.agents.networks import VELOCITY_DIM, ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState
 from qw_warp.files import write_atomically, write_json
-from qw_warp.onnx_policy import METADATA_FILE, ONNX_FILE
+from qw_warp.policy.onnx_policy import METADATA_FILE, ONNX_FILE
 
 OPSET = 17
 POLICY_FORMAT = "qw-warp policy 2"

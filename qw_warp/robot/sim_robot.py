@@ -1,7 +1,7 @@
 """A simulated G1 that behaves as the robot does towards a runner: ``scripts/sim_robot.py``.
 
 The model is the one ``play_mujoco.py`` walks (``policy.json``'s env config through
-``qw_warp.model.build_model``), but driven as the real robot's motors are: every position actuator
+``qw_warp.sim.model.build_model``), but driven as the real robot's motors are: every position actuator
 becomes a torque motor, and at every physics step (1 kHz or faster) each motor applies the driver's law
 to the last ``LowCmd_`` it has,
 
@@ -15,7 +15,8 @@ The robot's sensors are what ``LowState_`` carries: motor q, dq and estimated to
 (orientation, angular velocity in the pelvis frame, specific force from ``mj_objectAcceleration``), and
 the remote, read from a script. Options add latency, lost messages, sensor noise and the faults the
 safety tests need. Foot impacts are measured by the project's one definition (``FootMeter``, fed with
-MuJoCo's measurements as ``qw_warp.sim2sim`` does) and summarised by ``qw_warp.evaluate.summarize``.
+MuJoCo's measurements as ``qw_warp.evaluation.sim2sim`` does) and summarised by
+``qw_warp.evaluation.evaluate.summarize``.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ import numpy as np
 from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
-from qw_warp.evaluate import Recording, Setting, summarize
-from qw_warp.g1_runner import (
+from qw_warp.evaluation.evaluate import Recording, Setting, summarize
+from qw_warp.evaluation.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
+from qw_warp.policy.onnx_policy import OnnxPolicy, read_policy_metadata
+from qw_warp.robot.g1_runner import (
     G1_MOTORS,
     SIM_MODE_MACHINE,
     G1Runner,
@@ -43,9 +46,7 @@ from qw_warp.g1_runner import (
     control_loop,
     tilt,
 )
-from qw_warp.model import build_model
-from qw_warp.onnx_policy import OnnxPolicy, read_policy_metadata
-from qw_warp.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
+from qw_warp.sim.model import build_model
 
 PUSH_S = 0.2
 """How long ``push_at`` pushes (s)."""
@@ -327,7 +328,7 @@ class SimRobot:
 
 
 class InProcessLink:
-    """A :class:`SimRobot` driven without DDS (``qw_warp.g1_runner.Link``): every command sent advances
+    """A :class:`SimRobot` driven without DDS (``qw_warp.robot.g1_runner.Link``): every command sent advances
     it one control period, as ``sim_robot.py --lockstep`` does, and its state is handed over as is."""
 
     def __init__(self, robot: SimRobot):

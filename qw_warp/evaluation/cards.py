@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from qw_warp.stats import fmt_ci
+from qw_warp.evaluation.stats import fmt_ci
 
 
 def use_section(metadata: dict[str, Any]) -> list[str]:

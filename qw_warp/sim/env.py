@@ -59,9 +59,9 @@ from qw_warp.kernels.observations import (
     terms_size,
 )
 from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
-from qw_warp.metrics import FEET, foot_event_substeps
-from qw_warp.model import RobotLayout, build_model
-from qw_warp.transition import EnvStep
+from qw_warp.sim.metrics import FEET, foot_event_substeps
+from qw_warp.sim.model import RobotLayout, build_model
+from qw_warp.sim.transition import EnvStep
 
 NUM_ACTIONS = 12
 FOOT_BUFFERS = tuple(FootBuffers.vars)
@@ -142,7 +142,8 @@ class QuietWalkEnv:
         device: ``cuda`` or ``cpu`` (the Warp CPU device, for testing).
         seed: seed of every random stream (resets, commands, pushes, observation noise).
         world_offset: global index of this env's first world when the worlds of one run are split
-            over several processes (``qw_warp.distributed``): world ``w`` of this env draws the random
+            over several processes (``qw_warp.training.distributed``): world ``w`` of this env draws the
+            random
             numbers of global world ``world_offset + w``, so the split does not change the run.
     """
 
@@ -768,7 +769,7 @@ class QuietWalkEnv:
     """Episode buffers read by the next control step before it writes them."""
     SHARED_STATE = ("env.rng_counter",)
     """State buffers that are not per world: the control-step counter of the random streams, the same
-    in every process of a run split over several (``qw_warp.distributed.gather_worlds``)."""
+    in every process of a run split over several (``qw_warp.training.distributed.gather_worlds``)."""
 
     def _state_buffers(self) -> dict[str, wp.array]:
         return {

@@ -21,7 +21,8 @@ def conditional_mean(indicator: float, product: float) -> float:
     indicator and of the quantity times the indicator (NaN when no world-step had the indicator set).
 
     The upper-K worlds' tracking score (the curriculum's gate) is ``conditional_mean(upper_k,
-    tracking_vx_upper_k)``; a K bin's tracking and fall rate come the same way (``qw_warp.train.summarize``).
+    tracking_vx_upper_k)``; a K bin's tracking and fall rate come the same way
+    (``qw_warp.training.train.summarize``).
     """
     return product / indicator if indicator > 0.0 else math.nan
 

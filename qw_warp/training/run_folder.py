@@ -1,5 +1,5 @@
 """A training run's folder: its file names, its ``config.json``, its JSON-lines logs, and the check
-that a folder named on the command line is one (the layout: ``qw_warp.train``).
+that a folder named on the command line is one (the layout: ``qw_warp.training.train``).
 
 Nothing here imports JAX or Warp, so that scripts check their input before they load either.
 """

@@ -22,7 +22,7 @@ reward used:
 * the cost of quietness: mechanical work of the leg motors per metre walked.
 
 Every figure is given as the mean over episodes with a 95 % confidence interval across episodes
-(``qw_warp.stats.mean_ci``); event figures are first averaged within an episode.
+(``qw_warp.evaluation.stats.mean_ci``); event figures are first averaged within an episode.
 """
 
 from __future__ import annotations
@@ -35,11 +35,11 @@ import jax
 import numpy as np
 
 from configs.env import EnvConfig, RandomizationConfig, TerminationConfig
-from qw_warp.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.evaluation.stats import mean_ci
 from qw_warp.kernels.foot_contact import EVENT_KINDS
-from qw_warp.metrics import FEET, IMPACT_FORCE_N
-from qw_warp.policy import ShippedPolicy
-from qw_warp.stats import mean_ci
+from qw_warp.policy.jax_policy import ShippedPolicy
+from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.sim.metrics import FEET, IMPACT_FORCE_N
 
 PUSH_FORCE_N = 100.0
 """The evaluation's push: 100 N at the pelvis for 0.5 s (50 N s, about 1.5 m/s on the 33 kg robot)."""

@@ -1,7 +1,7 @@
 """The evaluation report of ``scripts/evaluate.py``: which settings each policy walks, the figures and
 tables made of them, and the targets they are checked against.
 
-Per policy, in one Warp batch (``qw_warp.evaluate.record``):
+Per policy, in one Warp batch (``qw_warp.evaluation.evaluate.record``):
 
 * the main setting, vx = 0.4 m/s at the nominal height (the paper's Tables 2-5), at every K the policy
   was trained for: the K sweep 0, 0.25, ..., 1 for ``quiet``, 0 for ``baseline``, 1 for ``ablation``;
@@ -9,7 +9,7 @@ Per policy, in one Warp batch (``qw_warp.evaluate.record``):
   the paper's Table 6 speeds, base-height tracking over 0.62-0.76 m, lateral and yaw-rate tracking, and
   100 N, 0.5 s lateral pushes from either side.
 
-Then, in C MuJoCo (``qw_warp.sim2sim``): the main setting at the training's physics (the sim-to-sim
+Then, in C MuJoCo (``qw_warp.evaluation.sim2sim``): the main setting at the training's physics (the sim-to-sim
 check against the Warp figures) and on the stiff-contact reference (peak force, impulse and the sound
 proxies). Sound levels are relative to the ``baseline`` policy of the same seed (or the first given).
 """
@@ -24,17 +24,17 @@ from typing import Any
 
 import numpy as np
 
-from qw_warp.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
+from qw_warp.evaluation.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
+from qw_warp.evaluation.stats import fmt, fmt_ci, mean_ci, relative_level_db
 from qw_warp.files import write_atomically
-from qw_warp.metrics import (
+from qw_warp.policy.jax_policy import ShippedPolicy
+from qw_warp.sim.metrics import (
     FEET,
     SIM2SIM_TOLERANCE,
     policy_seed,
     relative_difference,
     trained_ks,
 )
-from qw_warp.policy import ShippedPolicy
-from qw_warp.stats import fmt, fmt_ci, mean_ci, relative_level_db
 
 HEATMAP_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0)
 TABLE6_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
@@ -192,7 +192,7 @@ def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dic
     draw of episodes (whose own spread, several per cent for a baseline's impacts over 16 episodes, would
     swamp a 2 % check). The stiff-contact reference walks ``protocol.episodes`` independent episodes.
     """
-    from qw_warp.sim2sim import walk_mujoco
+    from qw_warp.evaluation.sim2sim import walk_mujoco
 
     leg_joints = tuple(policy.metadata["joint_names"])
     h_max = policy.env_config.noise_penalty.h_max
