@@ -92,7 +92,9 @@ def validate(args: EvaluateArgs) -> None:
 def main(args: EvaluateArgs) -> None:
     validate(args)
     # Imported once the input is checked: bad input is refused without the seconds they take to load.
-    from qw_warp.evaluation.report import Protocol, markdown_report, run_report, write_figures
+    from qw_warp.evaluation.figures import write_figures
+    from qw_warp.evaluation.report import Protocol, run_report
+    from qw_warp.evaluation.tables import markdown_report
     from qw_warp.policy.jax_policy import load_policy
 
     policies = [load_policy(p) for p in args.policies]

@@ -42,7 +42,7 @@ def upgraded_metadata(metadata: dict[str, Any]) -> dict[str, Any]:
     from configs.env import EnvConfig
     from configs.serialize import from_dict
     from qw_warp.policy.export import POLICY_FORMAT
-    from qw_warp.sim.env import deployment_metadata
+    from qw_warp.sim.metadata import deployment_metadata
     from qw_warp.sim.model import build_model
 
     config = from_dict(EnvConfig, metadata["env_config"], where="policy.json env_config")

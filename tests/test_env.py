@@ -27,6 +27,7 @@ from qw_warp.kernels.foot_contact import TOUCHDOWN_COUNT
 from qw_warp.kernels.gait import in_descent, swing_target_height
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv
+from qw_warp.sim.episodes import advance_episodes, reset_masked
 from qw_warp.sim.model import build_spec
 
 NUM_ENVS = 4
@@ -248,9 +249,11 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
             env._act(actions)
             env._physics()
             state = {name: getattr(env.d, name).numpy().copy() for name in REWARD_INPUTS}
-            state.update({name: getattr(env, name).numpy().copy() for name in ENV_INPUTS})
+            state.update({name: env.buffer(name).numpy().copy() for name in ENV_INPUTS})
             expected = reference_rewards(state, env)
-            env._rewards(outputs["reward_terms"], outputs["reward"], outputs["done"], outputs["timeout"])
+            env.reward_manager.compute(
+                env, outputs["reward_terms"], outputs["reward"], outputs["done"], outputs["timeout"]
+            )
             terms = outputs["reward_terms"].numpy()
             np.testing.assert_allclose(terms, expected["terms"], rtol=2e-4, atol=1e-6)
             np.testing.assert_allclose(outputs["reward"].numpy(), expected["reward"], rtol=2e-4, atol=1e-5)
@@ -281,9 +284,11 @@ def test_every_reward_term_matches_numpy_on_recorded_states() -> None:
                 np.testing.assert_array_equal(info_column(info, f"ended_k_bin_{b}"), ended & inside)
                 np.testing.assert_array_equal(info_column(info, f"fell_k_bin_{b}"), fell * inside)
             bins_seen |= set(k_bin.tolist())
-            env._reset_masked(outputs["done"])
-            env._advance(outputs["done"])
-            env._observe(outputs["obs"], outputs["privileged"], outputs["history"], outputs["base_velocity"])
+            reset_masked(env, outputs["done"])
+            advance_episodes(env, outputs["done"])
+            env.observation_manager.observe(
+                env, outputs["obs"], outputs["privileged"], outputs["history"], outputs["base_velocity"]
+            )
     # The comparison covered live values of every term and the events they depend on.
     assert touchdowns > 0 and timeouts > 0 and len(bins_seen) > 1
     missing = [
@@ -306,7 +311,7 @@ def clock_terms(env: QuietWalkEnv, episode_step: int, feet: list[dict[str, float
     contact = np.array([[f["contact"], 1] for f in feet], np.int32)
     velocity = np.zeros((n, 2, 3), np.float32)
     velocity[:, :, 2] = -speed
-    command = env.command.numpy()
+    command = env.command_manager.command.numpy()
     command[:, 4] = k
     with wp.ScopedDevice(env.device):
         env.episode_step.assign(np.full(n, episode_step, np.int32))
@@ -315,7 +320,7 @@ def clock_terms(env: QuietWalkEnv, episode_step: int, feet: list[dict[str, float
         env.h_at_v_max.assign(height)
         env.v_max.assign(speed)
         env.foot_vel.assign(velocity)
-        env.command.assign(command)
+        env.command_manager.command.assign(command)
         for buffer in (
             env.event_stats,
             env.air_time,
@@ -325,7 +330,9 @@ def clock_terms(env: QuietWalkEnv, episode_step: int, feet: list[dict[str, float
         ):
             buffer.zero_()
         outputs = {name: wp.zeros(shape, dtype=float) for name, shape in env._output_dims().items()}
-        env._rewards(outputs["reward_terms"], outputs["reward"], outputs["done"], outputs["timeout"])
+        env.reward_manager.compute(
+            env, outputs["reward_terms"], outputs["reward"], outputs["done"], outputs["timeout"]
+        )
         terms = outputs["reward_terms"].numpy()
     columns = [REWARD_TERMS.index(name) for name in ("gait_contact", "feet_phase", "noise_penalty")]
     return terms[:, columns]
@@ -491,11 +498,11 @@ def test_commands_stay_in_range_and_k_changes_only_at_reset() -> None:
     env = make_env(num_envs=64, commands=commands, termination=TerminationConfig(episode_length_s=0.2))
     env.reset()
     ranges = [commands.vx, commands.vy, commands.yaw_rate, commands.base_height, (0.0, 1.0)]
-    previous = env.command.numpy().copy()
+    previous = env.command_manager.command.numpy().copy()
     vx_changed = k_changed_at_reset = 0
     for _ in range(15):
         out = env.step(zeros(env))
-        command, done = env.command.numpy(), np.asarray(out.done) > 0
+        command, done = env.command_manager.command.numpy(), np.asarray(out.done) > 0
         for column, (low, high) in enumerate(ranges):
             assert np.all((command[:, column] >= low) & (command[:, column] <= high)), column
         # Within an episode K is fixed, while the velocity command is resampled.
@@ -504,7 +511,7 @@ def test_commands_stay_in_range_and_k_changes_only_at_reset() -> None:
         k_changed_at_reset += int(np.sum(command[done, 4] != previous[done, 4]))
         previous = command.copy()
     assert vx_changed > 0 and k_changed_at_reset > 0
-    k = env.command.numpy()[:, 4]
+    k = env.command_manager.command.numpy()[:, 4]
     assert k.min() < 0.2 and k.max() > 0.8  # spread over U[0, 1]
 
 
@@ -513,7 +520,7 @@ def test_command_masks_mark_the_scaled_command_in_both_observations() -> None:
     first = env.reset()
     policy, privileged = env.command_masks()
     assert policy.sum() == privileged.sum() == 5 and policy.shape == (env.num_obs,)
-    scaled = env.command.numpy() * np.asarray(env.config.observations.command_scale)
+    scaled = env.command_manager.command.numpy() * np.asarray(env.config.observations.command_scale)
     np.testing.assert_allclose(np.asarray(first.history)[:, -1][:, policy], scaled, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(first.privileged)[:, privileged], scaled, rtol=1e-6)
 
@@ -522,14 +529,14 @@ def test_k_level_scales_the_sampled_range_at_the_next_resets() -> None:
     env = make_env(num_envs=64)
     env.set_k_level(0.5)
     env.reset()
-    k = env.command.numpy()[:, 4]
+    k = env.command_manager.command.numpy()[:, 4]
     assert k.min() >= 0.0 and 0.4 < k.max() <= 0.5  # U[0, 0.5]
     out = env.step(zeros(env))
     np.testing.assert_array_equal(info_column(out.info, "upper_k"), k >= 0.25)
     env.set_k_level(0.0)
-    assert np.all(env.command.numpy()[:, 4] == k)  # running episodes keep their K
+    assert np.all(env.command_manager.command.numpy()[:, 4] == k)  # running episodes keep their K
     env.reset()
-    assert np.all(env.command.numpy()[:, 4] == 0.0)
+    assert np.all(env.command_manager.command.numpy()[:, 4] == 0.0)
     with pytest.raises(ConfigError, match="K level"):
         env.set_k_level(1.5)
     with pytest.raises(ConfigError, match="gait.k_relief must lie in"):
@@ -539,7 +546,8 @@ def test_k_level_scales_the_sampled_range_at_the_next_resets() -> None:
     ablation = QuietWalkEnv(fixed, num_envs=NUM_ENVS, device="cpu")
     ablation.set_k_level(0.25)
     ablation.reset()
-    np.testing.assert_array_equal(ablation.command.numpy()[:, 4], 0.25)  # K = level x k_fixed (1)
+    # K = level x k_fixed (1)
+    np.testing.assert_array_equal(ablation.command_manager.command.numpy()[:, 4], 0.25)
 
 
 @pytest.mark.parametrize(("variant", "k"), [("ablation", 1.0), ("baseline", 0.0)])
@@ -547,7 +555,7 @@ def test_fixed_k_variants(variant: str, k: float) -> None:
     config = dataclasses.replace(get_env_config(variant), randomization=quiet_test_config().randomization)
     env = QuietWalkEnv(config, num_envs=NUM_ENVS, device="cpu")
     first = env.reset()
-    np.testing.assert_array_equal(env.command.numpy()[:, 4], k)
+    np.testing.assert_array_equal(env.command_manager.command.numpy()[:, 4], k)
     np.testing.assert_array_equal(np.asarray(first.obs)[:, -1], k)  # K is the last observed command
 
 
@@ -575,7 +583,7 @@ def test_domain_randomisation_switches() -> None:
     friction = env.m.geom_friction.numpy()[:, env.layout.geom_foot >= 0, 0]
     low, high = on.friction_range
     assert np.all((friction >= low) & (friction <= high)) and np.ptp(friction[:, 0]) > 0.1
-    added = env.m.body_mass.numpy()[:, env.layout.base_body] - env.base_mass0
+    added = env.m.body_mass.numpy()[:, env.layout.base_body] - env.event_manager.base_mass0
     assert (
         np.all((added >= on.added_mass_range[0]) & (added <= on.added_mass_range[1])) and np.ptp(added) > 0.5
     )
@@ -586,7 +594,8 @@ def test_domain_randomisation_switches() -> None:
     feet = off.layout.geom_foot >= 0
     default_friction = np.repeat(off.mj_model.geom_friction[None, feet, 0], 16, axis=0)
     np.testing.assert_allclose(off.m.geom_friction.numpy()[:, feet, 0], default_friction, rtol=1e-6)
-    np.testing.assert_allclose(off.m.body_mass.numpy()[:, off.layout.base_body], off.base_mass0, rtol=1e-6)
+    base_mass = off.m.body_mass.numpy()[:, off.layout.base_body]
+    np.testing.assert_allclose(base_mass, off.event_manager.base_mass0, rtol=1e-6)
     still = np.asarray(off.step(zeros(off)).base_velocity)[:, :2]
     assert np.linalg.norm(pushed, axis=1).mean() > 0.2
     assert np.linalg.norm(still, axis=1).max() < 0.05

@@ -25,7 +25,8 @@ from qw_warp.evaluation.stats import mean_ci, relative_level_db
 from qw_warp.kernels.observations import observation_terms, terms_size
 from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
 from qw_warp.policy.jax_policy import load_policy
-from qw_warp.sim.env import INFO_FIELDS, deployment_metadata
+from qw_warp.sim.env import INFO_FIELDS
+from qw_warp.sim.metadata import deployment_metadata
 from qw_warp.sim.metrics import FEET
 from qw_warp.sim.model import build_model
 

@@ -37,7 +37,7 @@ from qw_warp.evaluation.sim2sim import PolicyRunner, walk_mujoco
 from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.kernels.observations import observation_terms, privileged_terms, terms_size
 from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
-from qw_warp.sim.env import deployment_metadata
+from qw_warp.sim.metadata import deployment_metadata
 from qw_warp.sim.metrics import FEET
 from qw_warp.sim.model import build_model
 

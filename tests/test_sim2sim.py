@@ -56,7 +56,7 @@ def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: boo
         data.qpos[:], data.qvel[:] = qpos[w], qvel[w]
     runner.last_action = env.action.numpy()
     runner.episode_step = int(env.episode_step.numpy()[0])
-    obs = runner.observe(datas, env.command.numpy())
+    obs = runner.observe(datas, env.command_manager.command.numpy())
     np.testing.assert_allclose(obs, np.asarray(out.obs), rtol=1e-5, atol=1e-5)
     assert runner.history.shape == (3, env.history_length, env.num_obs)
     np.testing.assert_allclose(runner.history[:, 0], obs)  # filled with the first observation

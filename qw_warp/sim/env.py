@@ -18,27 +18,17 @@ One control step (0.02 s) is:
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import mujoco_warp as mjw
 import numpy as np
 import warp as wp
 
 from configs.env import EnvConfig
 from qw_warp.errors import ConfigError, DeviceError, SimulationError
-from qw_warp.kernels.episode import (
-    INFO_SCALARS,
-    advance_episode,
-    apply_actions,
-    increment_counter,
-    pack_info,
-    reset_worlds,
-)
+from qw_warp.kernels.episode import INFO_SCALARS, apply_actions, pack_info
 from qw_warp.kernels.foot_contact import (
     EVENT_KINDS,
     EVENT_STATS,
@@ -51,29 +41,20 @@ from qw_warp.kernels.foot_contact import (
     track_budgets,
 )
 from qw_warp.kernels.joint_extremes import joint_extremes
-from qw_warp.kernels.observations import (
-    compute_observations,
-    observation_terms,
-    privileged_terms,
-    term_slices,
-    terms_size,
-)
-from qw_warp.kernels.rewards import NUM_TERMS, REWARD_TERMS, compute_rewards
+from qw_warp.kernels.rewards import NUM_TERMS
+from qw_warp.sim.commands import CommandManager
+from qw_warp.sim.episodes import advance_episodes, reset_masked
+from qw_warp.sim.events import EventManager
+from qw_warp.sim.metadata import deployment_metadata
 from qw_warp.sim.metrics import FEET, foot_event_substeps
-from qw_warp.sim.model import RobotLayout, build_model
+from qw_warp.sim.model import build_model
+from qw_warp.sim.observations import ObservationManager
+from qw_warp.sim.rewards import SERIOUS_OVERFLOW, RewardManager
 from qw_warp.sim.transition import EnvStep
 
 NUM_ACTIONS = 12
 FOOT_BUFFERS = tuple(FootBuffers.vars)
 """The arrays of ``foot_contact.FootBuffers``, by name."""
-# Overflows that mean lost contacts or constraints (results are wrong); solver iteration limits are not.
-SERIOUS_OVERFLOW = int(
-    mjw.OverflowType.NEFC
-    | mjw.OverflowType.NJMAX_NNZ
-    | mjw.OverflowType.BROADPHASE
-    | mjw.OverflowType.NARROWPHASE
-    | mjw.OverflowType.CCD
-)
 
 
 def event_fields() -> tuple[str, ...]:
@@ -136,6 +117,13 @@ def overflow_message(bits: int, config: EnvConfig) -> str:
 class QuietWalkEnv:
     """Batched G1 quiet-walking environment (paper Sections 2.1-2.4) on MuJoCo Warp.
 
+    The env holds the robot (MuJoCo Warp's ``Model``/``Data`` and the per-world episode and foot
+    buffers every concern reads) and composes one manager per concern, as mjlab does:
+    ``command_manager`` (commands and K, ``qw_warp.sim.commands``), ``event_manager`` (pushes and
+    randomisation, ``qw_warp.sim.events``), ``observation_manager`` (``qw_warp.sim.observations``) and
+    ``reward_manager`` (rewards and termination, ``qw_warp.sim.rewards``); resets and episode progress
+    are ``qw_warp.sim.episodes``. :meth:`_control_step` calls them in the order of the module docstring.
+
     Args:
         config: environment configuration.
         num_envs: number of worlds ``B`` (>= 1).
@@ -143,8 +131,7 @@ class QuietWalkEnv:
         seed: seed of every random stream (resets, commands, pushes, observation noise).
         world_offset: global index of this env's first world when the worlds of one run are split
             over several processes (``qw_warp.training.distributed``): world ``w`` of this env draws the
-            random
-            numbers of global world ``world_offset + w``, so the split does not change the run.
+            random numbers of global world ``world_offset + w``, so the split does not change the run.
     """
 
     def __init__(
@@ -166,7 +153,6 @@ class QuietWalkEnv:
         self.device = resolve_device(device)
         self.mj_model, self.layout = build_model(config)
         self.control_dt = config.sim.control_dt
-        self.max_episode_steps = int(round(config.termination.episode_length_s / self.control_dt))
         self.history_length = config.observations.history_length
         if self.history_length < 1:
             raise ConfigError("observations.history_length must be >= 1")
@@ -178,7 +164,12 @@ class QuietWalkEnv:
         if not 0.0 <= config.gait.k_relief <= 1.0:
             raise ConfigError(f"gait.k_relief must lie in [0, 1], got {config.gait.k_relief}")
         with wp.ScopedDevice(self.device):
-            self._build_buffers()
+            self._build_robot()
+            self.command_manager = CommandManager(config, num_envs, self.control_dt, self.device)
+            self.event_manager = EventManager(config, self.mj_model, self.layout, num_envs, self.control_dt)
+            self.observation_manager = ObservationManager(config, num_envs)
+            self.reward_manager = RewardManager(config, self.layout, num_envs, self.control_dt)
+        self.max_episode_steps = self.reward_manager.max_episode_steps
         self._step_callable = wp.jax_callable(
             _callable_control_step(self),
             num_outputs=9,
@@ -191,7 +182,9 @@ class QuietWalkEnv:
         )
 
     # ------------------------------------------------------------------ construction
-    def _build_buffers(self) -> None:
+    def _build_robot(self) -> None:
+        """MuJoCo Warp's ``Model`` and ``Data`` of every world, the robot's indices and standing pose
+        on the device, and the per-world buffers that more than one concern reads."""
         cfg, layout, mjm, n = self.config, self.layout, self.mj_model, self.num_envs
         batched = ("geom_friction", "body_mass", "body_subtreemass")
         self.m = mjw.put_model(mjm, batch_sizes={name: n for name in batched})
@@ -215,58 +208,23 @@ class QuietWalkEnv:
         self.foot_root = i32(layout.foot_root)
         self.corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
 
-        rewards = cfg.rewards
-        deviation = [
-            i
-            for i, name in enumerate(cfg.robot.leg_joints)
-            if any(pattern in name for pattern in rewards.deviation_joints)
-        ]
-        if rewards.hip_deviation and not deviation:
-            raise ConfigError(f"rewards.deviation_joints {rewards.deviation_joints} match no leg joint")
-        self.deviation_qpos_adr = i32(np.asarray(layout.leg_qpos_adr)[deviation])
-        self.deviation_stand = f32(np.asarray(layout.leg_stand)[deviation])
-        self.reward_scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
-        """Table 1's scales (1/s); ``reward_scale_dt`` holds them times the control step, with Eq. 12's
-        share of the moment (:meth:`set_noise_penalty_fraction`)."""
-        self.reward_scale_dt = f32(self.reward_scales * self.control_dt)
-        c = cfg.commands
-        self.command_ranges = f32([c.vx, c.vy, c.yaw_rate, c.base_height])
-        self.k_range = wp.zeros(1, dtype=wp.vec2)
-        """K range sampled at resets: the configured one until the trainer's K curriculum narrows it."""
-        self.set_k_level(1.0)
-        obs = cfg.observations
-        self.obs_scales = f32([obs.ang_vel_scale, obs.joint_pos_scale, obs.joint_vel_scale])
-        self.command_scale = f32(obs.command_scale)
-        noise = [obs.ang_vel_noise, obs.gravity_noise, obs.joint_pos_noise, obs.joint_vel_noise]
-        self.noise_levels = f32(noise if obs.noise else [0.0] * 4)
-
         zeros = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
         self.rng_counter = zeros(1, dtype=int)
-        self.command = zeros(n, 5)
+        """The control-step counter of every world's random streams (``kernels.episode.world_rng``)."""
         self.action = zeros(n, NUM_ACTIONS)
         self.previous_action = zeros(n, NUM_ACTIONS)
         self.episode_step = zeros(n, dtype=int)
         self.episode_return = zeros(n)
+        self.fresh = zeros(n, dtype=int)
         self.air_time = zeros(n, NUM_FEET)
         self.feet = make_foot_buffers(n)
         """Contact state and per-step foot statistics (``foot_contact.FootBuffers``); its arrays are
         also this env's attributes of the same names (checkpoints, resets and rewards use them)."""
         for name in FOOT_BUFFERS:
             setattr(self, name, getattr(self.feet, name))
-        self.push_timer = zeros(n, dtype=int)
-        self.push_left = zeros(n, dtype=int)
-        self.push_vector = zeros(n, dtype=wp.vec3)
-        self.fresh = zeros(n, dtype=int)
-        self.friction = zeros(n)
-        self.added_mass = zeros(n)
-        self.history = zeros(n, self.history_length, self.num_obs)
         # per control step
         self.floor_contacts = zeros(n, dtype=int)
         self.leg_work = zeros(n)
-        self.fell = zeros(n)
-        self.nan = zeros(n)
-        self.episode_return_done = zeros(n)
-        self.episode_length_done = zeros(n)
         self.torque_max = zeros(n, NUM_ACTIONS)
         self.torque_min = zeros(n, NUM_ACTIONS)
         self.velocity_max = zeros(n, NUM_ACTIONS)
@@ -281,23 +239,7 @@ class QuietWalkEnv:
         self.corner_vel = zeros(n, NUM_FEET, NUM_CORNERS, dtype=wp.vec3)
         self.foot_vel = zeros(n, NUM_FEET, dtype=wp.vec3)
         self.foot_height = zeros(n, NUM_FEET)
-
-        self.base_mass0 = float(mjm.body_mass[layout.base_body])
-        self.base_subtreemass0 = float(mjm.body_subtreemass[layout.base_body])
-        self.world_subtreemass0 = float(mjm.body_subtreemass[0])
-        self.push_interval_steps = max(1, int(round(cfg.randomization.push_interval_s / self.control_dt)))
-        self.resample_steps = max(1, int(round(c.resample_interval_s / self.control_dt)))
         self.min_air_substeps, self.window_substeps = foot_event_substeps(cfg)
-        rnd = cfg.randomization
-        self.push_duration_steps = wp.vec2i(
-            *(int(round(seconds / self.control_dt)) for seconds in rnd.push_duration_s)
-        )
-        self.tracking_sigma = wp.vec4(
-            rewards.tracking_sigma,
-            rewards.lateral_tracking_sigma,
-            rewards.yaw_tracking_sigma,
-            rewards.height_tracking_sigma,
-        )
 
     def _output_dims(self) -> dict[str, tuple[int, ...]]:
         n = self.num_envs
@@ -316,38 +258,66 @@ class QuietWalkEnv:
     # ------------------------------------------------------------------ sizes for the learner
     @property
     def observation_terms(self) -> tuple[tuple[str, int], ...]:
-        return observation_terms(self.config.gait.clock)
+        return self.observation_manager.terms
 
     @property
     def privileged_slices(self) -> dict[str, slice]:
         """Where each part of the privileged observation lies (``kernels.observations``)."""
-        return term_slices(privileged_terms(self.config.gait.clock))
+        return self.observation_manager.privileged_slices()
 
     @property
     def num_obs(self) -> int:
-        return terms_size(self.observation_terms)
+        return self.observation_manager.num_obs
 
     def command_masks(self) -> tuple[np.ndarray, np.ndarray]:
         """``[num_obs]`` and ``[num_privileged]`` bools marking the command c_cmd (Eq. 3) in the policy
         observation and in the privileged one (whose first part is the noise-free policy observation)."""
-        command = term_slices(self.observation_terms)["command"]
-        policy = np.zeros(self.num_obs, dtype=bool)
-        policy[command] = True
-        privileged = np.zeros(self.num_privileged, dtype=bool)
-        privileged[: self.num_obs] = policy
-        return policy, privileged
+        return self.observation_manager.command_masks()
 
     @property
     def num_privileged(self) -> int:
-        return terms_size(privileged_terms(self.config.gait.clock))
+        return self.observation_manager.num_privileged
 
     @property
     def num_actions(self) -> int:
         return NUM_ACTIONS
 
     # ------------------------------------------------------------------ the control step (Warp side)
+    def _control_step(
+        self,
+        actions: wp.array,
+        obs: wp.array,
+        history: wp.array,
+        privileged: wp.array,
+        base_velocity: wp.array,
+        reward: wp.array,
+        reward_terms: wp.array,
+        done: wp.array,
+        timeout: wp.array,
+        info: wp.array,
+    ) -> None:
+        """One 50 Hz control step of every world (the body of the JAX callable)."""
+        self._act(actions)
+        self._physics()
+        self.reward_manager.compute(self, reward_terms, reward, done, timeout)
+        self._pack_info(info, reward_terms)
+        reset_masked(self, done)
+        advance_episodes(self, done)
+        self.observation_manager.observe(self, obs, privileged, history, base_velocity)
+
+    def _act(self, actions: wp.array) -> None:
+        """Step 1: PD targets from the actions (Eq. 5), remembering the previous action."""
+        robot = self.config.robot
+        wp.launch(
+            apply_actions,
+            dim=(self.num_envs, NUM_ACTIONS),
+            inputs=[self.leg_actuator, self.leg_stand, robot.action_scale, robot.action_clip, actions],
+            outputs=[self.action, self.previous_action, self.d.ctrl],
+        )
+
     def _physics(self) -> None:
-        """Steps 1-2 of the control step: substeps with per-substep foot and joint kernels."""
+        """Step 2: the physics substeps, each followed by the foot-corner kernel (Eq. 2), the feet's contact
+        forces and impact events, the contact budgets and the joint extremes."""
         n, m, d = self.num_envs, self.m, self.d
         cfg = self.config
         for buffer in (self.event_stats, self.peak_force, self.floor_contacts, self.leg_work, d.overflow):
@@ -427,187 +397,6 @@ class QuietWalkEnv:
                 ],
             )
 
-    def _reset_masked(self, mask: wp.array) -> None:
-        cfg, d, m = self.config, self.d, self.m
-        rnd = cfg.randomization
-        wp.launch(
-            reset_worlds,
-            dim=self.num_envs,
-            inputs=[
-                self.seed,
-                self.world_offset,
-                self.qpos_stand,
-                self.ctrl_stand,
-                self.leg_qpos_adr,
-                rnd.init_joint_noise,
-                self.command_ranges,
-                cfg.commands.standing_probability,
-                self.k_range,
-                int(rnd.friction),
-                wp.vec2(*rnd.friction_range),
-                self.geom_foot,
-                int(rnd.added_mass),
-                wp.vec2(*rnd.added_mass_range),
-                self.layout.base_body,
-                self.base_mass0,
-                self.base_subtreemass0,
-                self.world_subtreemass0,
-                self.push_interval_steps,
-                self.rng_counter,
-                mask,
-            ],
-            outputs=[
-                d.qpos,
-                d.qvel,
-                d.qacc_warmstart,
-                d.ctrl,
-                d.xfrc_applied,
-                m.geom_friction,
-                m.body_mass,
-                m.body_subtreemass,
-                self.command,
-                self.action,
-                self.episode_step,
-                self.episode_return,
-                self.air_time,
-                self.in_contact,
-                self.airborne_substeps,
-                self.window_left,
-                self.push_timer,
-                self.push_left,
-                self.fresh,
-                self.friction,
-                self.added_mass,
-            ],
-        )
-
-    def _observe(
-        self, obs: wp.array, privileged: wp.array, history: wp.array, base_velocity: wp.array
-    ) -> None:
-        d = self.d
-        wp.launch(
-            compute_observations,
-            dim=self.num_envs,
-            inputs=[
-                self.seed,
-                self.world_offset,
-                self.leg_qpos_adr,
-                self.leg_dof_adr,
-                self.leg_stand,
-                self.obs_scales,
-                self.command_scale,
-                self.noise_levels,
-                self.rng_counter,
-                int(self.config.gait.clock),
-                self.config.gait.period_s,
-                self.control_dt,
-                d.qpos,
-                d.qvel,
-                self.action,
-                self.command,
-                self.foot_height,
-                self.corner_vel,
-                self.foot_force,
-                self.in_contact,
-                self.air_time,
-                self.friction,
-                self.added_mass,
-                self.episode_step,
-                self.fresh,
-            ],
-            outputs=[obs, privileged, self.history, base_velocity],
-        )
-        wp.copy(history, self.history)
-        wp.launch(increment_counter, dim=1, inputs=[self.rng_counter])
-
-    def _control_step(
-        self,
-        actions: wp.array,
-        obs: wp.array,
-        history: wp.array,
-        privileged: wp.array,
-        base_velocity: wp.array,
-        reward: wp.array,
-        reward_terms: wp.array,
-        done: wp.array,
-        timeout: wp.array,
-        info: wp.array,
-    ) -> None:
-        """One 50 Hz control step of every world (the body of the JAX callable)."""
-        self._act(actions)
-        self._physics()
-        self._rewards(reward_terms, reward, done, timeout)
-        self._pack_info(info, reward_terms)
-        self._reset_masked(done)
-        self._advance(done)
-        self._observe(obs, privileged, history, base_velocity)
-
-    def _act(self, actions: wp.array) -> None:
-        robot = self.config.robot
-        wp.launch(
-            apply_actions,
-            dim=(self.num_envs, NUM_ACTIONS),
-            inputs=[self.leg_actuator, self.leg_stand, robot.action_scale, robot.action_clip, actions],
-            outputs=[self.action, self.previous_action, self.d.ctrl],
-        )
-
-    def _rewards(self, reward_terms: wp.array, reward: wp.array, done: wp.array, timeout: wp.array) -> None:
-        cfg, d = self.config, self.d
-        rewards, term = cfg.rewards, cfg.termination
-        wp.launch(
-            compute_rewards,
-            dim=self.num_envs,
-            inputs=[
-                self.leg_actuator,
-                self.deviation_qpos_adr,
-                self.deviation_stand,
-                self.reward_scale_dt,
-                self.tracking_sigma,
-                rewards.air_time_target,
-                cfg.noise_penalty.h_max,
-                self.control_dt,
-                term.min_base_height,
-                math.cos(term.max_tilt),
-                self.max_episode_steps,
-                int(cfg.gait.clock),
-                cfg.gait.period_s,
-                cfg.gait.stance_fraction,
-                cfg.gait.swing_height,
-                cfg.gait.height_sigma,
-                int(cfg.gait.free_descent),
-                cfg.gait.k_relief,
-                SERIOUS_OVERFLOW,
-                d.qpos,
-                d.qvel,
-                d.actuator_force,
-                d.overflow,
-                self.command,
-                self.action,
-                self.previous_action,
-                self.in_contact,
-                self.event_stats,
-                self.v_max,
-                self.h_at_v_max,
-                self.foot_vel,
-                self.foot_height,
-                self.self_contacts,
-                self.floor_contacts,
-                self.air_time,
-                self.episode_step,
-                self.episode_return,
-            ],
-            outputs=[
-                reward_terms,
-                reward,
-                done,
-                timeout,
-                self.fell,
-                self.nan,
-                self.episode_return_done,
-                self.episode_length_done,
-            ],
-        )
-
     def _pack_info(self, info: wp.array, reward_terms: wp.array) -> None:
         wp.launch(
             pack_info,
@@ -618,15 +407,15 @@ class QuietWalkEnv:
                 self.h_at_v_max,
                 self.foot_height,
                 self.peak_force,
-                self.command,
-                self.episode_return_done,
-                self.episode_length_done,
-                self.fell,
-                self.nan,
+                self.command_manager.command,
+                self.reward_manager.episode_return_done,
+                self.reward_manager.episode_length_done,
+                self.reward_manager.fell,
+                self.reward_manager.nan,
                 self.d.overflow,
                 reward_terms,
-                self.reward_scale_dt,
-                self.k_range,
+                self.reward_manager.reward_scale_dt,
+                self.command_manager.k_range,
                 self.leg_work,
                 self.max_contacts,
                 self.max_rows,
@@ -637,38 +426,6 @@ class QuietWalkEnv:
                 self.velocity_min,
             ],
             outputs=[info],
-        )
-
-    def _advance(self, done: wp.array) -> None:
-        cfg = self.config
-        rnd = cfg.randomization
-        wp.launch(
-            advance_episode,
-            dim=self.num_envs,
-            inputs=[
-                self.seed,
-                self.world_offset,
-                self.command_ranges,
-                cfg.commands.standing_probability,
-                self.resample_steps,
-                int(rnd.push),
-                rnd.push_force,
-                self.push_duration_steps,
-                rnd.push_velocity,
-                self.push_interval_steps,
-                self.layout.base_body,
-                self.rng_counter,
-                done,
-                self.episode_step,
-            ],
-            outputs=[
-                self.command,
-                self.push_timer,
-                self.push_left,
-                self.push_vector,
-                self.d.qvel,
-                self.d.xfrc_applied,
-            ],
         )
 
     # ------------------------------------------------------------------ JAX interface
@@ -696,9 +453,7 @@ class QuietWalkEnv:
         n = self.num_envs
         dims = self._output_dims()
         if commands is not None:
-            commands = np.asarray(commands, dtype=np.float32)
-            if commands.shape != (n, 5) or not np.all(np.isfinite(commands)):
-                raise ConfigError(f"reset commands must be {n} x 5 finite values, got shape {commands.shape}")
+            commands = self.command_manager.checked(commands)
         with wp.ScopedDevice(self.device):
             outs = {name: wp.zeros(shape, dtype=float) for name, shape in dims.items()}
             if not getattr(self, "_warm", False):
@@ -708,24 +463,19 @@ class QuietWalkEnv:
             for buffer in outs.values():
                 buffer.zero_()
             self.d.time.zero_()
-            self._reset_masked(wp.ones(n, dtype=float))
+            reset_masked(self, wp.ones(n, dtype=float))
             if commands is not None:
-                self.command.assign(commands)
-            self._observe(outs["obs"], outs["privileged"], outs["history"], outs["base_velocity"])
+                self.command_manager.command.assign(commands)
+            self.observation_manager.observe(
+                self, outs["obs"], outs["privileged"], outs["history"], outs["base_velocity"]
+            )
             wp.synchronize_device(self.device)
             return EnvStep(**{name: jnp.asarray(buffer.numpy()) for name, buffer in outs.items()})
 
     def set_base_force(self, force: np.ndarray) -> None:
         """Apply ``force`` ``[B, 3]`` (N, world frame) at the pelvis of every world from the next control
-        step on, until set again (zeros to stop) or a world resets. For an evaluation's pushes, with
-        ``randomization.push`` off (the env's own pushes would overwrite it)."""
-        force = np.asarray(force, dtype=np.float32)
-        if force.shape != (self.num_envs, 3):
-            raise ConfigError(f"the base force must be {self.num_envs} x 3, got shape {force.shape}")
-        applied = self.d.xfrc_applied.numpy()
-        applied[:, self.layout.base_body, :3] = force
-        applied[:, self.layout.base_body, 3:] = 0.0
-        self.d.xfrc_applied.assign(applied)
+        step on, until set again (zeros to stop) or a world resets (``EventManager.set_base_force``)."""
+        self.event_manager.set_base_force(self.d, force)
         wp.synchronize_device(self.device)
 
     def env_reset(self, rng: jax.Array | None = None) -> tuple[tuple[()], EnvStep]:
@@ -771,11 +521,19 @@ class QuietWalkEnv:
     """State buffers that are not per world: the control-step counter of the random streams, the same
     in every process of a run split over several (``qw_warp.training.distributed.gather_worlds``)."""
 
+    def buffer(self, name: str) -> wp.array:
+        """The per-world buffer ``name`` (of :attr:`SIMULATOR_STATE_ENV`, say): the env's own or a
+        manager's (its ``STATE``)."""
+        for manager in (self.command_manager, self.event_manager, self.observation_manager):
+            if name in manager.STATE:
+                return getattr(manager, name)
+        return getattr(self, name)
+
     def _state_buffers(self) -> dict[str, wp.array]:
         return {
             **{f"data.{name}": getattr(self.d, name) for name in self.SIMULATOR_STATE_DATA},
             **{f"model.{name}": getattr(self.m, name) for name in self.SIMULATOR_STATE_MODEL},
-            **{f"env.{name}": getattr(self, name) for name in self.SIMULATOR_STATE_ENV},
+            **{f"env.{name}": self.buffer(name) for name in self.SIMULATOR_STATE_ENV},
         }
 
     def simulator_state(self) -> dict[str, np.ndarray]:
@@ -810,32 +568,16 @@ class QuietWalkEnv:
             buffer.assign(value.astype(current.dtype))
         wp.synchronize_device(self.device)
 
-    # ------------------------------------------------------------------ K curriculum
+    # ------------------------------------------------------------------ K curriculum and Eq. 12's ramp
     def set_k_level(self, level: float) -> None:
-        """Sample K from ``level`` (in [0, 1]) of the configured range at the following resets.
-
-        Uniform: K ~ U[k_min, k_min + level (k_max - k_min)]; fixed: K = level k_fixed (see
-        ``NoisePenaltyConfig.k_curriculum``). Worlds keep their K until their episode ends. Call it
-        between control steps, not while a rollout runs (the step reads the range from the device).
-        """
-        if not 0.0 <= level <= 1.0:
-            raise ConfigError(f"the K level must lie in [0, 1], got {level}")
-        pen = self.config.noise_penalty
-        if pen.k_mode == "uniform":
-            k_range = (pen.k_min, pen.k_min + level * (pen.k_max - pen.k_min))
-        else:
-            k_range = (level * pen.k_fixed, level * pen.k_fixed)
-        self.k_range.assign(np.array([k_range], dtype=np.float32))
-        wp.synchronize_device(self.device)
+        """Sample K from ``level`` (in [0, 1]) of the configured range at the following resets
+        (``CommandManager.set_k_level``). Call it between control steps."""
+        self.command_manager.set_k_level(level)
 
     def set_noise_penalty_fraction(self, fraction: float) -> None:
-        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on (the scale's ramp,
-        ``NoisePenaltyConfig.scale_ramp_iterations``). Call it between control steps."""
-        if not 0.0 <= fraction <= 1.0:
-            raise ConfigError(f"the share of Eq. 12's scale must lie in [0, 1], got {fraction}")
-        scales = self.reward_scales.copy()
-        scales[REWARD_TERMS.index("noise_penalty")] *= fraction
-        self.reward_scale_dt.assign((scales * self.control_dt).astype(np.float32))
+        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on
+        (``RewardManager.set_noise_penalty_fraction``). Call it between control steps."""
+        self.reward_manager.set_noise_penalty_fraction(fraction)
         wp.synchronize_device(self.device)
 
     # ------------------------------------------------------------------ health and metadata
@@ -871,220 +613,3 @@ def _callable_control_step(env: QuietWalkEnv):
         )
 
     return control_step
-
-
-def _enum_name(enum: type, value: int, prefix: str) -> str:
-    return enum(int(value)).name[len(prefix) :].lower()
-
-
-def simulation_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
-    """How to rebuild the simulated robot from the menagerie file with nothing but MuJoCo, read off the
-    compiled model (so it is what training simulated): options, every actuator, every collision geom
-    (its filter bits, friction, contact parameters), the floor, the start state and the sole corners
-    with the impact-event rule. ``tests/minimal_runner.py`` builds its model from this alone."""
-    robot, pen = config.robot, config.noise_penalty
-
-    def geom_entry(g: int) -> dict[str, Any]:
-        return {
-            "name": mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g),
-            "contype": int(mjm.geom_contype[g]),
-            "conaffinity": int(mjm.geom_conaffinity[g]),
-            "condim": int(mjm.geom_condim[g]),
-            "priority": int(mjm.geom_priority[g]),
-            "friction": [float(x) for x in mjm.geom_friction[g]],
-            "solref": [float(x) for x in mjm.geom_solref[g]],
-            "solimp": [float(x) for x in mjm.geom_solimp[g]],
-        }
-
-    actuators = []
-    for a in range(mjm.nu):
-        joint = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_JOINT, int(mjm.actuator_trnid[a, 0]))
-        actuators.append(
-            {
-                "joint": joint,
-                "kp": float(mjm.actuator_gainprm[a, 0]),
-                "kd": float(-mjm.actuator_biasprm[a, 2]),
-                "effort_limit": float(mjm.actuator_forcerange[a, 1]),
-                "ctrl_limited": bool(mjm.actuator_ctrllimited[a]),
-            }
-        )
-    collision = [g for g in range(mjm.ngeom) if mjm.geom_contype[g] or mjm.geom_conaffinity[g]]
-    floor = layout.floor_geom
-    return {
-        "model": {
-            "menagerie_robot": robot.robot,
-            "menagerie_entry": robot.entry,
-            "file": f"{robot.robot}/{robot.entry}.xml",
-            "visual_meshes": "removed (mesh geoms and meshes deleted before compiling; they never collide)",
-            "floor": "a plane named 'floor' at z = 0 added to the worldbody, with the geom entry below",
-        },
-        "option": {
-            "timestep": float(mjm.opt.timestep),
-            "integrator": _enum_name(mujoco.mjtIntegrator, mjm.opt.integrator, "mjINT_"),
-            "solver": _enum_name(mujoco.mjtSolver, mjm.opt.solver, "mjSOL_"),
-            "cone": _enum_name(mujoco.mjtCone, mjm.opt.cone, "mjCONE_"),
-            "iterations": int(mjm.opt.iterations),
-            "ls_iterations": int(mjm.opt.ls_iterations),
-            "tolerance": float(mjm.opt.tolerance),
-            "ls_tolerance": float(mjm.opt.ls_tolerance),
-            "eulerdamp": not bool(mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP),
-        },
-        "actuators": actuators,
-        "actuator_model": (
-            "every hinge joint has a position actuator: gain kp, bias [0, -kp, -kd], so "
-            "tau = kp (ctrl - q) - kd qdot, clipped to +-effort_limit, computed by MuJoCo at every "
-            "physics step; implicitfast integrates the -kd qdot damping implicitly. ctrl is not clamped."
-        ),
-        "floor_geom": geom_entry(floor),
-        "collision_geoms": [geom_entry(g) for g in collision if g != floor],
-        "contact_exclusions": [
-            [
-                mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, int(signature) >> 16),
-                mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, int(signature) & 0xFFFF),
-            ]
-            for signature in mjm.exclude_signature
-        ],
-        "initial_qpos": [float(x) for x in layout.qpos_stand],
-        "feet": {
-            "bodies": list(robot.foot_bodies),
-            "sole_geom_prefixes": list(robot.foot_geom_prefix),
-            "corners_body_frame": layout.corner_local.tolist(),
-            "corner_order": ["front-left", "front-right", "rear-left", "rear-right"],
-            "contact_force_threshold_n": pen.contact_force_threshold,
-            "touchdown_min_air_s": pen.touchdown_min_air_s,
-            "impact_window_s": pen.impact_window_s,
-            "events": (
-                "a foot's contact force is the sum of its sole capsules' floor normal forces "
-                "(mj_contactForce); every substep at which it rises above the threshold after at least "
-                "one substep at or below it is an impact event: a touchdown after touchdown_min_air_s or "
-                "more without contact, else a re-contact; its impact velocity is the fastest-descending "
-                "corner's downward speed at that substep (mj_jac at the corner points)"
-            ),
-        },
-    }
-
-
-def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLayout) -> dict[str, Any]:
-    """What a runner on the robot (or in another simulator) needs beside the ONNX file: joint order,
-    standing pose, gains, effort limits and range (rad) of every joint, rates, the observation layout
-    and how to fill it, the command layout with its nominal value and the K the policy was trained
-    with, and the simulation to reproduce training's (``simulation_metadata``)."""
-    robot, obs, pen = config.robot, config.observations, config.noise_penalty
-
-    def joint_range(joint: str) -> list[float]:
-        return [float(x) for x in mjm.jnt_range[mjm.joint(joint).id]]
-
-    gains = []
-    for joint in robot.leg_joints:
-        group = next(g for g in robot.gains if g.pattern in joint)
-        gains.append(
-            {
-                "joint": joint,
-                "kp": group.kp,
-                "kd": group.kd,
-                "effort_limit": group.effort_limit,
-                "joint_range": joint_range(joint),
-            }
-        )
-    held = []
-    for a in range(mjm.nu):
-        joint = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_JOINT, int(mjm.actuator_trnid[a, 0]))
-        if joint not in robot.leg_joints:
-            group = next(g for g in robot.gains if g.pattern in joint)
-            held.append(
-                {
-                    "joint": joint,
-                    "target": float(layout.ctrl_stand[a]),
-                    "kp": group.kp,
-                    "kd": group.kd,
-                    "effort_limit": group.effort_limit,
-                    "joint_range": joint_range(joint),
-                }
-            )
-    if pen.k_mode == "uniform":
-        trained_k: dict[str, Any] = {
-            "mode": "uniform per episode",
-            "range": [pen.k_min, pen.k_max],
-            "feed": "any K in the range",
-        }
-        nominal_k = pen.k_max
-    else:
-        trained_k = {
-            "mode": "fixed",
-            "value": pen.k_fixed,
-            "feed": f"K = {pen.k_fixed:g}, the K it was trained at",
-        }
-        nominal_k = pen.k_fixed
-    trained_k["curriculum"] = (
-        "the K range opened from 0 during training (NoisePenaltyConfig.k_curriculum)"
-        if pen.k_curriculum
-        else "none"
-    )
-    commands = config.commands
-    return {
-        "robot": f"{robot.robot}/{robot.entry}",
-        "joint_names": list(robot.leg_joints),
-        "standing_pose": [float(x) for x in layout.leg_stand],
-        "action_scale": robot.action_scale,
-        "action_clip": robot.action_clip,
-        "action_to_target": "q_des = standing_pose + clip(action, -action_clip, action_clip) * action_scale",
-        "pd": (
-            "q_des is the position actuator's ctrl: tau = kp (q_des - q) - kd qdot, clipped to "
-            "+-effort_limit, at pd_rate_hz; q_des is not clamped to the joint range"
-        ),
-        "pd_gains": gains,
-        "held_joints": held,
-        "control_rate_hz": 1.0 / config.sim.control_dt,
-        "pd_rate_hz": 1.0 / config.sim.timestep,
-        "history_length": obs.history_length,
-        "history_at_start": "every frame of the history holds the first observation (oldest first after)",
-        "observation_terms": [
-            {"name": name, "size": size} for name, size in observation_terms(config.gait.clock)
-        ],
-        "observation_scales": {
-            "base_ang_vel": obs.ang_vel_scale,
-            "projected_gravity": 1.0,
-            "joint_pos": obs.joint_pos_scale,
-            "joint_vel": obs.joint_vel_scale,
-            "last_action": 1.0,
-            "gait_clock": 1.0,
-            "command": list(obs.command_scale),
-        },
-        "observation_noise": (
-            "training added uniform noise (env_config.observations); feed measured values at deployment"
-        ),
-        "observation_notes": (
-            "base_ang_vel and projected_gravity in the pelvis (IMU body) frame; joint_pos relative to "
-            "standing_pose; last_action is the previous clipped policy output (zeros at the start); "
-            "gait_clock (when present) is sin, cos(2 pi phi) with phi = (t / gait.period_s) mod 1, "
-            "t = control steps since the start x the control period, at the step whose action is "
-            "computed; the observation is built after the previous step's physics, before the action"
-        ),
-        "velocity_estimate": {
-            "frame": "pelvis (base) frame",
-            "point": "the pelvis body's origin (the free joint's linear velocity in the base frame)",
-            "units": "m/s",
-        },
-        "gait": dataclasses.asdict(config.gait),
-        "command_layout": [
-            "vx (m/s)",
-            "vy (m/s)",
-            "yaw_rate (rad/s)",
-            "base_height (m)",
-            "K (quietness, 0..1)",
-        ],
-        "command_ranges": {
-            "vx": list(commands.vx),
-            "vy": list(commands.vy),
-            "yaw_rate": list(commands.yaw_rate),
-            "base_height": list(commands.base_height),
-            "K": [pen.k_min, pen.k_max] if pen.k_mode == "uniform" else [pen.k_fixed, pen.k_fixed],
-        },
-        "nominal_command": [0.0, 0.0, 0.0, commands.nominal_base_height, nominal_k],
-        "trained_k": trained_k,
-        "privileged_terms": [
-            {"name": name, "size": size} for name, size in privileged_terms(config.gait.clock)
-        ],
-        "simulation": simulation_metadata(config, mjm, layout),
-        "env_config": dataclasses.asdict(config),
-    }

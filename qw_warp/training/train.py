@@ -46,7 +46,8 @@ from qw_warp.kernels.episode import K_BINS
 from qw_warp.kernels.foot_contact import EVENT_KINDS
 from qw_warp.kernels.rewards import REWARD_TERMS
 from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
-from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv, deployment_metadata, overflow_message, resolve_device
+from qw_warp.sim.env import INFO_FIELDS, QuietWalkEnv, overflow_message, resolve_device
+from qw_warp.sim.metadata import deployment_metadata
 from qw_warp.sim.model import build_model
 from qw_warp.training.checkpoint import Checkpointer
 from qw_warp.training.curriculum import conditional_mean, next_k_level, noise_penalty_fraction
