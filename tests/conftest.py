@@ -10,6 +10,10 @@ import shutil
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The scripts the tests start import this checkout's packages, whatever else is installed (an editable
+# install of another checkout, say).
+_root = pathlib.Path(__file__).resolve().parents[1]
+os.environ["PYTHONPATH"] = os.pathsep.join([str(_root), *filter(None, [os.environ.get("PYTHONPATH")])])
 # The scripts the tests start (a dozen small training runs, benchmarks, evaluations) compile the same
 # programs again and again: the network initialisers, the rollout, the update. A compilation cache
 # shared by every process of the session, small programs included, loads them instead (executables
