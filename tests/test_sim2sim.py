@@ -20,11 +20,11 @@ from configs.env import GaitConfig
 from configs.ppo import PPOConfig
 from qw_warp.agents.networks import make_actor_critic
 from qw_warp.agents.normalizer import init_normalizer
-from qw_warp.env import QuietWalkEnv
-from qw_warp.evaluate import Setting, summarize
-from qw_warp.export import POLICY_FORMAT, policy_to_onnx, write_policy
-from qw_warp.report import sim2sim_check
-from qw_warp.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
+from qw_warp.evaluation.evaluate import Setting, summarize
+from qw_warp.evaluation.report import sim2sim_check
+from qw_warp.evaluation.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.sim.env import QuietWalkEnv
 
 PLAY = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
 
@@ -56,7 +56,7 @@ def test_runner_observation_equals_the_env_observation(tmp_path, gait_clock: boo
         data.qpos[:], data.qvel[:] = qpos[w], qvel[w]
     runner.last_action = env.action.numpy()
     runner.episode_step = int(env.episode_step.numpy()[0])
-    obs = runner.observe(datas, env.command.numpy())
+    obs = runner.observe(datas, env.command_manager.command.numpy())
     np.testing.assert_allclose(obs, np.asarray(out.obs), rtol=1e-5, atol=1e-5)
     assert runner.history.shape == (3, env.history_length, env.num_obs)
     np.testing.assert_allclose(runner.history[:, 0], obs)  # filled with the first observation

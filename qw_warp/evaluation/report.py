@@ -1,7 +1,8 @@
-"""The evaluation report of ``scripts/evaluate.py``: which settings each policy walks, the figures and
-tables made of them, and the targets they are checked against.
+"""The evaluation report of ``scripts/evaluate.py``: which settings each policy walks, what is computed of
+them, and the targets they are checked against (its tables: ``qw_warp.evaluation.tables``; its figures:
+``qw_warp.evaluation.figures``).
 
-Per policy, in one Warp batch (``qw_warp.evaluate.record``):
+Per policy, in one Warp batch (``qw_warp.evaluation.evaluate.record``):
 
 * the main setting, vx = 0.4 m/s at the nominal height (the paper's Tables 2-5), at every K the policy
   was trained for: the K sweep 0, 0.25, ..., 1 for ``quiet``, 0 for ``baseline``, 1 for ``ablation``;
@@ -9,7 +10,7 @@ Per policy, in one Warp batch (``qw_warp.evaluate.record``):
   the paper's Table 6 speeds, base-height tracking over 0.62-0.76 m, lateral and yaw-rate tracking, and
   100 N, 0.5 s lateral pushes from either side.
 
-Then, in C MuJoCo (``qw_warp.sim2sim``): the main setting at the training's physics (the sim-to-sim
+Then, in C MuJoCo (``qw_warp.evaluation.sim2sim``): the main setting at the training's physics (the sim-to-sim
 check against the Warp figures) and on the stiff-contact reference (peak force, impulse and the sound
 proxies). Sound levels are relative to the ``baseline`` policy of the same seed (or the first given).
 """
@@ -17,24 +18,21 @@ proxies). Sound levels are relative to the ``baseline`` policy of the same seed 
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
-import pathlib
 from typing import Any
 
 import numpy as np
 
-from qw_warp.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
-from qw_warp.files import write_atomically
-from qw_warp.metrics import (
+from qw_warp.evaluation.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
+from qw_warp.evaluation.stats import fmt, mean_ci, relative_level_db
+from qw_warp.policy.jax_policy import ShippedPolicy
+from qw_warp.sim.metrics import (
     FEET,
     SIM2SIM_TOLERANCE,
     policy_seed,
     relative_difference,
     trained_ks,
 )
-from qw_warp.policy import ShippedPolicy
-from qw_warp.stats import fmt, fmt_ci, mean_ci, relative_level_db
 
 HEATMAP_SPEEDS = (0.2, 0.4, 0.6, 0.8, 1.0)
 TABLE6_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
@@ -192,7 +190,7 @@ def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dic
     draw of episodes (whose own spread, several per cent for a baseline's impacts over 16 episodes, would
     swamp a 2 % check). The stiff-contact reference walks ``protocol.episodes`` independent episodes.
     """
-    from qw_warp.sim2sim import walk_mujoco
+    from qw_warp.evaluation.sim2sim import walk_mujoco
 
     leg_joints = tuple(policy.metadata["joint_names"])
     h_max = policy.env_config.noise_penalty.h_max
@@ -566,445 +564,3 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
             )
         )
     return [(target, measured, bool(met)) for target, measured, met in checks]
-
-
-def markdown_table(title: str, header: list[str], rows: list[list[str]], note: str = "") -> list[str]:
-    """Report lines of one section: a blank line, ``## title``, an optional paragraph, the table."""
-    lines = ["", f"## {title}", ""]
-    if note:
-        lines += [note, ""]
-    lines += ["| " + " | ".join(header) + " |", "| --- |" + " --- |" * (len(header) - 1)]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
-
-
-def markdown_report(results: dict[str, Any]) -> str:
-    p = results["protocol"]
-    main = results["main"]
-    lines = [
-        "# Evaluation report",
-        "",
-        f"Flat ground at the nominal base height, {p['episodes']} independent episodes per main setting "
-        f"({p['warmup_s']:g} s warm-up, then {p['duration_s']:g} s measured), each with its own initial "
-        "joint noise, observation noise as in training and its own random numbers"
-        + (", sole friction and added mass randomised" if p["randomize"] else ", no domain randomisation")
-        + f", on {p['device']}. Figures are means over episodes with their 95 % confidence intervals "
-        "(Student's t across episodes); event figures are averaged within each episode first. An impact is "
-        "every contact onset of a foot: a touchdown after a swing, or a re-contact within stance (the sole "
-        "slapping back after a gap shorter than 10 ms). Foot quantities at the physics rate, from the four "
-        "sole corners.",
-    ]
-    lines += markdown_table(
-        "Policies",
-        ["Policy", "variant", "seed", "trained K", "PPO iterations", "env steps"],
-        [
-            [
-                n,
-                e["variant"],
-                str(e["seed"]),
-                ", ".join(f"{k:g}" for k in e["trained_k"]) if len(e["trained_k"]) < 3 else "U[0, 1]",
-                str(e["iteration"]),
-                f"{e['env_steps']:,}" if e["env_steps"] else "-",
-            ]
-            for n, e in results["policies"].items()
-        ],
-    )
-    lines += markdown_table(
-        "Impacts at 0.4 m/s: every event (the headline), m/s",
-        [
-            "Setting",
-            "impact velocity L",
-            "impact velocity R",
-            "impacts/s per foot",
-            "touchdown velocity",
-            "re-contacts/s per foot",
-            "re-contact velocity",
-            "falls",
-        ],
-        [
-            [
-                name,
-                *(fmt_ci(s["impacts"][side]["impacts"]["velocity"]) for side in FEET),
-                fmt_ci(s["impacts"]["both"]["impacts"]["rate_per_s"], 2),
-                fmt_ci(s["impacts"]["both"]["touchdown"]["velocity"]),
-                fmt_ci(s["impacts"]["both"]["recontact"]["rate_per_s"], 2),
-                fmt_ci(s["impacts"]["both"]["recontact"]["velocity"]),
-                f"{s['falls']}/{s['episodes']}",
-            ]
-            for name, s in main.items()
-        ],
-        note="Paper (Table 2, touchdown velocity L / R): baseline 0.751 / 0.504, ablation 0.908 / 0.581, "
-        "K = 0 0.396 / 0.251, K = 1 0.406 / 0.229.",
-    )
-    lines += markdown_table(
-        "Table 2: mean largest downward corner velocity v_max (m/s)",
-        ["Setting", "v_max L", "v_max R"],
-        [[name, *(fmt_ci(s[side]["v_max_mean"]) for side in FEET)] for name, s in main.items()],
-        note="Paper: baseline 0.292 / 0.248, ablation 0.407 / 0.240, K = 0 0.208 / 0.102, "
-        "K = 1 0.202 / 0.092.",
-    )
-    lines += markdown_table(
-        "Impact forces at the training's physics (5 ms step, 20 ms contact time constant)",
-        [
-            "Setting",
-            "peak force per impact (N)",
-            "impulse per impact (N s)",
-            "Table 3: per-step forces > 330 N, mean L / R",
-            "peak L / R",
-        ],
-        [
-            [
-                name,
-                fmt_ci(s["impacts"]["both"]["impacts"]["peak_force"], 0),
-                fmt_ci(s["impacts"]["both"]["impacts"]["impulse"], 2),
-                " / ".join(fmt(s[side]["impact_force"]["mean"], 0) for side in FEET),
-                " / ".join(fmt(s[side]["impact_force"]["max"], 0) for side in FEET),
-            ]
-            for name, s in main.items()
-        ],
-        note="Paper (Table 3, average / peak of forces above 330 N, L and R): baseline 486 / 511, "
-        "1402 / 2161; ablation 425 / 688, 1998 / 2779; K = 0 425 / 407, 827 / 802; K = 1 401 / 397, "
-        "615 / 612. MuJoCo's default soft contact spreads a landing's force over its 20 ms time constant, "
-        "so these forces look like weight acceptance; the stiff-contact reference below shows the impacts.",
-    )
-    if "stiff" in results:
-        sound = results.get("sound", {})
-        lines += markdown_table(
-            "Stiff-contact reference (C MuJoCo, 1 ms step, PD at 1 kHz, 3 ms contact time constant)",
-            [
-                "Setting",
-                "impact velocity",
-                "peak force per impact (N)",
-                "impulse per impact (N s)",
-                "velocity proxy (dB)",
-                "impulse proxy (dB)",
-                "falls",
-            ],
-            [
-                [
-                    name,
-                    fmt_ci(s["impacts"]["both"]["impacts"]["velocity"]),
-                    fmt_ci(s["impacts"]["both"]["impacts"]["peak_force"], 0),
-                    fmt_ci(s["impacts"]["both"]["impacts"]["impulse"], 2),
-                    _db(sound.get(name, {}).get("stiff", {}).get("velocity")),
-                    _db(sound.get(name, {}).get("stiff", {}).get("impulse")),
-                    f"{s['falls']}/{s['episodes']}",
-                ]
-                for name, s in results["stiff"].items()
-            ],
-            note="Sound proxies, each relative to the baseline of the same seed, from the acoustic energy "
-            "per second of all impacts: velocity proxy 10 log10(sum v^2), assuming amplitude proportional "
-            "to the square root of the landing foot's kinetic energy; impulse proxy 10 log10(sum J^2) with "
-            "J the 20 ms impulse, assuming amplitude proportional to the impulse. Bracketed: 95 % bootstrap "
-            "intervals over episodes. Neither is a microphone; the paper measured -4.88 dB (average) on "
-            "the robot.",
-        )
-    headlines = {
-        n: e["headline"]
-        for n, e in results.get("sound", {}).items()
-        if "headline" in e and n != e["reference"]
-    }
-    if headlines:
-        lines += markdown_table(
-            "Headline sound estimate against the baseline (the more conservative proxy)",
-            ["Setting", "relative level (dB) [95 % interval]", "proxy"],
-            [[n, _db(h), h["proxy"]] for n, h in headlines.items()],
-            note="Of the two proxies on the stiff-contact reference (above), the one that claims the smaller "
-            "reduction. Not a microphone measurement; the paper measured -4.88 dB (average) on the robot.",
-        )
-    if "sim2sim" in results:
-        lines += markdown_table(
-            "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp (paired)",
-            [
-                "Setting",
-                "impact velocity L / R: Warp",
-                "C MuJoCo",
-                "vs Warp L / R",
-                "touchdowns vs Warp",
-                "check",
-            ],
-            [
-                [
-                    name,
-                    " / ".join(fmt(c["warp"][side]["impacts"]["velocity_pooled"]) for side in FEET),
-                    " / ".join(fmt(c["mujoco"][side]["impacts"]["velocity_pooled"]) for side in FEET),
-                    " / ".join(f"{100 * c['relative_impact_velocity'][side]:+.1f} %" for side in FEET),
-                    " / ".join(f"{100 * c['relative_touchdown_velocity'][side]:+.1f} %" for side in FEET),
-                    "passed" if c["passed"] else "**failed**",
-                ]
-                for name, c in results["sim2sim"].items()
-            ],
-            note="One trajectory in each simulator from the standing pose itself, with noise-free "
-            "observations, so that only the simulator differs. Passed: every foot's mean impact velocity "
-            f"within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo.",
-        )
-    if results.get("k_sweep"):
-        for label, sweep in results["k_sweep"].items():
-            lines += markdown_table(
-                f"K sweep ({label}, 0.4 m/s): what quietness costs",
-                ["K", "impact velocity", "touchdown velocity", "actual vx (m/s)", "leg work per metre (J/m)"],
-                [
-                    [
-                        k,
-                        fmt_ci(s["impact_velocity"]),
-                        fmt_ci(s["touchdown_velocity"]),
-                        fmt_ci(s["vx"]),
-                        fmt_ci(s["work_per_m"], 1),
-                    ]
-                    for k, s in sweep.items()
-                ],
-            )
-    if "heatmap" in results:
-        for label, heat in results["heatmap"].items():
-            ks = sorted({k for row in heat.values() for k in row}, key=float)
-            lines += markdown_table(
-                f"Impact velocity over commanded speed and K ({label}, m/s; Table 6 and the heat map)",
-                ["vx (m/s)", *(f"K = {k}" for k in ks)],
-                [[vx, *(fmt(row.get(k, math.nan)) for k in ks)] for vx, row in heat.items()],
-            )
-    if "height" in results:
-        lines += markdown_table(
-            "Base-height tracking at 0.4 m/s (pelvis height, m)",
-            [
-                "Policy",
-                *(f"cmd {h}" for h in next(iter(results["height"].values())) if h != "rmse_over_range"),
-                "RMSE over the range",
-            ],
-            [
-                [
-                    label,
-                    *(fmt_ci(v["height"]) for h, v in heights.items() if h != "rmse_over_range"),
-                    fmt(heights["rmse_over_range"]),
-                ]
-                for label, heights in results["height"].items()
-            ],
-        )
-    if "velocity" in results:
-        names = list(next(iter(results["velocity"].values())))
-        lines += markdown_table(
-            "Lateral and yaw-rate tracking (actual / commanded, vx = 0)",
-            ["Policy", *names],
-            [[label, *(fmt_ci(v[n]["ratio"], 2) for n in names)] for label, v in results["velocity"].items()],
-        )
-    if "pushes" in results:
-        lines += markdown_table(
-            "Pushes: 100 N at the pelvis for 0.5 s, 4 s into a walk at 0.4 m/s (falls / trials)",
-            ["Policy", "pushes"],
-            [
-                [label, ", ".join(f"{k}: {t['falls']}/{t['trials']}" for k, t in trials.items())]
-                for label, trials in results["pushes"].items()
-            ],
-        )
-    ankle = {
-        "velocity_pos": "velocity +",
-        "velocity_neg": "velocity -",
-        "torque_pos": "torque +",
-        "torque_neg": "torque -",
-    }
-    lines += markdown_table(
-        "Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
-        ["Setting", "foot", *ankle.values()],
-        [
-            [name, side, *(fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
-            for name, s in main.items()
-            for side in FEET
-        ],
-    )
-    lines += markdown_table(
-        "Table 5: peak |torque| per leg joint (N m)",
-        ["Joint", *main],
-        [
-            [joint, *(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
-            for joint in next(iter(main.values()))["joints"]
-        ],
-    )
-    if len({g.split(" K=")[0] for g in results["seeds"]}) and any(
-        len(t["runs"]) > 1 for t in results["seeds"].values()
-    ):
-        lines += markdown_table(
-            "Seeds side by side (mean and 95 % interval across seeds)",
-            [
-                "Variant",
-                "runs",
-                "impact velocity L",
-                "impact velocity R",
-                "touchdown velocity",
-                "vx",
-                "falls",
-            ],
-            [
-                [
-                    g,
-                    ", ".join(t["runs"]),
-                    *(
-                        f"{' / '.join(fmt(v) for v in t[key]['seeds'])} ({fmt_ci(t[key])})"
-                        for key in (
-                            "impact_velocity_left",
-                            "impact_velocity_right",
-                            "touchdown_velocity",
-                            "vx",
-                        )
-                    ),
-                    ", ".join(map(str, t["falls"])),
-                ]
-                for g, t in results["seeds"].items()
-            ],
-        )
-    lines += markdown_table(
-        "Targets",
-        ["Target", "Measured", "Met"],
-        [[t, m, "yes" if ok else "**no**"] for t, m, ok in results["targets"]],
-    )
-    lines += [
-        "",
-        "Figures (PNG): fig4_left_foot_velocity, fig5_tracking, fig6_right_foot_force, k_sweep, heatmap, "
-        "recontact.",
-        "",
-    ]
-    return "\n".join(lines)
-
-
-def _db(level: dict[str, float] | None) -> str:
-    if not level or math.isnan(level["db"]):
-        return "-"
-    return f"{level['db']:+.2f} [{level['low']:+.2f}, {level['high']:+.2f}]"
-
-
-def save_figure(fig: Any, path: pathlib.Path) -> None:
-    """A matplotlib figure as PNG, written atomically."""
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    write_atomically(path, buffer.getvalue())
-
-
-def write_figures(
-    results: dict[str, Any], figures: dict[str, Any], out: pathlib.Path, warmup_s: float
-) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    window = 3.0
-    recordings = figures["recordings"]
-    for filename, title, ylabel, series in (
-        (
-            "fig4_left_foot_velocity.png",
-            "Left foot vertical velocity (mean of the 4 corners), swing shaded",
-            "v_z (m/s)",
-            lambda r, w: r.corner_vel[:, w, 0, :, 2].mean(-1),
-        ),
-        (
-            "fig5_tracking.png",
-            "Forward velocity tracking (episode 0)",
-            "v_x (m/s)",
-            lambda r, w: r.base_lin_vel[:, w, 0],
-        ),
-        (
-            "fig6_right_foot_force.png",
-            "Right foot normal contact force (episode 0, last substep of each step)",
-            "force (N)",
-            lambda r, w: r.foot_force[:, w, 1],
-        ),
-    ):
-        fig, axes = plt.subplots(
-            len(recordings), 1, figsize=(8, 2.0 * len(recordings)), sharex=True, squeeze=False
-        )
-        for ax, (name, (r, index)) in zip(axes[:, 0], recordings.items(), strict=True):
-            w = r.worlds(index)[0]
-            start = int(round(warmup_s / r.control_dt))
-            stop = min(len(r.done), start + int(round(window / r.control_dt)))
-            t = np.arange(stop - start) * r.control_dt
-            ax.plot(t, series(r, w)[start:stop], lw=1.0)
-            if filename.startswith("fig4"):
-                swing = r.foot_contact[start:stop, w, 0] < 0.5
-                ax.fill_between(
-                    t, 0, 1, where=swing, color="0.85", transform=ax.get_xaxis_transform(), step="mid"
-                )
-            if filename.startswith("fig5"):
-                ax.axhline(0.4, color="k", ls="--", lw=0.8)
-            if filename.startswith("fig6"):
-                ax.axhline(330.0, color="r", ls=":", lw=0.8)
-            ax.set_ylabel(ylabel)
-            ax.set_title(name, fontsize=9)
-        axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        save_figure(fig, out / filename)
-        plt.close(fig)
-    if results.get("k_sweep"):
-        fig, ax = plt.subplots(figsize=(5.5, 3.4))
-        for label, sweep in results["k_sweep"].items():
-            ks = [float(k) for k in sweep]
-            mean = [s["impact_velocity"]["mean"] for s in sweep.values()]
-            ci = [s["impact_velocity"]["ci95"] for s in sweep.values()]
-            ax.errorbar(ks, mean, yerr=ci, marker="o", capsize=3, label=label)
-        for name, s in results["main"].items():
-            if name.startswith("baseline"):
-                ax.axhline(impact_velocity(s), ls="--", color="r", lw=0.8, label=name)
-        ax.set_xlabel("K")
-        ax.set_ylabel("impact velocity (m/s)")
-        ax.set_title("Quietness command sweep at 0.4 m/s (every impact, 95 % CI)", fontsize=9)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        save_figure(fig, out / "k_sweep.png")
-        plt.close(fig)
-    if figures["heat"]:
-        labels = [label for label in figures["heat"] if len(next(iter(figures["heat"][label].values()))) > 1]
-        if labels:
-            fig, axes = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.4), squeeze=False)
-            for ax, label in zip(axes[0], labels, strict=True):
-                heat = figures["heat"][label]
-                speeds = [vx for vx in heat if float(vx) in HEATMAP_SPEEDS]
-                ks = sorted(heat[speeds[0]], key=float)
-                grid = np.array([[heat[vx][k] for k in ks] for vx in speeds])
-                image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-                ax.set_xticks(range(len(ks)), ks)
-                ax.set_yticks(range(len(speeds)), speeds)
-                ax.set_xlabel("K")
-                ax.set_ylabel("commanded vx (m/s)")
-                ax.set_title(f"{label}: impact velocity (m/s)", fontsize=9)
-                for i in range(grid.shape[0]):
-                    for j in range(grid.shape[1]):
-                        ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="w")
-                fig.colorbar(image, ax=ax)
-            fig.tight_layout()
-            save_figure(fig, out / "heatmap.png")
-            plt.close(fig)
-    series = figures["series"].get("baseline")
-    if series is not None and len(series["time"]):
-        recontact_figure(series, out, warmup_s, plt)
-
-
-def recontact_figure(series: dict[str, np.ndarray], out: pathlib.Path, warmup_s: float, plt: Any) -> None:
-    """One stance of the baseline's left foot in C MuJoCo at the physics rate: sole force and fastest
-    corner speed, with its impact events marked (green: the touchdown after the swing; red: a
-    re-contact, an onset after less than 10 ms without contact)."""
-    t, force, speed = series["time"], series["force"][:, 0], series["speed"][:, 0]
-    dt = t[1] - t[0]
-    contact = force > 1.0
-    onsets = np.flatnonzero(contact[1:] & ~contact[:-1]) + 1
-    short = int(round(0.01 / dt))
-    recontact = np.array([contact[max(0, i - short) : i].any() for i in onsets], bool)
-    after = (t[onsets] > warmup_s) & recontact
-    if not after.any():
-        return
-    chosen = onsets[after][0]
-    start = max(0, chosen - int(round(0.45 / dt)))
-    stop = min(len(t), chosen + int(round(0.25 / dt)))
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 4), sharex=True)
-    top.plot(t[start:stop], force[start:stop], lw=1.0)
-    top.set_ylabel("left sole force (N)")
-    bottom.plot(t[start:stop], speed[start:stop], lw=1.0, color="C1")
-    bottom.set_ylabel("fastest corner down (m/s)")
-    for onset, again in zip(onsets, recontact, strict=True):
-        if start <= onset < stop:
-            for ax in (top, bottom):
-                ax.axvline(t[onset], color="r" if again else "g", ls=":", lw=1.0)
-    bottom.set_xlabel("time (s)")
-    top.set_title(
-        f"Baseline, left foot in C MuJoCo at {1 / dt:.0f} Hz: touchdown (green) and re-contact (red)",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    save_figure(fig, out / "recontact.png")
-    plt.close(fig)
