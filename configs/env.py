@@ -26,6 +26,40 @@ LEG_JOINTS: tuple[str, ...] = (
 )
 """The 12 joints driven by the policy, in action order (paper Section 2.2: a_t in R^12)."""
 
+G1_MOTORS = (
+    "left_hip_pitch_joint",
+    "left_hip_roll_joint",
+    "left_hip_yaw_joint",
+    "left_knee_joint",
+    "left_ankle_pitch_joint",
+    "left_ankle_roll_joint",
+    "right_hip_pitch_joint",
+    "right_hip_roll_joint",
+    "right_hip_yaw_joint",
+    "right_knee_joint",
+    "right_ankle_pitch_joint",
+    "right_ankle_roll_joint",
+    "waist_yaw_joint",
+    "waist_roll_joint",
+    "waist_pitch_joint",
+    "left_shoulder_pitch_joint",
+    "left_shoulder_roll_joint",
+    "left_shoulder_yaw_joint",
+    "left_elbow_joint",
+    "left_wrist_roll_joint",
+    "left_wrist_pitch_joint",
+    "left_wrist_yaw_joint",
+    "right_shoulder_pitch_joint",
+    "right_shoulder_roll_joint",
+    "right_shoulder_yaw_joint",
+    "right_elbow_joint",
+    "right_wrist_roll_joint",
+    "right_wrist_pitch_joint",
+    "right_wrist_yaw_joint",
+)
+"""The G1's 29 motors in ``LowCmd_`` / ``LowState_`` index order (Unitree's ``G1JointIndex``, and the
+``joint_sdk_names`` of unitree_rl_lab's G1 29-DoF config), named as the joints of the G1 model."""
+
 
 @dataclass(frozen=True)
 class SimConfig:

@@ -133,7 +133,7 @@ def validate(args: DeployArgs) -> dict[str, Any]:
 
 def plan(runner: Any, kind: str, args: DeployArgs) -> str:
     """What the run will do, printed before anything is sent."""
-    from qw_warp.robot.g1_runner import G1_MOTORS
+    from configs.env import G1_MOTORS
 
     layout, limits, meta = runner.layout, runner.limits, runner.policy.meta
     legs = ", ".join(f"{G1_MOTORS[m].removesuffix('_joint')}={m}" for m in layout.motor[:12])

@@ -14,10 +14,10 @@ import sys
 import numpy as np
 import pytest
 
+from configs.env import G1_MOTORS
 from qw_warp.errors import ConfigError
 from qw_warp.policy.onnx_policy import OnnxPolicy
 from qw_warp.robot.g1_runner import (
-    G1_MOTORS,
     G1Runner,
     MotorLayout,
     Remote,

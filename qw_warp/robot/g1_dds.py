@@ -22,8 +22,9 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from configs.env import G1_MOTORS
 from qw_warp.errors import ConfigError
-from qw_warp.robot.g1_runner import G1_MOTORS, MotorCommand, RobotState, encode_remote, parse_remote
+from qw_warp.robot.g1_runner import MotorCommand, RobotState, encode_remote, parse_remote
 
 LOWSTATE_TOPIC = "rt/lowstate"
 LOWCMD_TOPIC = "rt/lowcmd"

@@ -42,42 +42,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from configs.env import G1_MOTORS
 from qw_warp.errors import ConfigError
 from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity
-
-G1_MOTORS = (
-    "left_hip_pitch_joint",
-    "left_hip_roll_joint",
-    "left_hip_yaw_joint",
-    "left_knee_joint",
-    "left_ankle_pitch_joint",
-    "left_ankle_roll_joint",
-    "right_hip_pitch_joint",
-    "right_hip_roll_joint",
-    "right_hip_yaw_joint",
-    "right_knee_joint",
-    "right_ankle_pitch_joint",
-    "right_ankle_roll_joint",
-    "waist_yaw_joint",
-    "waist_roll_joint",
-    "waist_pitch_joint",
-    "left_shoulder_pitch_joint",
-    "left_shoulder_roll_joint",
-    "left_shoulder_yaw_joint",
-    "left_elbow_joint",
-    "left_wrist_roll_joint",
-    "left_wrist_pitch_joint",
-    "left_wrist_yaw_joint",
-    "right_shoulder_pitch_joint",
-    "right_shoulder_roll_joint",
-    "right_shoulder_yaw_joint",
-    "right_elbow_joint",
-    "right_wrist_roll_joint",
-    "right_wrist_pitch_joint",
-    "right_wrist_yaw_joint",
-)
-"""The G1's motors in ``LowCmd_`` / ``LowState_`` index order (Unitree's ``G1JointIndex``), named as the
-joints of the G1 model."""
 
 _WAIST_ROLL_PITCH = ("waist_roll_joint", "waist_pitch_joint")
 _WRISTS = tuple(f"{side}_wrist_{axis}_joint" for side in ("left", "right") for axis in ("pitch", "yaw"))
@@ -213,7 +180,7 @@ class ScriptedRemote:
 
 @dataclasses.dataclass
 class RobotState:
-    """One ``LowState_``: motors in :data:`G1_MOTORS` order, the pelvis IMU and the remote."""
+    """One ``LowState_``: motors in ``configs.env.G1_MOTORS`` order, the pelvis IMU and the remote."""
 
     tick: int
     """The robot's millisecond counter."""
@@ -237,7 +204,7 @@ class RobotState:
 
 @dataclasses.dataclass
 class MotorCommand:
-    """One ``LowCmd_``'s motor part, in :data:`G1_MOTORS` order: the motor drivers apply
+    """One ``LowCmd_``'s motor part, in ``configs.env.G1_MOTORS`` order: the motor drivers apply
     ``tau = kp (q - q_measured) + kd (dq - dq_measured) + tau_ff`` to every enabled motor."""
 
     q: np.ndarray

@@ -28,14 +28,13 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from configs.env import EnvConfig
+from configs.env import G1_MOTORS, EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
 from qw_warp.evaluation.evaluate import Recording, Setting, summarize
 from qw_warp.evaluation.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
 from qw_warp.policy.onnx_policy import OnnxPolicy, read_policy_metadata
 from qw_warp.robot.g1_runner import (
-    G1_MOTORS,
     SIM_MODE_MACHINE,
     G1Runner,
     LoopReport,
