@@ -58,8 +58,8 @@ class Setting:
     """Commanded yaw rate (rad/s)."""
     height: float | None = None
     """Commanded base height (m); ``None``: the policy's nominal height."""
-    k: float = 1.0
-    """Quietness command K."""
+    k: float | None = 1.0
+    """Quietness command K; ``None`` for a policy that takes none (``unitree_rl_lab``'s)."""
     push_y: float = 0.0
     """Lateral push (N, world frame, positive towards the robot's left as it starts), 0: none; held for
     ``PUSH_DURATION_S`` from ``push_start_s``."""
@@ -68,7 +68,7 @@ class Setting:
 
     def command(self, nominal_height: float) -> list[float]:
         height = nominal_height if self.height is None else self.height
-        return [self.vx, self.vy, self.yaw_rate, height, self.k]
+        return [self.vx, self.vy, self.yaw_rate, height, math.nan if self.k is None else self.k]
 
 
 def evaluation_config(

@@ -7,6 +7,11 @@ the robot runner uses too (``qw_warp.policy.onnx_policy``). The simulator side i
 policy step (50 Hz): build ``o_t`` (Eq. 3, with the training's observation noise), shift the history,
 run the ONNX policy, set the PD targets (Eq. 5), then the physics substeps.
 
+A policy of Unitree's ``unitree_rl_lab`` (a folder with ``params/deploy.yaml``) walks here too, and only
+here: ``UnitreeRunner`` builds its observation and targets by ``qw_warp.policy.unitree``'s rules on the
+same G1 model with its own gains (``unitree_env_config``); why C MuJoCo and not the Warp env is said
+there. ``simulated_policy`` tells the two kinds of folder apart for every caller.
+
 Foot quantities are measured with MuJoCo's own API, not a copy of the Warp formulas: corner velocities
 from ``mj_jac`` at the corner points, sole forces from ``mj_contactForce``. They are then fed to the
 same Warp function that defines the impact events, Eq. 12's inputs and the joint extremes in training
@@ -38,6 +43,7 @@ from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, nom
 from qw_warp.kernels.foot_contact import foot_statistics_substep, make_foot_buffers
 from qw_warp.kernels.joint_extremes import joint_extremes
 from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity, read_policy_metadata
+from qw_warp.policy.unitree import UnitreeStepper, is_unitree_folder, read_deploy_config, unitree_env_config
 from qw_warp.sim.env import INFO_FIELDS, event_fields
 from qw_warp.sim.metrics import FEET, foot_event_substeps
 from qw_warp.sim.model import RobotLayout, build_model
@@ -92,12 +98,10 @@ class PolicyRunner(OnnxPolicy):
         seed: int = 0,
     ):
         super().__init__(folder, walks, observation_noise, seed)
-        joints = self.joint_names
-        self.qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
-        self.dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
-        by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
-        self.actuator = np.array([by_joint[model.joint(j).id] for j in joints])
-        self.held = [(by_joint[model.joint(h["joint"]).id], h["target"]) for h in self.meta["held_joints"]]
+        self.qpos_adr, self.dof_adr, self.actuator = joint_addresses(model, self.joint_names)
+        held = [h["joint"] for h in self.meta["held_joints"]]
+        _, _, held_actuators = joint_addresses(model, held)
+        self.held = [(a, h["target"]) for a, h in zip(held_actuators, self.meta["held_joints"], strict=True)]
 
     def observe_one(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> np.ndarray:
         """``o_t`` of one walk (Eq. 3)."""
@@ -123,6 +127,73 @@ class PolicyRunner(OnnxPolicy):
             data.ctrl[self.actuator] = targets[walk]
             for actuator, target in self.held:
                 data.ctrl[actuator] = target
+
+
+def joint_addresses(model: mujoco.MjModel, joints: tuple[str, ...] | list[str]) -> tuple[np.ndarray, ...]:
+    """The qpos and dof address of each of ``joints`` and the actuator that drives it, found by name.
+
+    Raises:
+        ConfigError: naming a joint the model lacks, or one no actuator drives.
+    """
+    by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
+    ids = []
+    for joint in joints:
+        index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+        if index < 0 or index not in by_joint:
+            raise ConfigError(f"the G1 model has no {'actuated ' if index >= 0 else ''}joint named {joint!r}")
+        ids.append(index)
+    return (
+        np.array([model.jnt_qposadr[i] for i in ids]),
+        np.array([model.jnt_dofadr[i] for i in ids]),
+        np.array([by_joint[i] for i in ids]),
+    )
+
+
+class UnitreeRunner(UnitreeStepper):
+    """:class:`qw_warp.policy.unitree.UnitreeStepper` for walks simulated in C MuJoCo: each policy joint's
+    state read from, and its target written to, the model joint of the same name and its position
+    actuator (whose kp and kd are the policy's: ``unitree_env_config``).
+
+    Args:
+        folder: the ``unitree_rl_lab`` policy folder.
+        model: the simulated model.
+        walks: how many walks step in lockstep.
+        observation_noise: ``[4]`` uniform noise levels, as :class:`PolicyRunner`'s.
+        seed: seed of the observation noise.
+    """
+
+    def __init__(
+        self,
+        folder: pathlib.Path,
+        model: mujoco.MjModel,
+        walks: int = 1,
+        observation_noise: np.ndarray | None = None,
+        seed: int = 0,
+    ):
+        super().__init__(folder, walks, observation_noise, seed)
+        self.qpos_adr, self.dof_adr, self.actuator = joint_addresses(model, self.deploy.joint_names)
+
+    def frame_of(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> dict[str, np.ndarray]:
+        """One walk's raw frame (``UnitreeStepper.frame``) from its ``MjData``."""
+        return self.frame(
+            data.qvel[3:6],
+            projected_gravity(data.qpos[3:7]),
+            data.qpos[self.qpos_adr],
+            data.qvel[self.dof_adr],
+            command,
+            walk,
+        )
+
+    def observe(self, datas: list[mujoco.MjData], commands: np.ndarray) -> np.ndarray:
+        """``[walks, N]`` observations, after each term's history shifts by one (or is filled)."""
+        self.push([self.frame_of(d, commands[w], w) for w, d in enumerate(datas)])
+        return self.observation()
+
+    def act(self, datas: list[mujoco.MjData]) -> None:
+        """Run the policy on the observation and set every walk's targets on its actuators."""
+        targets = self.infer()
+        for walk, data in enumerate(datas):
+            data.ctrl[self.actuator] = targets[walk]
 
 
 def corner_measurements(
@@ -289,20 +360,74 @@ class MujocoWalkModel:
     control_dt: float
 
 
-def mujoco_walk_model(meta: dict[str, Any], stiff: bool = False) -> MujocoWalkModel:
-    """The G1 model of ``policy.json``'s ``env_config`` (with ``stiff``: the stiff-contact reference)."""
-    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+def walk_model(env_config: EnvConfig, control_dt: float, stiff: bool, rate: str) -> MujocoWalkModel:
+    """The G1 model of ``env_config`` stepped ``control_dt`` per policy step (with ``stiff``: the
+    stiff-contact reference); ``rate`` names where the policy's rate comes from, for the error.
+
+    Raises:
+        ConfigError: if ``control_dt`` is not a whole number of physics steps.
+    """
     solref = None
     if stiff:
         env_config, solref = stiff_contact_config(env_config)
     model, layout = build_model(env_config)
     if solref is not None:
         model.geom_solref[:] = solref
-    control_dt = 1.0 / meta["control_rate_hz"]
     substeps = int(round(control_dt / model.opt.timestep))
-    if abs(substeps * model.opt.timestep - control_dt) > 1e-9:
-        raise ConfigError("policy.json's control rate is not a whole number of physics steps")
+    if substeps < 1 or abs(substeps * model.opt.timestep - control_dt) > 1e-9:
+        raise ConfigError(
+            f"{rate} ({control_dt:g} s per policy step) is not a whole number of the model's "
+            f"{model.opt.timestep:g} s physics steps"
+        )
     return MujocoWalkModel(env_config, model, layout, substeps, control_dt)
+
+
+def mujoco_walk_model(meta: dict[str, Any], stiff: bool = False) -> MujocoWalkModel:
+    """The G1 model of ``policy.json``'s ``env_config`` (with ``stiff``: the stiff-contact reference)."""
+    env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
+    return walk_model(env_config, 1.0 / meta["control_rate_hz"], stiff, "policy.json's control rate")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulatedPolicy:
+    """A policy folder as C MuJoCo walks it: qw-warp's (``policy.json``) or ``unitree_rl_lab``'s
+    (``params/deploy.yaml``).
+
+    Attributes:
+        folder: the policy folder.
+        sim: its simulation.
+        unitree: whether it is a ``unitree_rl_lab`` policy (which takes no base-height or K command).
+    """
+
+    folder: pathlib.Path
+    sim: MujocoWalkModel
+    unitree: bool
+
+    def runner(
+        self, walks: int, observation_noise: np.ndarray | None = None, seed: int = 0
+    ) -> PolicyRunner | UnitreeRunner:
+        """A runner of the policy for ``walks`` walks on this simulation."""
+        kind = UnitreeRunner if self.unitree else PolicyRunner
+        return kind(self.folder, self.sim.model, walks, observation_noise, seed)
+
+    def commands(self, settings: list[Setting], episodes: int) -> np.ndarray:
+        """``[len(settings) * episodes, 5]``: each setting's command, ``episodes`` times. The nominal base
+        height fills a setting without one; a ``unitree_rl_lab`` policy's base height and K are NaN (it
+        takes neither)."""
+        height = math.nan if self.unitree else nominal_height(self.sim.config)
+        rows = np.array([s.command(height) for s in settings], float)
+        if self.unitree:
+            rows[:, 3:] = math.nan
+        return np.repeat(rows, episodes, axis=0)
+
+
+def simulated_policy(folder: pathlib.Path, stiff: bool = False) -> SimulatedPolicy:
+    """The policy in ``folder`` on its C MuJoCo model (with ``stiff``: the stiff-contact reference)."""
+    if is_unitree_folder(folder):
+        deploy = read_deploy_config(folder)
+        sim = walk_model(unitree_env_config(deploy), deploy.step_dt, stiff, "deploy.yaml's step_dt")
+        return SimulatedPolicy(folder, sim, unitree=True)
+    return SimulatedPolicy(folder, mujoco_walk_model(read_policy_metadata(folder), stiff), unitree=False)
 
 
 def start_walks(
@@ -333,13 +458,15 @@ def observation_noise_levels(config: EnvConfig, noise: bool) -> np.ndarray:
 @dataclasses.dataclass(frozen=True)
 class PhysicsStep:
     """What one control step's physics measured, per walk: ``info`` ``[walks, len(INFO_FIELDS)]`` (the
-    env's layout), the lowest corner heights and sole forces ``[walks, 2]`` of its last substep,
-    ``fell`` ``[walks]`` (1 for a walk that fell in it) and per substep the sole forces and fastest
-    corner speeds ``[substeps, walks, 2]``."""
+    env's layout), the lowest corner heights and sole forces ``[walks, 2]`` and the corner velocities
+    ``[walks, 2, 4, 3]`` of its last substep (as the env's ``corner_vel``), ``fell`` ``[walks]`` (1 for
+    a walk that fell in it) and per substep the sole forces and fastest corner speeds
+    ``[substeps, walks, 2]``."""
 
     info: np.ndarray
     low: np.ndarray
     force: np.ndarray
+    corner_vel: np.ndarray
     fell: np.ndarray
     substep_force: np.ndarray
     substep_speed: np.ndarray
@@ -357,6 +484,7 @@ def step_physics(
     floor_contacts = np.zeros(walks, int)
     forces, speeds = np.zeros((sim.substeps, walks, 2)), np.zeros((sim.substeps, walks, 2))
     low = np.zeros((walks, 2))
+    corner_vel = np.zeros((walks, 2, 4, 3))
     for substep in range(sim.substeps):
         speed, force = speeds[substep], forces[substep]
         for w, data in enumerate(datas):
@@ -366,7 +494,8 @@ def step_physics(
             mujoco.mj_step(model, data)
             # mj_step leaves the kinematics and contacts of the state it integrated from, as
             # mujoco_warp.step does: the corner and force measurements describe that state.
-            position, velocity = corner_measurements(model, data, layout, qvel_before)
+            position, corner_vel[w] = corner_measurements(model, data, layout, qvel_before)
+            velocity = corner_vel[w]
             speed[w] = np.maximum(0.0, -velocity[..., 2].min(axis=1))
             low[w] = position[..., 2].min(axis=1)
             force[w], others = contact_measurements(model, data, layout)
@@ -379,7 +508,7 @@ def step_physics(
         if alive[w] and has_fallen(data, term, floor_contacts[w]):
             fell[w] = 1.0
     info = meter.info_row(low, k, fell)
-    return PhysicsStep(info, low, forces[-1].copy(), fell, forces, speeds)
+    return PhysicsStep(info, low, forces[-1].copy(), corner_vel, fell, forces, speeds)
 
 
 def walk_mujoco(
@@ -393,7 +522,8 @@ def walk_mujoco(
     series: bool = False,
     noise: bool = True,
 ) -> tuple[Recording, dict[str, np.ndarray]]:
-    """Walk the policy in ``folder`` in C MuJoCo, ``episodes`` walks per setting in lockstep.
+    """Walk the policy in ``folder`` (qw-warp's or ``unitree_rl_lab``'s: ``simulated_policy``) in C
+    MuJoCo, ``episodes`` walks per setting in lockstep.
 
     As the Warp evaluation does: each walk starts from the standing pose with uniform joint noise
     (``randomization.init_joint_noise``) drawn from its own seed, sees the training's observation noise,
@@ -405,15 +535,14 @@ def walk_mujoco(
 
     Returns the ``Recording`` (base velocity in the base frame, as the env's) and the series.
     """
-    meta = read_policy_metadata(folder)
-    sim = mujoco_walk_model(meta, stiff)
+    policy = simulated_policy(folder, stiff)
+    sim = policy.sim
     env_config, model, layout = sim.config, sim.model, sim.layout
     control_dt = sim.control_dt
-    height = nominal_height(env_config)
-    commands = np.repeat(np.array([s.command(height) for s in settings]), episodes, axis=0)
+    commands = policy.commands(settings, episodes)
     walks = len(commands)
     datas = start_walks(sim, walks, np.random.default_rng(seed), noise)
-    runner = PolicyRunner(folder, model, walks, observation_noise_levels(env_config, noise), seed=seed + 1)
+    runner = policy.runner(walks, observation_noise_levels(env_config, noise), seed=seed + 1)
     meter = FootMeter(env_config, model, layout, walks, model.opt.timestep)
     steps = int(round(seconds / control_dt))
     push_y = np.repeat([s.push_y for s in settings], episodes)
@@ -445,7 +574,7 @@ def walk_mujoco(
         columns["contact"].append(
             (measured.force > env_config.noise_penalty.contact_force_threshold).astype(float)
         )
-        columns["corners"].append(np.zeros((walks, 2, 4, 3)))
+        columns["corners"].append(measured.corner_vel)
         columns["done"].append(measured.fell)
         if video is not None:
             video.offer(step, datas[0].qpos)
