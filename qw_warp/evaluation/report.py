@@ -13,6 +13,12 @@ Per policy, in one Warp batch (``qw_warp.evaluation.evaluate.record``):
 Then, in C MuJoCo (``qw_warp.evaluation.sim2sim``): the main setting at the training's physics (the sim-to-sim
 check against the Warp figures) and on the stiff-contact reference (peak force, impulse and the sound
 proxies). Sound levels are relative to the ``baseline`` policy of the same seed (or the first given).
+
+A policy of Unitree's ``unitree_rl_lab`` (``qw_warp.policy.unitree``) walks the same plan in C MuJoCo at
+the training's physics instead of the Warp batch (so it has no paired sim-to-sim check), and the
+stiff-contact reference likewise. It takes no K, so it walks each setting once, labelled by its
+folder's name; it takes no base-height command, so the height settings are not applicable to it, and
+neither is a velocity setting outside the command ranges its deploy code clamps the command to.
 """
 
 from __future__ import annotations
@@ -23,11 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from qw_warp.errors import ConfigError
 from qw_warp.evaluation.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
 from qw_warp.evaluation.stats import fmt, mean_ci, relative_level_db
 from qw_warp.policy.jax_policy import ShippedPolicy
+from qw_warp.policy.unitree import SOURCE, UnitreePolicy
 from qw_warp.sim.metrics import (
     FEET,
+    NO_K,
     SIM2SIM_TOLERANCE,
     policy_seed,
     relative_difference,
@@ -66,23 +75,75 @@ class Protocol:
     """Randomise sole friction and added mass per episode, as in training."""
 
 
-def policy_labels(policies: list[ShippedPolicy]) -> list[str]:
-    """``quiet``, ``baseline``...; with ``sN`` appended where a variant is given with several seeds."""
-    variants = [p.variant for p in policies]
+EvaluatedPolicy = ShippedPolicy | UnitreePolicy
+"""A policy the report evaluates: qw-warp's own, or one of ``unitree_rl_lab``."""
+
+
+def policy_ks(policy: EvaluatedPolicy) -> tuple[float | None, ...]:
+    """The K values a policy walks at: ``trained_ks`` for qw-warp's, ``(None,)`` (no K command) for a
+    ``unitree_rl_lab`` policy."""
+    return (None,) if isinstance(policy, UnitreePolicy) else trained_ks(policy.metadata)
+
+
+def k_text(k: float | None) -> str:
+    """A K as the report's keys write it: ``0.25``, or :data:`NO_K`."""
+    return NO_K if k is None else f"{k:g}"
+
+
+def policy_labels(policies: list[EvaluatedPolicy]) -> list[str]:
+    """``quiet``, ``baseline``...; with ``sN`` appended where a variant is given with several seeds; a
+    ``unitree_rl_lab`` policy by its folder's name."""
+    variants = [p.variant for p in policies if isinstance(p, ShippedPolicy)]
     return [
-        f"{p.variant} s{policy_seed(p.metadata)}" if variants.count(p.variant) > 1 else p.variant
+        p.name
+        if isinstance(p, UnitreePolicy)
+        else f"{p.variant} s{policy_seed(p.metadata)}"
+        if variants.count(p.variant) > 1
+        else p.variant
         for p in policies
     ]
 
 
-def k_label(label: str, policy: ShippedPolicy, k: float) -> str:
-    """``"quiet K=1"`` for a policy trained on a K range, the bare label for one trained at a fixed K."""
-    return f"{label} K={k:g}" if len(trained_ks(policy.metadata)) > 1 else label
+def k_label(label: str, policy: EvaluatedPolicy, k: float | None) -> str:
+    """``"quiet K=1"`` for a policy trained on a K range, the bare label for one trained at a fixed K
+    or taking none."""
+    return f"{label} K={k:g}" if len(policy_ks(policy)) > 1 else label
 
 
-def plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Setting], list[int], list[tuple[str, Any]]]:
-    """The settings one policy walks, the episodes of each, and what each one is for."""
-    ks = trained_ks(policy.metadata)
+def leg_joints(policy: EvaluatedPolicy) -> tuple[str, ...]:
+    """The 12 leg joints whose extremes the evaluation reports (Tables 4 and 5), in the model's order."""
+    if isinstance(policy, UnitreePolicy):
+        return policy.env_config.robot.leg_joints
+    return tuple(policy.metadata["joint_names"])
+
+
+def outside_command_range(policy: EvaluatedPolicy, setting: Setting) -> str | None:
+    """Why ``setting`` is not applicable to ``policy`` (``None`` where it is): a ``unitree_rl_lab``
+    policy takes no base height, and its deploy code clamps the velocity command to its ranges, so a
+    command beyond them never reaches the network."""
+    if not isinstance(policy, UnitreePolicy):
+        return None
+    if setting.height is not None:
+        return "no base-height command"
+    ranges = policy.deploy.command_ranges
+    for name, value, (low, high), unit in zip(
+        ("vx", "vy", "yaw rate"),
+        (setting.vx, setting.vy, setting.yaw_rate),
+        ranges,
+        ("m/s", "m/s", "rad/s"),
+        strict=True,
+    ):
+        if not low <= value <= high:
+            return f"{name} beyond its range [{low:g}, {high:g}] {unit}"
+    return None
+
+
+def plan(
+    policy: EvaluatedPolicy, protocol: Protocol
+) -> tuple[list[Setting], list[int], list[tuple[str, Any]]]:
+    """The settings one policy walks, the episodes of each, and what each one is for (none that is
+    not applicable to it: ``outside_command_range``)."""
+    ks = policy_ks(policy)
     nominal_k = ks[-1]
     settings: list[tuple[Setting, int, tuple[str, Any]]] = []
     for k in ks:
@@ -119,12 +180,14 @@ def plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Setting], list
             for k in push_ks
             for side, force in PUSHES
         ]
+        settings = [entry for entry in settings if outside_command_range(policy, entry[0]) is None]
     return [s for s, _, _ in settings], [n for _, n, _ in settings], [w for _, _, w in settings]
 
 
-def record_plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Recording], list[tuple[str, Any]]]:
+def record_plan(policy: EvaluatedPolicy, protocol: Protocol) -> tuple[list[Recording], list[tuple[str, Any]]]:
     """Walk the plan, grouped into batches of settings with equal episode counts (one ``record`` call
-    each); returns one ``Recording`` per setting-group and, per setting, its purpose."""
+    each, or one C MuJoCo walk for a ``unitree_rl_lab`` policy); returns one ``Recording`` per
+    setting-group and, per setting, its purpose."""
     settings, episodes, purposes = plan(policy, protocol)
     seconds = protocol.warmup_s + protocol.duration_s
     batches: dict[int, list[int]] = {}
@@ -132,15 +195,15 @@ def record_plan(policy: ShippedPolicy, protocol: Protocol) -> tuple[list[Recordi
         batches.setdefault(n, []).append(i)
     recordings, order = [], []
     for n, indices in batches.items():
-        recording = record(
-            policy,
-            [settings[i] for i in indices],
-            n,
-            seconds,
-            protocol.device,
-            protocol.seed,
-            protocol.randomize,
-        )
+        group = [settings[i] for i in indices]
+        if isinstance(policy, UnitreePolicy):
+            from qw_warp.evaluation.sim2sim import walk_mujoco
+
+            if protocol.randomize:
+                raise ConfigError(f"{policy.name}: C MuJoCo walks randomise no friction or mass")
+            recording, _ = walk_mujoco(policy.folder, group, n, seconds, seed=protocol.seed)
+        else:
+            recording = record(policy, group, n, seconds, protocol.device, protocol.seed, protocol.randomize)
         recordings.append(recording)
         order += [(recording, j, purposes[i]) for j, i in enumerate(indices)]
     return recordings, order
@@ -164,14 +227,14 @@ def impact_velocity(summary: dict[str, Any], where: str = "both", kind: str = "i
     return summary["impacts"][where][kind]["velocity"]["mean"]
 
 
-def evaluate_policy(policy: ShippedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
-    """Every Warp figure of one policy, keyed by purpose, plus the recordings of its main settings."""
-    leg_joints = tuple(policy.metadata["joint_names"])
+def evaluate_policy(policy: EvaluatedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
+    """Every figure of one policy's plan, keyed by purpose, plus the recordings of its main settings."""
+    joints = leg_joints(policy)
     h_max = policy.env_config.noise_penalty.h_max
     _, order = record_plan(policy, protocol)
     out: dict[str, Any] = {"main": {}, "heat": {}, "height": {}, "velocity": {}, "push": {}, "recordings": {}}
     for recording, index, (purpose, key) in order:
-        summary = summarize(recording, index, protocol.warmup_s, leg_joints, h_max)
+        summary = summarize(recording, index, protocol.warmup_s, joints, h_max)
         if purpose == "main":
             name = k_label(label, policy, key)
             out["main"][name] = summary
@@ -182,39 +245,45 @@ def evaluate_policy(policy: ShippedPolicy, label: str, protocol: Protocol) -> di
     return out
 
 
-def mujoco_figures(policy: ShippedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
+def mujoco_figures(policy: EvaluatedPolicy, label: str, protocol: Protocol) -> dict[str, Any]:
     """C MuJoCo against MuJoCo Warp, and the stiff-contact reference, at the ends of the trained K range.
 
     The sim-to-sim check is paired: both simulators walk one trajectory from the standing pose itself
     with noise-free observations (``noise=False``), so that what differs is the simulator alone, not the
     draw of episodes (whose own spread, several per cent for a baseline's impacts over 16 episodes, would
-    swamp a 2 % check). The stiff-contact reference walks ``protocol.episodes`` independent episodes.
+    swamp a 2 % check). The stiff-contact reference walks ``protocol.episodes`` independent episodes. A
+    ``unitree_rl_lab`` policy, which walks in C MuJoCo only, has the stiff-contact reference alone.
     """
     from qw_warp.evaluation.sim2sim import walk_mujoco
 
-    leg_joints = tuple(policy.metadata["joint_names"])
+    joints = leg_joints(policy)
     h_max = policy.env_config.noise_penalty.h_max
     seconds = protocol.warmup_s + protocol.duration_s
-    ks = trained_ks(policy.metadata)
+    ks = policy_ks(policy)
     ks = (ks[0], ks[-1]) if len(ks) > 1 else ks
     settings = [Setting(vx=0.4, k=k) for k in ks]
     names = [k_label(label, policy, k) for k in ks]
 
     def summaries(recording: Recording) -> dict[str, dict[str, Any]]:
         return {
-            name: summarize(recording, i, protocol.warmup_s, leg_joints, h_max)
-            for i, name in enumerate(names)
+            name: summarize(recording, i, protocol.warmup_s, joints, h_max) for i, name in enumerate(names)
         }
 
+    def stiff_contact() -> Recording:
+        recording, _ = walk_mujoco(
+            policy.folder, settings, protocol.episodes, seconds, seed=protocol.seed, stiff=True
+        )
+        return recording
+
+    if isinstance(policy, UnitreePolicy):
+        return {"warp": {}, "training": {}, "stiff": summaries(stiff_contact()), "series": {}}
     warp = record(
         policy, settings, 1, seconds, protocol.device, protocol.seed, protocol.randomize, noise=False
     )
     mujoco, series = walk_mujoco(
         policy.folder, settings, 1, seconds, seed=protocol.seed, series=True, noise=False
     )
-    stiff, _ = walk_mujoco(
-        policy.folder, settings, protocol.episodes, seconds, seed=protocol.seed, stiff=True
-    )
+    stiff = stiff_contact()
     return {
         "warp": summaries(warp),
         "training": summaries(mujoco),
@@ -266,8 +335,37 @@ def across_seeds(values: list[float]) -> dict[str, Any]:
     return {"seeds": [float(v) for v in values], **mean_ci(np.asarray(values))}
 
 
+def policy_entry(policy: EvaluatedPolicy) -> dict[str, Any]:
+    """``report.json``'s record of a policy: its folder, variant, seed, trained K and training budget
+    (a ``unitree_rl_lab`` policy: its source, no seed, no K, budget unknown, and where it walked)."""
+    if isinstance(policy, UnitreePolicy):
+        return {
+            "folder": str(policy.folder),
+            "variant": SOURCE,
+            "seed": None,
+            "trained_k": [],
+            "iteration": None,
+            "env_steps": None,
+            "simulator": "C MuJoCo",
+        }
+    training = policy.metadata.get("training", {})
+    return {
+        "folder": str(policy.folder),
+        "variant": policy.variant,
+        "seed": policy_seed(policy.metadata),
+        "trained_k": list(trained_ks(policy.metadata)),
+        "iteration": training.get("iteration"),
+        "env_steps": training.get("env_steps"),
+    }
+
+
+def not_applicable(reason: str) -> dict[str, str]:
+    """A report entry for a setting a policy cannot walk (``outside_command_range``)."""
+    return {"not_applicable": reason}
+
+
 def run_report(
-    policies: list[ShippedPolicy], protocol: Protocol, log: Any = print
+    policies: list[EvaluatedPolicy], protocol: Protocol, log: Any = print
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate every policy; returns ``report.json``'s contents and what the figures need."""
     labels = policy_labels(policies)
@@ -280,15 +378,7 @@ def run_report(
     figures: dict[str, Any] = {"recordings": {}, "heat": {}, "series": {}}
     full: dict[str, dict[str, Any]] = {}
     for policy, label in zip(policies, labels, strict=True):
-        training = policy.metadata.get("training", {})
-        results["policies"][label] = {
-            "folder": str(policy.folder),
-            "variant": policy.variant,
-            "seed": policy_seed(policy.metadata),
-            "trained_k": list(trained_ks(policy.metadata)),
-            "iteration": training.get("iteration"),
-            "env_steps": training.get("env_steps"),
-        }
+        results["policies"][label] = policy_entry(policy)
         figures_of = evaluate_policy(policy, label, protocol)
         full[label] = figures_of
         figures["recordings"].update(figures_of["recordings"])
@@ -297,7 +387,8 @@ def run_report(
                 f"{name}: impact velocity {impact_velocity(summary):.3f} m/s, vx "
                 f"{summary['tracking']['vx']['mean']:.3f} m/s, falls {summary['falls']}/{summary['episodes']}"
             )
-        if len(trained_ks(policy.metadata)) > 1:
+        ks = policy_ks(policy)
+        if len(ks) > 1:
             results["k_sweep"][label] = {
                 f"{k:g}": {
                     "impact_velocity": figures_of["heat"][(0.4, k)]["impacts"]["both"]["impacts"]["velocity"],
@@ -307,36 +398,45 @@ def run_report(
                     "vx": figures_of["heat"][(0.4, k)]["tracking"]["vx"],
                     "work_per_m": figures_of["heat"][(0.4, k)]["work_per_m"],
                 }
-                for k in trained_ks(policy.metadata)
+                for k in ks
             }
         if protocol.full:
             heat = {
                 f"{vx:g}": {
-                    f"{k:g}": impact_velocity(s) for (v, k), s in figures_of["heat"].items() if v == vx
+                    k_text(k): impact_velocity(s) for (v, k), s in figures_of["heat"].items() if v == vx
                 }
                 for vx in sorted({v for v, _ in figures_of["heat"]})
             }
             results.setdefault("heatmap", {})[label] = heat
             figures["heat"][label] = heat
-            results.setdefault("height", {})[label] = {
-                f"{h:g}": {
-                    "height": s["tracking"]["height"],
-                    "rmse": s["tracking"]["height_rmse"],
-                    "falls": s["falls"],
+            if figures_of["height"]:
+                results.setdefault("height", {})[label] = {
+                    f"{h:g}": {
+                        "height": s["tracking"]["height"],
+                        "rmse": s["tracking"]["height_rmse"],
+                        "falls": s["falls"],
+                    }
+                    for h, s in figures_of["height"].items()
                 }
-                for h, s in figures_of["height"].items()
-            }
-            errors = [s["tracking"]["height_rmse"]["mean"] for s in figures_of["height"].values()]
-            results["height"][label]["rmse_over_range"] = float(np.sqrt(np.mean(np.square(errors))))
+                errors = [s["tracking"]["height_rmse"]["mean"] for s in figures_of["height"].values()]
+                results["height"][label]["rmse_over_range"] = float(np.sqrt(np.mean(np.square(errors))))
+            else:
+                reason = outside_command_range(policy, Setting(height=HEIGHTS[0]))
+                results.setdefault("height", {})[label] = not_applicable(str(reason))
+            velocity = figures_of["velocity"]
             results.setdefault("velocity", {})[label] = {
                 name: {
-                    "ratio": s["tracking"]["vy_ratio" if name.startswith("vy") else "yaw_rate_ratio"],
-                    "falls": s["falls"],
+                    "ratio": velocity[name]["tracking"][
+                        "vy_ratio" if name.startswith("vy") else "yaw_rate_ratio"
+                    ],
+                    "falls": velocity[name]["falls"],
                 }
-                for name, s in figures_of["velocity"].items()
+                if name in velocity
+                else not_applicable(str(outside_command_range(policy, setting)))
+                for name, setting in (*LATERAL, *YAW)
             }
             results.setdefault("pushes", {})[label] = {
-                f"{side} K={k:g}": {"falls": s["falls"], "trials": s["episodes"]}
+                (side if k is None else f"{side} K={k:g}"): {"falls": s["falls"], "trials": s["episodes"]}
                 for (side, k), s in figures_of["push"].items()
             }
     for figures_of in full.values():
@@ -375,12 +475,13 @@ def run_report(
 
 def sound_reference(
     results: dict[str, Any],
-    policies: list[ShippedPolicy],
+    policies: list[EvaluatedPolicy],
     labels: list[str],
     full: dict[str, dict[str, Any]],
     stiff: dict[str, dict[str, Any]],
 ) -> None:
-    """``results["sound"]``: each main setting against the baseline of the same seed (or the first)."""
+    """``results["sound"]``: each main setting against the baseline of the same seed (or the first; a
+    ``unitree_rl_lab`` policy, which has no seed, against the first)."""
     baselines = {
         policy_seed(p.metadata): label
         for p, label in zip(policies, labels, strict=True)
@@ -390,7 +491,8 @@ def sound_reference(
         return
     results["sound"] = {}
     for policy, label in zip(policies, labels, strict=True):
-        reference = baselines.get(policy_seed(policy.metadata), next(iter(baselines.values())))
+        seed = policy_seed(policy.metadata) if isinstance(policy, ShippedPolicy) else None
+        reference = baselines.get(seed, next(iter(baselines.values())))
         for name, summary in full[label]["main"].items():
             entry = {
                 "reference": reference,
@@ -508,6 +610,8 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
             )
         )
     for label, heights in results.get("height", {}).items():
+        if "not_applicable" in heights:
+            continue
         rmse = heights["rmse_over_range"]
         checks.append(
             (
@@ -518,8 +622,12 @@ def check_targets(results: dict[str, Any]) -> list[tuple[str, str, bool]]:
         )
     for label, velocity in results.get("velocity", {}).items():
         for axis, name in (("vy", "lateral"), ("yaw", "yaw rate")):
-            ratios = [v["ratio"]["mean"] for key, v in velocity.items() if key.startswith(axis)]
-            worst = min(ratios) if ratios else math.nan
+            ratios = [
+                v["ratio"]["mean"] for key, v in velocity.items() if key.startswith(axis) and "ratio" in v
+            ]
+            if not ratios:
+                continue
+            worst = min(ratios)
             checks.append(
                 (
                     f"{label}: {name} >= 90 % of the command, both ways",

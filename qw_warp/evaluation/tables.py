@@ -12,7 +12,11 @@ from collections.abc import Callable
 from typing import Any
 
 from qw_warp.evaluation.stats import fmt, fmt_ci
-from qw_warp.sim.metrics import FEET, SIM2SIM_TOLERANCE
+from qw_warp.policy.unitree import SOURCE
+from qw_warp.sim.metrics import FEET, NO_K, SIM2SIM_TOLERANCE
+
+NOT_APPLICABLE = "not applicable"
+"""A cell for a setting the policy cannot walk (it lacks the command), with the reason beside it."""
 
 
 def markdown_table(title: str, header: list[str], rows: list[list[str]], note: str = "") -> list[str]:
@@ -48,8 +52,28 @@ def introduction(results: dict[str, Any]) -> list[str]:
     ]
 
 
+def foreign_policies(results: dict[str, Any]) -> list[str]:
+    """The evaluated ``unitree_rl_lab`` policies (which walk in C MuJoCo only), by label."""
+    return [label for label, e in results["policies"].items() if e["variant"] == SOURCE]
+
+
+def _trained_k(ks: list[float]) -> str:
+    if not ks:
+        return "no K command"
+    return ", ".join(f"{k:g}" for k in ks) if len(ks) < 3 else "U[0, 1]"
+
+
 def policies_table(results: dict[str, Any]) -> list[str]:
     """Every evaluated policy: its variant, seed, trained K and training budget."""
+    foreign = foreign_policies(results)
+    note = ""
+    if foreign:
+        note = (
+            f"{', '.join(foreign)}: a {SOURCE} policy (Isaac Lab), trained by its authors in Isaac Sim on "
+            "their own model of the G1, so its figures here include that model's mismatch with this one; "
+            "it walks this G1 model with its own PD gains in C MuJoCo at the training's physics (5 ms "
+            "step), measured by the same foot kernels and event rules as the other policies."
+        )
     return markdown_table(
         "Policies",
         ["Policy", "variant", "seed", "trained K", "PPO iterations", "env steps"],
@@ -57,13 +81,14 @@ def policies_table(results: dict[str, Any]) -> list[str]:
             [
                 n,
                 e["variant"],
-                str(e["seed"]),
-                ", ".join(f"{k:g}" for k in e["trained_k"]) if len(e["trained_k"]) < 3 else "U[0, 1]",
-                str(e["iteration"]),
+                "-" if e["seed"] is None else str(e["seed"]),
+                _trained_k(e["trained_k"]),
+                "-" if e["iteration"] is None else str(e["iteration"]),
                 f"{e['env_steps']:,}" if e["env_steps"] else "-",
             ]
             for n, e in results["policies"].items()
         ],
+        note=note,
     )
 
 
@@ -96,7 +121,11 @@ def impacts_table(results: dict[str, Any]) -> list[str]:
             for name, s in main.items()
         ],
         note="Paper (Table 2, touchdown velocity L / R): baseline 0.751 / 0.504, ablation 0.908 / 0.581, "
-        "K = 0 0.396 / 0.251, K = 1 0.406 / 0.229.",
+        "K = 0 0.396 / 0.251, K = 1 0.406 / 0.229."
+        + "".join(
+            f" {name} walked in C MuJoCo at the training's physics, by the same definitions."
+            for name in foreign_policies(results)
+        ),
     )
 
 
@@ -201,7 +230,7 @@ def headline_sound_table(results: dict[str, Any]) -> list[str]:
 def sim2sim_table(results: dict[str, Any]) -> list[str]:
     """C MuJoCo against MuJoCo Warp on paired walks."""
     lines: list[str] = []
-    if "sim2sim" in results:
+    if results.get("sim2sim"):
         lines += markdown_table(
             "Sim-to-sim: C MuJoCo at the training's physics against MuJoCo Warp (paired)",
             [
@@ -225,7 +254,11 @@ def sim2sim_table(results: dict[str, Any]) -> list[str]:
             ],
             note="One trajectory in each simulator from the standing pose itself, with noise-free "
             "observations, so that only the simulator differs. Passed: every foot's mean impact velocity "
-            f"within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo.",
+            f"within {100 * SIM2SIM_TOLERANCE:.0f} % and no more falls in C MuJoCo."
+            + "".join(
+                f" {name} walks in C MuJoCo only (its figures above are C MuJoCo's): no paired check."
+                for name in foreign_policies(results)
+            ),
         )
     return lines
 
@@ -257,31 +290,33 @@ def heatmap_tables(results: dict[str, Any]) -> list[str]:
     lines: list[str] = []
     if "heatmap" in results:
         for label, heat in results["heatmap"].items():
-            ks = sorted({k for row in heat.values() for k in row}, key=float)
+            ks = sorted(
+                {k for row in heat.values() for k in row}, key=lambda k: -1.0 if k == NO_K else float(k)
+            )
             lines += markdown_table(
                 f"Impact velocity over commanded speed and K ({label}, m/s; Table 6 and the heat map)",
-                ["vx (m/s)", *(f"K = {k}" for k in ks)],
+                ["vx (m/s)", *("no K command" if k == NO_K else f"K = {k}" for k in ks)],
                 [[vx, *(fmt(row.get(k, math.nan)) for k in ks)] for vx, row in heat.items()],
             )
     return lines
 
 
 def height_table(results: dict[str, Any]) -> list[str]:
-    """Base-height tracking."""
+    """Base-height tracking (not applicable to a policy without a base-height command)."""
     lines: list[str] = []
+    measured = {label: h for label, h in results.get("height", {}).items() if "not_applicable" not in h}
     if "height" in results:
+        commanded = [h for h in next(iter(measured.values()), {}) if h != "rmse_over_range"]
         lines += markdown_table(
             "Base-height tracking at 0.4 m/s (pelvis height, m)",
-            [
-                "Policy",
-                *(f"cmd {h}" for h in next(iter(results["height"].values())) if h != "rmse_over_range"),
-                "RMSE over the range",
-            ],
+            ["Policy", *(f"cmd {h}" for h in commanded), "RMSE over the range"],
             [
                 [
                     label,
-                    *(fmt_ci(v["height"]) for h, v in heights.items() if h != "rmse_over_range"),
-                    fmt(heights["rmse_over_range"]),
+                    *(fmt_ci(heights[h]["height"]) if label in measured else "-" for h in commanded),
+                    fmt(heights["rmse_over_range"])
+                    if label in measured
+                    else f"{NOT_APPLICABLE} ({heights['not_applicable']})",
                 ]
                 for label, heights in results["height"].items()
             ],
@@ -297,7 +332,18 @@ def velocity_table(results: dict[str, Any]) -> list[str]:
         lines += markdown_table(
             "Lateral and yaw-rate tracking (actual / commanded, vx = 0)",
             ["Policy", *names],
-            [[label, *(fmt_ci(v[n]["ratio"], 2) for n in names)] for label, v in results["velocity"].items()],
+            [
+                [
+                    label,
+                    *(
+                        fmt_ci(v[n]["ratio"], 2)
+                        if "ratio" in v[n]
+                        else f"{NOT_APPLICABLE} ({v[n]['not_applicable']})"
+                        for n in names
+                    ),
+                ]
+                for label, v in results["velocity"].items()
+            ],
         )
     return lines
 
@@ -317,6 +363,12 @@ def pushes_table(results: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _peak(summary: dict[str, Any], joint: str, key: str) -> float:
+    """A joint's peak of ``key`` in a setting; NaN where nothing was measured (a policy that fell
+    before the warm-up ended)."""
+    return summary["joints"].get(joint, {}).get(key, math.nan)
+
+
 def ankle_table(results: dict[str, Any]) -> list[str]:
     """Table 4: peak ankle-pitch velocity and torque."""
     main = results["main"]
@@ -330,7 +382,7 @@ def ankle_table(results: dict[str, Any]) -> list[str]:
         "Table 4: peak ankle-pitch velocity (rad/s) and torque (N m)",
         ["Setting", "foot", *ankle.values()],
         [
-            [name, side, *(fmt(s["joints"][f"{side}_ankle_pitch_joint"][key], 2) for key in ankle)]
+            [name, side, *(fmt(_peak(s, f"{side}_ankle_pitch_joint", key), 2) for key in ankle)]
             for name, s in main.items()
             for side in FEET
         ],
@@ -344,8 +396,8 @@ def torque_table(results: dict[str, Any]) -> list[str]:
         "Table 5: peak |torque| per leg joint (N m)",
         ["Joint", *main],
         [
-            [joint, *(fmt(s["joints"][joint]["torque_abs"], 1) for s in main.values())]
-            for joint in next(iter(main.values()))["joints"]
+            [joint, *(fmt(_peak(s, joint, "torque_abs"), 1) for s in main.values())]
+            for joint in dict.fromkeys(joint for s in main.values() for joint in s["joints"])
         ],
     )
 

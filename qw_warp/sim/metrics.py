@@ -24,6 +24,9 @@ def foot_event_substeps(config: EnvConfig) -> tuple[int, int]:
     return max(1, int(round(pen.touchdown_min_air_s / dt))), max(1, int(round(pen.impact_window_s / dt)))
 
 
+NO_K = "none"
+"""The K of a policy that takes no K command (``unitree_rl_lab``'s), where the report keys figures by K."""
+
 SIM2SIM_TOLERANCE = 0.02
 """Largest relative difference of C MuJoCo's mean impact velocity from the Warp evaluation's, per
 foot, for the sim-to-sim check to pass."""
