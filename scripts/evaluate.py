@@ -4,11 +4,14 @@
     python scripts/evaluate.py runs/quiet_s0 runs/quiet_s1 runs/baseline_s0 --out /tmp/report --quick
     python scripts/evaluate.py policies/quiet --device cuda --episodes 256 --out /tmp/report
 
-Each POLICY is a folder with policy.onnx and policy.json. Every policy walks at 0.4 m/s at each K it was
-trained for (the K sweep for ``quiet``), and with the full protocol also over speeds and K (the heat map
-and Table 6), base heights, lateral and yaw-rate commands and 100 N pushes; then in C MuJoCo at the
-training's physics (the sim-to-sim check) and on a stiff-contact reference (forces, impulses, sound
-proxies). Several runs of one variant (training seeds) are reported side by side.
+Each POLICY is a folder with policy.onnx and policy.json, or one of Unitree's unitree_rl_lab with
+exported/policy.onnx and params/deploy.yaml (its G1 velocity policy ships in
+policies/reference/unitree-g1-velocity-v0). Every policy walks at 0.4 m/s at each K it was trained for
+(the K sweep for ``quiet``), and with the full protocol also over speeds and K (the heat map and Table
+6), base heights, lateral and yaw-rate commands and 100 N pushes; then in C MuJoCo at the training's
+physics (the sim-to-sim check) and on a stiff-contact reference (forces, impulses, sound proxies).
+Several runs of one variant (training seeds) are reported side by side. A unitree_rl_lab policy walks
+the same plan in C MuJoCo, by the same definitions, where it has the command (no K, no base height).
 ``qw_warp.evaluation.report``
 says what each table holds.
 """
@@ -21,18 +24,21 @@ from typing import Literal
 
 import tyro
 
+from configs.variants import VARIANTS
 from qw_warp.checks import check_finite, check_output_dir
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_atomically, write_json
-from qw_warp.policy.folder import check_policy_folder
+from qw_warp.policy.folder import check_policy_or_unitree_folder
+from qw_warp.policy.unitree import DeployConfig, is_unitree_folder
 from qw_warp.sim.metrics import policy_seed, policy_variant
 
 
 @dataclasses.dataclass(frozen=True)
 class EvaluateArgs:
     policies: tyro.conf.Positional[tuple[pathlib.Path, ...]]
-    """Policy folders (policy.onnx + policy.json)."""
+    """Policy folders (policy.onnx + policy.json, or unitree_rl_lab's exported/policy.onnx +
+    params/deploy.yaml)."""
     out: pathlib.Path = pathlib.Path("eval_report")
     """Report folder: report.md, report.json and the figures."""
     device: Literal["cuda", "cpu"] = "cpu"
@@ -64,13 +70,30 @@ def validate(args: EvaluateArgs) -> None:
         raise ConfigError("give at least one policy folder")
     labels: dict[tuple[str, int], pathlib.Path] = {}
     for path in args.policies:
-        meta = check_policy_folder(path, "POLICY")
-        # The report names each policy by its variant (and training seed): two alike would overwrite.
-        key = (policy_variant(meta), policy_seed(meta))
+        checked = check_policy_or_unitree_folder(path, "POLICY")
+        if isinstance(checked, DeployConfig):
+            # The report names a unitree_rl_lab policy by its folder's name.
+            name = path.resolve().name
+            # The report tells qw-warp's variants apart by their labels' first word.
+            if name.startswith(tuple(VARIANTS)):
+                raise ConfigError(
+                    f"POLICY {path}: a unitree_rl_lab policy is labelled by its folder's name, which must "
+                    f"not begin with {', '.join(VARIANTS)} (qw-warp's variants); rename the folder"
+                )
+            if args.randomize:
+                raise ConfigError(
+                    f"--randomize: POLICY {path} is a unitree_rl_lab policy, which walks in C MuJoCo, where "
+                    "the evaluation randomises no friction or mass"
+                )
+            key = (name, -1)
+            what = f"unitree_rl_lab folders named {name!r}"
+        else:
+            # The report names each policy by its variant (and training seed): two alike would overwrite.
+            key = (policy_variant(checked), policy_seed(checked))
+            what = f"variant {key[0]!r} with training seed {key[1]}"
         if key in labels:
             raise ConfigError(
-                f"POLICY {labels[key]} and {path} are both variant {key[0]!r} with training seed "
-                f"{key[1]}: the report could not tell them apart"
+                f"POLICY {labels[key]} and {path} are both {what}: the report could not tell them apart"
             )
         labels[key] = path
     for flag, value in (
@@ -96,8 +119,9 @@ def main(args: EvaluateArgs) -> None:
     from qw_warp.evaluation.report import Protocol, run_report
     from qw_warp.evaluation.tables import markdown_report
     from qw_warp.policy.jax_policy import load_policy
+    from qw_warp.policy.unitree import load_unitree_policy
 
-    policies = [load_policy(p) for p in args.policies]
+    policies = [load_unitree_policy(p) if is_unitree_folder(p) else load_policy(p) for p in args.policies]
     protocol = Protocol(
         episodes=args.episodes,
         sweep_episodes=args.sweep_episodes,

@@ -4,11 +4,15 @@
     python scripts/play_mujoco.py policies/quiet --episodes 16 --report docs/results/report.json
     python scripts/play_mujoco.py policies/baseline --stiff --episodes 8
     python scripts/play_mujoco.py policies/quiet --video walk.gif --seconds 6
+    python scripts/play_mujoco.py policies/reference/unitree-g1-velocity-v0 --episodes 4
 
 The policy runs at 50 Hz through onnxruntime with the observation built from policy.json alone; the
 physics is ``mujoco.mj_step`` at the policy's PD rate (``--stiff``: the stiff-contact reference, a 1 ms
-step with 3 ms contacts). Each episode starts from the standing pose with its own joint noise and sees
-observation noise as in training. It prints every impact's figures per foot (touchdowns after a
+step with 3 ms contacts). A policy of Unitree's unitree_rl_lab (exported/policy.onnx +
+params/deploy.yaml) runs the same way, its observation and targets built from deploy.yaml
+(``qw_warp.policy.unitree``); it takes no K or base height, and a velocity command within its ranges.
+Each episode starts from the standing pose with its own joint noise and sees observation noise as in
+training. It prints every impact's figures per foot (touchdowns after a
 swing, re-contacts within stance, and their pool) and, with ``--report`` (evaluate.py's report.json),
 how far the pooled impact velocity lies from the Warp evaluation of the same policy and K.
 """
@@ -28,14 +32,26 @@ from qw_warp.checks import check_finite, check_output_file, read_json_object
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.files import write_json
-from qw_warp.policy.folder import check_policy_folder
+from qw_warp.policy.folder import check_policy_or_unitree_folder
+from qw_warp.policy.unitree import DeployConfig
 from qw_warp.sim.metrics import FEET, SIM2SIM_TOLERANCE, policy_variant, trained_ks
+
+
+@dataclasses.dataclass(frozen=True)
+class Walked:
+    """What the run needs of the policy it walks: the label of its setting, the K it walks at (``None``
+    for a unitree_rl_lab policy, which takes none) and its policy rate."""
+
+    label: str
+    k: float | None
+    control_rate_hz: float
 
 
 @dataclasses.dataclass(frozen=True)
 class PlayArgs:
     policy: tyro.conf.Positional[pathlib.Path]
-    """Policy folder (policy.onnx + policy.json)."""
+    """Policy folder (policy.onnx + policy.json, or unitree_rl_lab's exported/policy.onnx +
+    params/deploy.yaml)."""
     vx: float = 0.4
     """Commanded forward velocity (m/s)."""
     vy: float = 0.0
@@ -109,10 +125,32 @@ def report_entry(path: pathlib.Path, label: str) -> dict:
     return entry
 
 
-def validate(args: PlayArgs) -> tuple[dict, float, dict | None]:
-    """Every argument checked before anything runs; returns policy.json, the K to walk at and the
+def check_unitree_command(args: PlayArgs, deploy: DeployConfig) -> None:
+    """Refuse what a unitree_rl_lab policy cannot take: K, a base height, a velocity beyond the ranges its
+    deploy code clamps the command to, a comparison with the Warp evaluation (it walks in C MuJoCo only)."""
+    for flag, value, what in (("--k", args.k, "K"), ("--height", args.height, "base-height")):
+        if value is not None:
+            raise ConfigError(
+                f"{flag}: POLICY {args.policy} is a unitree_rl_lab policy, which takes no {what} command"
+            )
+    for flag, value, (low, high) in zip(
+        ("--vx", "--vy", "--yaw-rate"), (args.vx, args.vy, args.yaw_rate), deploy.command_ranges, strict=True
+    ):
+        if not low <= value <= high:
+            raise ConfigError(
+                f"{flag} {value:g} is beyond [{low:g}, {high:g}], the range POLICY's deploy.yaml clamps it to"
+            )
+    if args.report is not None:
+        raise ConfigError(
+            "--report compares with the Warp evaluation, and a unitree_rl_lab policy walks in C MuJoCo only "
+            "(the report's figures of it are C MuJoCo's)"
+        )
+
+
+def validate(args: PlayArgs) -> tuple[Walked, dict | None]:
+    """Every argument checked before anything runs; returns what the run needs of the policy and the
     report's entry (with ``--report``)."""
-    meta = check_policy_folder(args.policy, "POLICY")
+    checked = check_policy_or_unitree_folder(args.policy, "POLICY")
     check_finite(args.vx, "--vx", -2.0, 2.0)
     check_finite(args.vy, "--vy", -2.0, 2.0)
     check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)
@@ -127,45 +165,48 @@ def validate(args: PlayArgs) -> tuple[dict, float, dict | None]:
     for flag, path in (("--out", args.out), ("--video", args.video)):
         if path is not None:
             check_output_file(path, flag)
+    if isinstance(checked, DeployConfig):
+        walked = Walked(args.label or args.policy.resolve().name, None, 1.0 / checked.step_dt)
+    else:
+        k = args.k if args.k is not None else trained_ks(checked)[-1]
+        walked = Walked(label_of(args, checked, k), k, checked["control_rate_hz"])
     if args.video is not None:
-        check_finite(args.video_fps, "--video-fps", 0.0, meta["control_rate_hz"], low_open=True)
+        check_finite(args.video_fps, "--video-fps", 0.0, walked.control_rate_hz, low_open=True)
         if min(args.video_size) < 16 or max(args.video_size) > 4096:
             raise ConfigError(
                 f"--video-size {args.video_size[0]} x {args.video_size[1]}: each side must be 16-4096 pixels"
             )
+    if isinstance(checked, DeployConfig):
+        check_unitree_command(args, checked)
     main_setting = abs(args.vx - 0.4) <= 1e-9 and not (args.vy or args.yaw_rate or args.stiff)
     if args.report is not None and not (main_setting and args.height is None):
         raise ConfigError(
             "--report compares the report's main setting: vx 0.4 m/s, no vy or yaw rate, the nominal "
             "height, no --stiff"
         )
-    k = args.k if args.k is not None else trained_ks(meta)[-1]
-    evaluation = None if args.report is None else report_entry(args.report, label_of(args, meta, k))
-    return meta, k, evaluation
+    evaluation = None if args.report is None else report_entry(args.report, walked.label)
+    return walked, evaluation
 
 
 def main(args: PlayArgs) -> None:
-    meta, k, evaluation = validate(args)
-    label = label_of(args, meta, k)
+    walked, evaluation = validate(args)
+    label = walked.label
     # Imported once the input is checked: bad input is refused without the seconds they take to load.
     from qw_warp.evaluation.evaluate import Setting, summarize
     from qw_warp.evaluation.report import sim2sim_check, slim
-    from qw_warp.evaluation.sim2sim import VideoWriter, walk_mujoco
+    from qw_warp.evaluation.sim2sim import VideoWriter, simulated_policy, walk_mujoco
 
+    env_config = simulated_policy(args.policy).sim.config
     video = None
     if args.video is not None:
-        from configs.env import EnvConfig
-        from configs.serialize import from_dict
-
-        stride = max(1, int(round(meta["control_rate_hz"] / args.video_fps)))
-        env_config = from_dict(EnvConfig, meta["env_config"], where="policy.json env_config")
-        video = VideoWriter(env_config, stride, meta["control_rate_hz"] / stride, *args.video_size)
-    setting = Setting(vx=args.vx, vy=args.vy, yaw_rate=args.yaw_rate, height=args.height, k=k)
+        stride = max(1, int(round(walked.control_rate_hz / args.video_fps)))
+        video = VideoWriter(env_config, stride, walked.control_rate_hz / stride, *args.video_size)
+    setting = Setting(vx=args.vx, vy=args.vy, yaw_rate=args.yaw_rate, height=args.height, k=walked.k)
     recording, _ = walk_mujoco(
         args.policy, [setting], args.episodes, args.seconds, seed=args.seed, stiff=args.stiff, video=video
     )
-    h_max = meta["env_config"]["noise_penalty"]["h_max"]
-    summary = summarize(recording, 0, args.warmup_s, tuple(meta["joint_names"]), h_max)
+    h_max = env_config.noise_penalty.h_max
+    summary = summarize(recording, 0, args.warmup_s, env_config.robot.leg_joints, h_max)
     physics = "stiff-contact reference" if args.stiff else "training physics"
     tracking = summary["tracking"]
     print(

@@ -1,6 +1,11 @@
 """The check of a policy folder (``policy.onnx`` + ``policy.json``) that every script taking one makes
 before it does anything else. Like ``qw_warp.checks``, it raises ``ConfigError`` naming the flag, and
-imports neither JAX nor Warp."""
+imports neither JAX nor Warp.
+
+A script that also runs policies of Unitree's ``unitree_rl_lab`` (``exported/policy.onnx`` +
+``params/deploy.yaml``) checks with :func:`check_policy_or_unitree_folder`, which hands such a folder to
+their reader's own check (``qw_warp.policy.unitree.check_unitree_folder``); :func:`check_policy_folder`
+refuses one, saying which scripts run it."""
 
 from __future__ import annotations
 
@@ -12,6 +17,10 @@ from configs.serialize import from_dict
 from qw_warp.checks import check_finite, read_json_object
 from qw_warp.errors import ConfigError
 from qw_warp.policy.onnx_policy import METADATA_FILE, ONNX_FILE
+from qw_warp.policy.unitree import DEPLOY_FILE, DeployConfig, check_unitree_folder, is_unitree_folder
+
+UNITREE_SCRIPTS = "evaluate.py, play.py --compare and play_mujoco.py"
+"""The scripts that run a ``unitree_rl_lab`` policy folder."""
 
 POLICY_KEYS = (
     "format",
@@ -42,6 +51,11 @@ def check_policy_folder(path: pathlib.Path, flag: str) -> dict[str, Any]:
         raise ConfigError(
             f"{flag} {path} is not a folder (a policy folder holds {ONNX_FILE} and {METADATA_FILE})"
         )
+    if is_unitree_folder(path):
+        raise ConfigError(
+            f"{flag} {path} is a unitree_rl_lab policy ({DEPLOY_FILE}, no {METADATA_FILE}): this script runs "
+            f"qw-warp's own policies only ({UNITREE_SCRIPTS} run unitree_rl_lab's)"
+        )
     json_path, onnx_path = path / METADATA_FILE, path / ONNX_FILE
     for name in (ONNX_FILE, METADATA_FILE):
         if not (path / name).is_file():
@@ -71,3 +85,20 @@ def check_policy_folder(path: pathlib.Path, flag: str) -> dict[str, Any]:
             f"(policy.json's history_length), got {inputs}"
         )
     return metadata
+
+
+def check_policy_or_unitree_folder(path: pathlib.Path, flag: str) -> dict[str, Any] | DeployConfig:
+    """A policy folder of either kind, checked: qw-warp's ``policy.json`` (:func:`check_policy_folder`)
+    or, for a ``unitree_rl_lab`` folder, its ``deploy.yaml`` (``check_unitree_folder``).
+
+    Raises:
+        ConfigError: naming ``flag``, if ``path`` is neither kind or what it holds is wrong.
+    """
+    if path.is_dir() and is_unitree_folder(path):
+        return check_unitree_folder(path, flag)
+    if path.is_dir() and not (path / METADATA_FILE).is_file():
+        raise ConfigError(
+            f"{flag} {path} has neither {METADATA_FILE} (a qw-warp policy: {ONNX_FILE} + {METADATA_FILE}) "
+            f"nor {DEPLOY_FILE} (a unitree_rl_lab policy: exported/policy.onnx + {DEPLOY_FILE})"
+        )
+    return check_policy_folder(path, flag)
