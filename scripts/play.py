@@ -10,8 +10,11 @@ policy.json's command ranges, applied at the next control step), a push and a re
 single step and speed, and live plots of each foot's impact velocity, the running mean impact
 velocity and the impulse sound proxy against the policy at K = 0. ``--viewer native`` opens MuJoCo's
 passive viewer with keys for the same (no plots); ``auto`` (the default) picks native where a display
-exists, web otherwise. ``--compare`` walks a second policy a metre to the left under the same commands.
-The simulation is the sim-to-sim runner's (scripts/play_mujoco.py), in real time or slower.
+exists, web otherwise. ``--compare`` walks a second policy a metre to the left under the same commands:
+qw-warp's, or one of Unitree's unitree_rl_lab (exported/policy.onnx + params/deploy.yaml, such as
+policies/reference/unitree-g1-velocity-v0), which gets the velocity command within its own ranges and
+no base height or K. The simulation is the sim-to-sim runner's (scripts/play_mujoco.py), in real time or
+slower.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ import tyro
 from qw_warp.checks import check_finite
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
-from qw_warp.policy.folder import check_policy_folder
+from qw_warp.policy.folder import check_policy_or_unitree_folder
+from qw_warp.policy.unitree import DeployConfig
 from qw_warp.viewer.options import SPEEDS, check_port_free, display_available
 
 
@@ -41,7 +45,8 @@ class PlayArgs:
     host: str = "127.0.0.1"
     """Address the web viewer listens on (0.0.0.0: every interface of this machine)."""
     compare: pathlib.Path | None = None
-    """A second policy folder, walked a metre to the left under the same commands."""
+    """A second policy folder (qw-warp's or unitree_rl_lab's), walked a metre to the left under the same
+    commands."""
     vx: float | None = None
     """Initial forward velocity command (m/s); default: 0.4, the evaluation's main setting."""
     vy: float | None = None
@@ -69,21 +74,30 @@ def validate(args: PlayArgs) -> tuple[list[float | None], str]:
     default) and the viewer to open."""
     import numpy as np
 
-    meta = check_policy_folder(args.policy, "POLICY")
+    meta = check_policy_or_unitree_folder(args.policy, "POLICY")
+    if isinstance(meta, DeployConfig):
+        raise ConfigError(
+            f"POLICY {args.policy} is a unitree_rl_lab policy: the viewer's sliders follow POLICY's "
+            "commands, and it has no base-height or K command; give it as --compare beside a qw-warp policy"
+        )
     folders = [("POLICY", args.policy, meta)]
     if args.compare is not None:
-        folders.append(("--compare", args.compare, check_policy_folder(args.compare, "--compare")))
+        folders.append(("--compare", args.compare, check_policy_or_unitree_folder(args.compare, "--compare")))
+    rates = []
     for flag, folder, metadata in folders:
+        if isinstance(metadata, DeployConfig):
+            rates.append(1.0 / metadata.step_dt)
+            continue
         if not isinstance(metadata.get("command_ranges"), dict):
             raise ConfigError(
                 f"{flag} {folder}/policy.json has no command_ranges; "
                 "refresh it with scripts/upgrade_policy.py"
             )
-    rates = {metadata["control_rate_hz"] for _, _, metadata in folders}
-    if len(rates) > 1:
+        rates.append(metadata["control_rate_hz"])
+    if len(rates) > 1 and abs(rates[1] - rates[0]) > 1e-9:
         raise ConfigError(
-            f"--compare {args.compare} runs at {folders[1][2]['control_rate_hz']:g} Hz and POLICY at "
-            f"{meta['control_rate_hz']:g} Hz: the viewer steps both in lockstep"
+            f"--compare {args.compare} runs at {rates[1]:g} Hz and POLICY at {rates[0]:g} Hz: the viewer "
+            "steps both in lockstep"
         )
     ranges = meta["command_ranges"]
     command = [args.vx, args.vy, args.yaw_rate, args.height, args.k]

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from script_runs import ROOT, SCRIPTS, import_script
 
+from qw_warp.errors import ConfigError
 from qw_warp.sim.metrics import FEET
 from qw_warp.viewer.loop import FALL_RESET_S, PlayLoop, Push
 from qw_warp.viewer.native import KEY_EQUAL, KEY_INSERT, KEY_SPACE, KEY_UP, handle_key
@@ -125,6 +126,27 @@ def test_plotted_impact_velocities_equal_play_mujocos_measurements(tmp_path: pat
     assert len(running) >= 10 * seconds - 1  # the running figures, 10 per simulated second
     t, velocity, reference, level = running[-1]
     assert np.isfinite(velocity[0]) and np.isfinite(reference) and np.isfinite(level[0])
+
+
+def test_a_unitree_rl_lab_policy_walks_beside_as_play_mujoco_walks_it() -> None:
+    """``--compare`` with Unitree's reference policy: it gets the velocity command held to its own ranges
+    and no base height or K, and walks exactly as ``walk_mujoco`` walks it from the same seed."""
+    from qw_warp.evaluation.evaluate import Setting
+    from qw_warp.evaluation.sim2sim import walk_mujoco
+
+    reference = ROOT / "policies" / "reference" / "unitree-g1-velocity-v0"
+    loop = PlayLoop([QUIET, reference], command=[0.4, 0.0, 0.5, 0.73, 1.0])
+    unitree = loop.robots[1]
+    assert unitree.walks == 1 and not unitree.has_reference
+    steps = int(round(2.0 / loop.control_dt))
+    for _ in range(steps):
+        snapshot = loop.step()
+    np.testing.assert_allclose(snapshot.seen_commands[1][:3], [0.4, 0.0, 0.2])  # yaw rate held at 0.2
+    assert np.isnan(snapshot.seen_commands[1][3:]).all() and snapshot.falls == (0, 0)
+    recording, _ = walk_mujoco(reference, [Setting(vx=0.4, yaw_rate=0.2, k=None)], 1, 2.0)
+    np.testing.assert_allclose(unitree.recording().base_height[:, 0], recording.base_height[:, 0], atol=1e-12)
+    with pytest.raises(ConfigError, match="show it beside a qw-warp policy"):
+        PlayLoop([reference])
 
 
 def loop_counts(loop: PlayLoop, foot: int) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,10 @@ and each control step's physics and foot measurements through ``step_physics`` a
 ``FootMeter``, exactly as ``scripts/play_mujoco.py`` walks (``tests/test_play.py`` checks that the
 same episode measures the same). Every policy shown walks its own simulation; a policy trained on a
 K range also walks an unseen twin at K = 0 under the same commands and pushes, the session's
-reference of the impact velocity and the impulse sound proxy (``PlotHistory``).
+reference of the impact velocity and the impulse sound proxy (``PlotHistory``). A policy of Unitree's
+``unitree_rl_lab`` walks beside the first through its ``UnitreeRunner`` (``simulated_policy`` tells the
+folders apart); it gets the velocity command within its ranges and no base height or K, which it does
+not take.
 
 The figures the plots show come from the evaluation's own definitions: the impact events of the foot
 kernels (the ``<kind>_count_<foot>`` and ``<kind>_velocity_<foot>`` columns of each step's ``info``),
@@ -33,20 +36,23 @@ from typing import Any
 
 import numpy as np
 
+from qw_warp.errors import ConfigError
 from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, event_sums, impact_figures
 from qw_warp.evaluation.sim2sim import (
     FootMeter,
     MujocoWalkModel,
     PolicyRunner,
+    UnitreeRunner,
     base_rotation,
-    mujoco_walk_model,
     observation_noise_levels,
     read_policy_metadata,
+    simulated_policy,
     start_walks,
     step_physics,
 )
 from qw_warp.evaluation.stats import relative_level_db
 from qw_warp.kernels.foot_contact import EVENT_KINDS
+from qw_warp.policy.unitree import read_deploy_config
 from qw_warp.sim.env import INFO_FIELDS
 from qw_warp.sim.metrics import FEET
 from qw_warp.viewer.options import COMMANDS, SPEEDS
@@ -85,22 +91,30 @@ class PolicyWalks:
     """One policy in the viewer: the walk that is shown and, for a policy trained on a K range that
     starts at 0, its K = 0 reference walk (unseen), under the same commands and pushes.
 
-    Each walk has its own ``PolicyRunner`` (its own observation noise stream, seeded as
-    ``walk_mujoco`` seeds it), so the shown walk steps exactly as ``play_mujoco.py``'s one episode;
-    both share one ``FootMeter``. Every walk starts from the same state (``start_walks`` with ``seed``).
+    Each walk has its own runner (its own observation noise stream, seeded as ``walk_mujoco`` seeds
+    it), so the shown walk steps exactly as ``play_mujoco.py``'s one episode; both share one
+    ``FootMeter``. Every walk starts from the same state (``start_walks`` with ``seed``). A
+    ``unitree_rl_lab`` policy has no ``meta`` (``policy.json``), and NaN for the ranges of the base
+    height and K it does not take.
     """
 
     def __init__(self, folder: pathlib.Path, seed: int, stiff: bool, offset_y: float, keep_s: float):
         self.folder = folder
-        self.meta = read_policy_metadata(folder)
-        self.sim: MujocoWalkModel = mujoco_walk_model(self.meta, stiff)
-        self.ranges = command_ranges(self.meta)
-        self.has_reference = self.ranges[4, 0] == 0.0 < self.ranges[4, 1]
+        self.policy = simulated_policy(folder, stiff)
+        self.sim: MujocoWalkModel = self.policy.sim
+        self.meta: dict[str, Any] | None = None
+        if self.policy.unitree:
+            velocity = read_deploy_config(folder).command_ranges
+            self.ranges = np.vstack([velocity, np.full((len(COMMANDS) - len(velocity), 2), np.nan)])
+        else:
+            self.meta = read_policy_metadata(folder)
+            self.ranges = command_ranges(self.meta)
+            terms = self.meta["observation_terms"]
+            start = sum(t["size"] for t in terms[: [t["name"] for t in terms].index("command")])
+            self.command_slice = slice(start, start + len(COMMANDS))
+            self.command_scale = np.asarray(self.meta["observation_scales"]["command"], float)
+        self.has_reference = bool(self.ranges[4, 0] == 0.0 < self.ranges[4, 1])
         self.walks = 2 if self.has_reference else 1
-        terms = self.meta["observation_terms"]
-        start = sum(t["size"] for t in terms[: [t["name"] for t in terms].index("command")])
-        self.command_slice = slice(start, start + len(COMMANDS))
-        self.command_scale = np.asarray(self.meta["observation_scales"]["command"], float)
         self.seed = seed
         self.offset = np.array([0.0, offset_y, 0.0])
         self.rows: collections.deque[dict[str, np.ndarray]] = collections.deque(
@@ -116,12 +130,12 @@ class PolicyWalks:
             start_walks(sim, 1, np.random.default_rng(self.seed), True)[0] for _ in range(self.walks)
         ]
         levels = observation_noise_levels(sim.config, True)
-        self.runners = [
-            PolicyRunner(self.folder, sim.model, 1, levels, seed=self.seed + 1) for _ in range(self.walks)
+        self.runners: list[PolicyRunner | UnitreeRunner] = [
+            self.policy.runner(1, levels, seed=self.seed + 1) for _ in range(self.walks)
         ]
         self.meter = FootMeter(sim.config, sim.model, sim.layout, self.walks, sim.model.opt.timestep)
         self.alive = np.ones(self.walks, bool)
-        self.observations = np.full((self.walks, self.command_slice.stop), np.nan, np.float32)
+        self.seen = np.full((self.walks, len(COMMANDS)), np.nan)
         self.push_force = np.zeros((self.walks, 3))
         self.push_steps_left = 0
         self.rows.clear()
@@ -153,7 +167,8 @@ class PolicyWalks:
         pushing = self.push_steps_left > 0
         for walk in np.flatnonzero(self.alive):
             runner, data = self.runners[walk], self.datas[walk]
-            self.observations[walk] = runner.observe([data], commands[walk][None])[0]
+            observation = runner.observe([data], commands[walk][None])[0]
+            self.seen[walk] = self._command_seen(runner, observation)
             runner.act([data])
             data.xfrc_applied[base, :] = 0.0
             data.xfrc_applied[base, :3] = self.push_force[walk] if pushing else 0.0
@@ -176,9 +191,19 @@ class PolicyWalks:
         self.alive &= measured.fell == 0
         return measured.fell
 
+    def _command_seen(self, runner: PolicyRunner | UnitreeRunner, observation: np.ndarray) -> np.ndarray:
+        """``[5]``: the command in ``observation``, unscaled (for a ``unitree_rl_lab`` policy the newest
+        frame of its velocity command, then NaN for the base height and K)."""
+        if isinstance(runner, UnitreeRunner):
+            assert runner.history is not None
+            seen = np.full(len(COMMANDS), np.nan)
+            seen[:3] = runner.history["velocity_commands"][0, -1]
+            return seen
+        return observation[self.command_slice] / self.command_scale
+
     def seen_command(self, walk: int = 0) -> np.ndarray:
         """The command in the walk's last observation, unscaled: what the policy was given."""
-        return self.observations[walk, self.command_slice] / self.command_scale
+        return self.seen[walk]
 
     def recording(self, steps: int | None = None) -> Recording:
         """The last ``steps`` control steps since the start (all kept with ``None``) as a ``Recording``,
@@ -333,6 +358,11 @@ class PlayLoop:
         ]
         self.control_dt = self.robots[0].sim.control_dt
         first = self.robots[0].meta
+        if first is None:
+            raise ConfigError(
+                f"{policies[0]}: the first policy sets the command's ranges, and a unitree_rl_lab policy has "
+                "no base-height or K command; show it beside a qw-warp policy"
+            )
         self.command = default_command(first) if command is None else np.array(command, float)
         self.ranges = command_ranges(first)
         self.history = PlotHistory(

@@ -362,9 +362,10 @@ def status_text(snapshot: Snapshot, names: tuple[str, ...]) -> str:
     parts = []
     for r, name in enumerate(names):
         seen = snapshot.seen_commands[r]
+        height = f"commanded {seen[3]:.3f}" if math.isfinite(seen[3]) else "no height command"
         parts.append(
             f"**{name}**: {snapshot.speed_mps[r]:.2f} m/s (commanded {math.hypot(seen[0], seen[1]):.2f}), "
-            f"height {snapshot.height_m[r]:.3f} m (commanded {seen[3]:.3f}), falls {snapshot.falls[r]}"
+            f"height {snapshot.height_m[r]:.3f} m ({height}), falls {snapshot.falls[r]}"
         )
     state = "paused" if snapshot.paused else f"{snapshot.real_time_factor:.2f} x real time"
     parts.append(f"K {snapshot.command[4]:.2f} · t = {snapshot.time_s:.1f} s · {state}")
