@@ -68,11 +68,17 @@ def check_policy(folder: pathlib.Path) -> dict[str, Any]:
     project code beyond the runner)."""
     from qw_warp.files import read_json
     from qw_warp.policy.onnx_policy import POLICY_FILES
+    from qw_warp.policy.unitree import is_unitree_folder
     from qw_warp.robot.g1_runner import MotorLayout
 
     if not folder.is_dir():
         raise ConfigError(
             f"POLICY {folder} is not a folder (a policy folder holds policy.onnx and policy.json)"
+        )
+    if is_unitree_folder(folder):
+        raise ConfigError(
+            f"POLICY {folder} is a unitree_rl_lab policy: deploy_g1.py runs qw-warp's own (policy.json); "
+            "run it on the robot with Unitree's deploy code"
         )
     for name in POLICY_FILES:
         if not (folder / name).is_file():

@@ -23,6 +23,7 @@ from typing import Any
 
 import pytest
 from script_runs import ROOT, SCRIPTS, run, tree
+from unitree_folder import SYNTHETIC_OBSERVATION_SIZE, synthetic_deploy_yaml, write_unitree_folder
 
 from configs.serialize import to_dict
 from configs.train import TrainConfig
@@ -93,6 +94,27 @@ def _empty_folder(tmp: pathlib.Path) -> pathlib.Path:
     return tmp / "empty"
 
 
+def _unitree(
+    name: str, deploy_yaml: str | None = None, inputs: int = SYNTHETIC_OBSERVATION_SIZE, onnx: bool = True
+) -> Callable[[pathlib.Path], pathlib.Path]:
+    """A synthetic unitree_rl_lab folder ``name`` (``tests/unitree_folder.py``), spoilt by a
+    ``deploy_yaml`` of its own, an ONNX input of ``inputs`` values or no ONNX file."""
+
+    def make(tmp: pathlib.Path) -> pathlib.Path:
+        folder = tmp / name
+        if not folder.exists():  # a case may name the same folder twice
+            write_unitree_folder(folder, deploy_yaml, inputs)
+            if not onnx:
+                (folder / "exported" / "policy.onnx").unlink()
+        return folder
+
+    return make
+
+
+HEIGHT_SCAN = "  height_scan:\n    params: {}\n    clip: null\n    scale: [1.0]\n    history_length: 1\n"
+"""An observation term of Isaac Lab that Unitree's deploy code does not register."""
+
+
 def _report(main: object) -> Callable[[pathlib.Path], pathlib.Path]:
     """An evaluate.py ``report.json`` whose ``main`` (the settings play_mujoco compares with) is ``main``."""
     return _file("report.json", json.dumps({"protocol": {}, "main": main}))
@@ -137,6 +159,20 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "remote-unordered": _file("remote.json", '[{"t": 2.0}, {"t": 1.0}]'),
     "remote-stick": _file("remote.json", '[{"t": 0.0, "ly": 2}]'),
     "remote-field": _file("remote.json", '[{"t": 0.0, "vx": 0.4}]'),
+    "unitree": _unitree("unitree"),
+    "unitree-quiet": _unitree("quiet-g1"),
+    "unitree-no-onnx": _unitree("unitree-no-onnx", onnx=False),
+    "unitree-onnx-size": _unitree("unitree-onnx-size", inputs=SYNTHETIC_OBSERVATION_SIZE - 29),
+    "unitree-joint": _unitree("unitree-joint", synthetic_deploy_yaml(joint_names="[.*, left_hand_joint]")),
+    "unitree-term": _unitree("unitree-term", synthetic_deploy_yaml(extra_term=HEIGHT_SCAN)),
+    "unitree-action": _unitree("unitree-action", synthetic_deploy_yaml(action_term="JointVelocityAction")),
+    "unitree-not-yaml": _unitree("unitree-not-yaml", "joint_ids_map: [0, 1\nstep_dt: 0.02\n"),
+    "unitree-tag": _unitree(
+        "unitree-tag",
+        synthetic_deploy_yaml().replace(
+            "python/object/apply:builtins.slice", "python/object/apply:os.system"
+        ),
+    ),
 }
 """``@name`` -> how to build it in the case's folder (``@name/rest`` names a path below it)."""
 
@@ -322,13 +358,29 @@ EVALUATE_CASES = [  # out: eval_report/ (the default --out)
     ([], "give at least one policy folder"),
     (["missing"], "POLICY missing is not a folder"),
     (["@file"], "POLICY file.txt is not a folder"),
-    (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@empty"], "POLICY empty has neither policy.json (a qw-warp policy"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-keys"], "it has no history_length"),
     (["@policy-joints"], "joint_names must be the 12 leg joints"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
     (["@policy-no-env-config"], "policy.json has no env_config"),
     (["@policy", "@policy"], "are both variant 'quiet' with training seed 0"),
+    (["@unitree-no-onnx"], "has params/deploy.yaml but no exported/policy.onnx"),
+    (
+        ["@unitree-onnx-size"],
+        f"expected one input obs [batch, {SYNTHETIC_OBSERVATION_SIZE}] (the observation deploy.yaml",
+    ),
+    (["@unitree-joint"], "joint_names: 'left_hand_joint' names no joint of the G1 model"),
+    (["@unitree-term"], "unknown observation term(s) height_scan"),
+    (["@unitree-action"], "unknown action term(s) JointVelocityAction"),
+    (["@unitree-not-yaml"], "unitree-not-yaml/params/deploy.yaml is not YAML"),
+    (["@unitree-tag"], "uses the YAML tag 'tag:yaml.org,2002:python/object/apply:os.system'"),
+    (["@unitree", "@unitree"], "are both unitree_rl_lab folders named 'unitree'"),
+    (["@unitree-quiet"], "must not begin with quiet, baseline, ablation"),
+    (
+        ["@policy", "@unitree", "--randomize"],
+        "POLICY unitree is a unitree_rl_lab policy, which walks in C MuJoCo",
+    ),
     (["@policy", "--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
     (["@policy", "--sweep-episodes", "1.5"], "--sweep-episodes"),
     (["@policy", "--push-trials", "-2"], "--push-trials must be an integer in [1, 100000], got -2"),
@@ -384,14 +436,21 @@ PLAY_CASES = [
     (["@policy", "--report", "@report-main-list"], "main must be an object of settings, got list"),
     (["@policy", "--report", "@report-entry-empty"], "its 'quiet K=1' is not an evaluation summary"),
     (["@policy", "--fast"], "unknown option(s) --fast"),
+    (["@unitree-term"], "unknown observation term(s) height_scan"),
+    (["@unitree", "--k", "1"], "is a unitree_rl_lab policy, which takes no K command"),
+    (["@unitree", "--height", "0.7"], "takes no base-height command"),
+    (["@unitree", "--yaw-rate", "0.5"], "--yaw-rate 0.5 is beyond [-0.2, 0.2]"),
+    (["@unitree", "--report", "@report-other"], "a unitree_rl_lab policy walks in C MuJoCo only"),
 ]
 VIEWER_CASES = [
     ([], "Missing from"),
     (["missing"], "POLICY missing is not a folder"),
     (["@file"], "POLICY file.txt is not a folder"),
-    (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@empty"], "POLICY empty has neither policy.json"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
+    (["@unitree"], "give it as --compare beside a qw-warp policy"),
+    (["@policy", "--compare", "@unitree-joint"], "'left_hand_joint' names no joint of the G1 model"),
     (["@policy", "--compare", "missing"], "--compare missing is not a folder"),
     (["@policy", "--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
     (["@policy", "--vx", "5"], "--vx must be a finite number in ["),
@@ -414,6 +473,7 @@ BENCH_PLAY_CASES = [
     (["--policy", "@empty"], "--policy empty has no policy.onnx"),
     (["--policy", "@policy-json-broken"], "--policy policy-json-broken/policy.json"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
+    (["--compare", "@unitree"], "--compare unitree is a unitree_rl_lab policy"),
     (["--compare", "missing"], "--compare missing is not a folder"),
     (["--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
     (["--seconds", "0"], "--seconds must be a finite number in (0, 3600], got 0.0"),
@@ -503,6 +563,7 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["missing"], "POLICY missing is not a folder"),
     (["@file"], "POLICY file.txt is not a folder"),
     (["@empty"], "POLICY empty has no policy.onnx"),
+    (["@unitree"], "POLICY unitree is a unitree_rl_lab policy (params/deploy.yaml, no policy.json)"),
     (["@policy-no-onnx"], "has no policy.onnx"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list"], "holds a JSON list, not an object"),
@@ -527,6 +588,7 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
     (["missing", *LO], "POLICY missing is not a folder"),
     (["@file", *LO], "POLICY file.txt is not a folder"),
     (["@empty", *LO], "POLICY empty is incomplete: it has no policy.onnx"),
+    (["@unitree", *LO], "is a unitree_rl_lab policy: deploy_g1.py runs qw-warp's own"),
     (["@policy-no-onnx", *LO], "is incomplete: it has no policy.onnx"),
     (["@policy-json-broken", *LO], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list", *LO], "holds no JSON object"),
@@ -551,6 +613,7 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
 SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop before DDS starts
     ([], "Missing from"),
     (["missing"], "POLICY missing is not a folder"),
+    (["@unitree"], "this script runs qw-warp's own policies only (evaluate.py, play.py --compare"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-no-env-config"], "policy.json has no env_config"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
