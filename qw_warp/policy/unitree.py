@@ -30,7 +30,7 @@ github.com/unitreerobotics/unitree_rl_lab (paths relative to the repository), no
 * **Network.** One input ``obs`` ``[1, N]`` and one output ``actions`` ``[1, n]`` (``algorithms.h``).
 
 Anything else the file holds (an observation term, action term, field or parameter this reader does
-not know, ``gait_phase`` included, whose phase rule differs between the deploy code and Isaac Lab) is
+not know, ``gait_phase`` included, whose phase rule differs between the deploy code and training) is
 refused by name: :func:`read_deploy_config` never guesses.
 
 **Where it runs, and why.** In C MuJoCo, through the sim-to-sim runner
@@ -47,11 +47,13 @@ speed: one walk after another on the CPU, whatever device the Warp evaluation us
 
 **Its PD.** Unitree's kp and kd on the model's position actuators: ``tau = kp (q_target - q) - kd qdot``,
 clamped to the model's effort limits, at the model's 5 ms step. MuJoCo's ``implicitfast`` integrator
-takes the ``-kd qdot`` term implicitly, as Isaac Lab's implicit drives do; as explicit torques at 5 ms,
-the arms' kd of 10 on the model's light wrist and shoulder-yaw links diverges and the robot falls while
-standing. The effort limits and armature are the model's (the motors' peak torques; Isaac Lab trained
-with ankles capped at 20 N m and every armature at 0.01 kg m^2): the policy drives the robot the
-evaluation models, as it would drive the real one.
+takes the ``-kd qdot`` term implicitly, as Isaac Lab's implicit drives do. As explicit torques it would
+diverge: with the arms' kd of 10, ``dt kd / M`` (``M`` the joint's inertia in the standing pose,
+armature included) is 2.9 at the shoulder yaw and 5.5-12.6 at the wrists, beyond the 2 where explicit
+damping at a 5 ms step turns unstable, and the robot blows up while standing
+(``tests/test_unitree.py``). The effort limits and armature are the model's (the motors' peak
+torques; Isaac Lab trained with ankles capped at 20 N m and every armature at 0.01 kg m^2): the policy
+drives the robot the evaluation models, as it would drive the real one.
 
 **Noise and start.** Observation noise is the evaluation's (``configs.env.ObservationConfig``), which is
 also the noise Unitree's task trains with (U(-0.2, 0.2) rad/s on the gyro, 0.05 on gravity, 0.01 rad on
