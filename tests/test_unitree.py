@@ -259,3 +259,30 @@ def test_synthetic_folder_through_evaluate(tmp_path: pathlib.Path) -> None:
     assert set(report["pushes"]["synthetic-g1"]) == {"leftward", "rightward"}
     assert set(report["heatmap"]["synthetic-g1"]["0.2"]) == {"none"}
     assert "not applicable (no base-height command)" in text and "no K command" in text
+
+
+def test_beside_a_qw_warp_baseline_in_one_report(tmp_path: pathlib.Path) -> None:
+    """The synthetic folder with the shipped baseline in one ``--quick`` report: the baseline in MuJoCo
+    Warp with its paired C MuJoCo check, the unitree_rl_lab policy in C MuJoCo without one, and its sound
+    level on the stiff-contact reference against the baseline's."""
+    folder = write_unitree_folder(tmp_path / "synthetic-g1")
+    out = tmp_path / "report"
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "evaluate.py"),
+            str(ROOT / "policies" / "baseline"),
+            str(folder),
+            *("--quick", "--episodes", "1", "--warmup-s", "0", "--duration-s", "1", "--out", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert list(report["main"]) == ["baseline", "synthetic-g1"]
+    assert list(report["sim2sim"]) == ["baseline"] and list(report["stiff"]) == ["baseline", "synthetic-g1"]
+    sound = report["sound"]["synthetic-g1"]
+    assert sound["reference"] == "baseline" and np.isfinite(sound["stiff"]["impulse"]["db"])
+    assert "synthetic-g1 walks in C MuJoCo only" in (out / "report.md").read_text()
