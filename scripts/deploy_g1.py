@@ -68,11 +68,17 @@ def check_policy(folder: pathlib.Path) -> dict[str, Any]:
     project code beyond the runner)."""
     from qw_warp.files import read_json
     from qw_warp.policy.onnx_policy import POLICY_FILES
+    from qw_warp.policy.unitree import is_unitree_folder
     from qw_warp.robot.g1_runner import MotorLayout
 
     if not folder.is_dir():
         raise ConfigError(
             f"POLICY {folder} is not a folder (a policy folder holds policy.onnx and policy.json)"
+        )
+    if is_unitree_folder(folder):
+        raise ConfigError(
+            f"POLICY {folder} is a unitree_rl_lab policy: deploy_g1.py runs qw-warp's own (policy.json); "
+            "run it on the robot with Unitree's deploy code"
         )
     for name in POLICY_FILES:
         if not (folder / name).is_file():
@@ -133,7 +139,7 @@ def validate(args: DeployArgs) -> dict[str, Any]:
 
 def plan(runner: Any, kind: str, args: DeployArgs) -> str:
     """What the run will do, printed before anything is sent."""
-    from qw_warp.robot.g1_runner import G1_MOTORS
+    from configs.env import G1_MOTORS
 
     layout, limits, meta = runner.layout, runner.limits, runner.policy.meta
     legs = ", ".join(f"{G1_MOTORS[m].removesuffix('_joint')}={m}" for m in layout.motor[:12])
