@@ -14,6 +14,8 @@ its input alone (``tests/test_configs.py`` checks that nothing else differs):
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from typing import Any
 
 from configs.env import EnvConfig, NoisePenaltyConfig
 
@@ -38,3 +40,43 @@ def ablation() -> EnvConfig:
 
 
 VARIANTS = {"quiet": quiet, "baseline": baseline, "ablation": ablation}
+
+VARIANT_FIELDS = (
+    "rewards.noise_penalty",
+    "noise_penalty.velocity_source",
+    "noise_penalty.k_mode",
+    "noise_penalty.k_min",
+    "noise_penalty.k_max",
+    "noise_penalty.k_fixed",
+    "noise_penalty.scale_ramp_iterations",
+)
+"""The ``EnvConfig`` fields (dotted) in which the runs of one batch may differ: Eq. 12's scale, its input
+(sole corners or the foot's centre of mass), how K is drawn, and Eq. 12's scale ramp. Everything else is
+shared, so a batch is a controlled comparison by construction (``qw_warp.sim.env.QuietWalkEnv`` takes
+one world group per run and makes these per-world parameters of the same kernels)."""
+
+
+def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def shared_fields(config: EnvConfig) -> dict[str, Any]:
+    """``config`` as flat dotted fields, less :data:`VARIANT_FIELDS`."""
+    return {k: v for k, v in _flat(dataclasses.asdict(config)).items() if k not in VARIANT_FIELDS}
+
+
+def differing_shared_fields(configs: Sequence[EnvConfig]) -> list[str]:
+    """The dotted fields outside :data:`VARIANT_FIELDS` in which any of ``configs`` differs from the first."""
+    first = shared_fields(configs[0])
+    differ: list[str] = []
+    for config in configs[1:]:
+        fields = shared_fields(config)
+        differ += [k for k in first if fields[k] != first[k] and k not in differ]
+    return differ

@@ -71,21 +71,30 @@ def _fields(args: object, cls: type) -> dict[str, Any]:
     return {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if f.init}
 
 
+def parse(args_type: type[Args], argv: list[str], default: Args) -> Args:
+    """``argv`` parsed as ``args_type`` on top of ``default`` (a script that parses its command line
+    once more, on other defaults); ``ConfigError`` with tyro's message on one line for bad ones."""
+    return _parse(args_type, None, lambda: default, argv)[0]
+
+
 def _parse(
-    args_type: type[Args], description: str | None, default: Callable[[], Args] | None
+    args_type: type[Args],
+    description: str | None,
+    default: Callable[[], Args] | None,
+    argv: list[str] | None = None,
 ) -> tuple[Args, bool]:
     """The arguments and ``--verbose``; ``ConfigError`` with tyro's message on one line for bad ones."""
     parsed_type = _with_verbose(args_type)
     defaults = tyro.MISSING_NONPROP if default is None else parsed_type(**_fields(default(), args_type))
-    if {"-h", "--help"} & set(sys.argv[1:]):  # the help as tyro prints it, then exit 0
-        tyro.cli(parsed_type, description=description, default=defaults)
+    if {"-h", "--help"} & set(sys.argv[1:] if argv is None else argv):  # the help as tyro prints it
+        tyro.cli(parsed_type, description=description, default=defaults, args=argv)
     captured = io.StringIO()
     columns = os.environ.get("COLUMNS")
     os.environ["COLUMNS"] = "100000"  # tyro wraps its messages to the terminal width
     try:
         with contextlib.redirect_stderr(captured):
             parsed, unknown = tyro.cli(
-                parsed_type, description=description, default=defaults, return_unknown_args=True
+                parsed_type, description=description, default=defaults, args=argv, return_unknown_args=True
             )
     except SystemExit as exit_:
         if exit_.code:

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from configs.ppo import PPOConfig
-from qw_warp.agents.ppo import TrainState, init_train_state
+from qw_warp.agents.ppo import TrainState, init_train_state, stack_runs
 from qw_warp.sim.transition import EnvStep
 
 N_OBS = 4
@@ -139,7 +139,8 @@ def step(state: PointMassState, actions: jax.Array) -> tuple[PointMassState, Env
 
 
 def fresh_learner(config: PPOConfig, num_envs: int) -> tuple[TrainState, PointMassState]:
-    """A fresh learner (key 1) and a point-mass batch of ``num_envs`` worlds (key 0)."""
+    """A fresh learner of one run (key 1, a batch of R = 1) and a point-mass batch of ``num_envs`` worlds
+    (key 0)."""
     env_state, first = reset(jax.random.PRNGKey(0), num_envs)
     state = init_train_state(jax.random.PRNGKey(1), config, N_OBS, HISTORY_LEN, N_PRIV, N_ACTIONS, first)
-    return state, env_state
+    return stack_runs([state]), env_state

@@ -62,6 +62,19 @@ def _run_folder(
     return folder
 
 
+def _batch_folder(tmp: pathlib.Path) -> pathlib.Path:
+    """A folder that looks like a batch of two runs (``train_warp.py --runs quiet:0 baseline:0``):
+    ``batch.json``, the batch's ``checkpoints/1/`` and a run folder with ``config.json`` per run."""
+    folder = tmp / "batch"
+    (folder / "checkpoints" / "1").mkdir(parents=True)
+    names = ["quiet_s0", "baseline_s0"]
+    (folder / "batch.json").write_text(json.dumps({"format": "qw-warp batch 1", "runs": names}))
+    for name in names:
+        (folder / name).mkdir()
+        (folder / name / "config.json").write_text(_config(_set(("config",), name.split("_s")[0])))
+    return folder
+
+
 def _set(path: tuple[str, ...], value: object) -> Callable[[dict[str, Any]], None]:
     def change(data: dict[str, Any]) -> None:
         for key in path[:-1]:
@@ -100,6 +113,7 @@ def _report(main: object) -> Callable[[pathlib.Path], pathlib.Path]:
 
 FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "run": lambda tmp: _run_folder(tmp, _config()),
+    "batch": _batch_folder,
     "run-config-folder": lambda tmp: _run_folder(tmp, None),
     "run-config-broken": lambda tmp: _run_folder(tmp, '{"num_envs": 8,'),
     "run-config-binary": lambda tmp: _run_folder(tmp, b"\x89PNG\r\n\x1a\n\xff\xfe"),
@@ -212,6 +226,25 @@ TRAIN_CASES = [
     (["--out", "@file/run"], "is a file, not a folder"),
     (["--out", "/proc/qw-warp-run"], "/proc is not writable"),
     (["--out", "@run"], "already holds a run"),
+    (["--runs", "quiet:0", "quiet:0"], "--runs names quiet_s0 more than once"),
+    (["--runs", "quiet:0", "q=baseline:1", "q=ablation:2"], "--runs names q more than once"),
+    (["--runs", "loud:0"], "unknown variant 'loud'"),
+    (["--runs", "quiet:-1"], "the seed must be a non-negative integer, got '-1'"),
+    (["--runs", "quiet:1.5"], "the seed must be a non-negative integer, got '1.5'"),
+    (["--runs", "quiet"], "is not [NAME=]VARIANT:SEED[:ramp=N]"),
+    (["--runs", "quiet:0:ramp=-5"], "ramp must be a non-negative integer of iterations, got '-5'"),
+    (["--runs", "quiet:0:ppo.gamma=0.9"], "sets 'ppo.gamma', which every run of a batch shares"),
+    (
+        ["--runs", "quiet:0", "baseline:0", "--seed", "3"],
+        "--runs names each run's variant and seed; drop --seed",
+    ),
+    (["--runs", "quiet:0", "--config", "baseline"], "drop --config"),
+    (["--runs", "quiet:0", "baseline:0", "--out", "@batch"], "already holds a run"),
+    (["--num-envs", "200000000"], "GiB of cpu memory"),
+    (
+        ["--runs", "quiet:0", "baseline:0", "--num-envs", "100000000"],
+        "2 run(s) x 100000000 worlds need about",
+    ),
 ]
 RESUME_CASES = [
     (["--resume"], "--resume needs --out RUN_DIR"),
@@ -219,6 +252,11 @@ RESUME_CASES = [
     (["--resume", "--out", "@run-config-broken"], "run/config.json"),
     (["--resume", "--out", "@run-config-range"], "--env.noise-penalty.k-max must be"),
     (["--resume", "--out", "@run-no-checkpoint"], "has no checkpoint"),
+    (
+        ["--resume", "--out", "@batch", "--runs", "quiet:0", "ablation:0"],
+        "differs from the runs of the batch",
+    ),
+    (["--resume", "--out", "@run", "--runs", "quiet:0"], "holds one run, not a batch"),
     (
         ["--resume", "--out", "@run", "--ppo.learning-rate", "5e-4", "--num-envs", "16", "--device", "cuda"],
         "cannot honour --ppo.learning-rate, --num-envs, --device (only",
@@ -239,6 +277,7 @@ EXPORT_CASES = [
     (["@run-config-tuple"], "expected a list"),
     (["@run-config-range"], "--env.noise-penalty.k-max must be a finite number in [0, 1], got 2.0"),
     (["@run-no-checkpoint"], "has no checkpoint"),
+    (["@batch"], "is a batch of 2 runs, not one run: name one of its runs"),
     (["@run", "second"], "unknown option(s) second"),
     (["@run", "--fast"], "unknown option(s) --fast"),
 ]

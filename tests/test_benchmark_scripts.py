@@ -57,6 +57,30 @@ def test_bench_env_and_bench_train_write_their_results(tmp_path: pathlib.Path) -
             )
 
 
+def test_bench_train_compares_a_batch_with_processes_side_by_side(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "batch.json"
+    command = [sys.executable, str(ROOT / "scripts" / "bench_train.py"), "--device", "cpu", "--num-envs", "2"]
+    command += [
+        "--iterations",
+        "3",
+        "--settings",
+        "new",
+        "--rollouts",
+        "host_loop",
+        "--runs",
+        "2",
+        "--out",
+        str(out),
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    (row,) = [row for row in json.loads(out.read_text())["rows"] if "runs" in row]
+    assert row["runs"] == 2 and row["entries"] == ["quiet_s0=quiet:0", "baseline_s0=baseline:0"]
+    assert row["batch_steps_per_s"] > 0 and row["processes_steps_per_s"] > 0
+    assert row["batch_vs_processes"] == row["batch_steps_per_s"] / row["processes_steps_per_s"]
+    assert row["simulator_bytes_measured"] == row["simulator_bytes_formula"]  # 2 x 2 worlds, measured
+
+
 def test_bench_scaling_writes_one_row_per_process_count(tmp_path: pathlib.Path) -> None:
     out = tmp_path / "scaling.json"
     command = [sys.executable, str(ROOT / "scripts" / "bench_scaling.py"), "--device", "cpu"]

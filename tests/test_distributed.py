@@ -84,8 +84,8 @@ def compare_two_shards_with_one() -> None:
         for (path, a), b in zip(flat_1, jax.tree.leaves(sharded), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=jax.tree_util.keystr(path))
     train_2, _, metrics_2 = results[1]
-    assert sum(float(m["episodes"]) for m in metrics_2) > 0  # resets drew from the per-world streams
-    assert int(train_2.iteration) == 2 and float(train_2.env_steps) == 2 * 16 * config.num_steps
+    assert sum(float(m["episodes"][0]) for m in metrics_2) > 0  # resets drew from the per-world streams
+    assert int(train_2.iteration[0]) == 2 and float(train_2.env_steps[0]) == 2 * 16 * config.num_steps
     print("two shards equal one, scan and host loop")
 
 

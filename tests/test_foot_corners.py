@@ -96,7 +96,7 @@ def run_foot_substep(
             wp.array(np.asarray(foot_body, np.int32), dtype=int),
             wp.array(np.asarray(foot_root, np.int32), dtype=int),
             wp.array(np.asarray(corner_local, np.float32), dtype=wp.vec3),
-            use_corners,
+            wp.full(nworld, use_corners, dtype=int),
             contact_threshold,
             min_air_substeps,
             window_substeps,

@@ -45,8 +45,8 @@ def test_ppo_improves_tracking_reward_on_point_mass() -> None:
     start = time.perf_counter()
     for _ in range(ITERATIONS):
         state, env_state, metrics = iteration(state, env_state)
-        rewards.append(float(metrics["reward_terms"][0]))  # exp(-|v - c|^2) per step
-        estimator.append(float(metrics["estimator_loss"]))
+        rewards.append(float(metrics["reward_terms"][0, 0]))  # exp(-|v - c|^2) per step
+        estimator.append(float(metrics["estimator_loss"][0]))
     elapsed = time.perf_counter() - start
     early, late = np.mean(rewards[:5]), np.mean(rewards[-5:])
     # An untrained policy tracks random commands poorly (about 0.3); a learnt one closely (> 0.7).
@@ -54,8 +54,8 @@ def test_ppo_improves_tracking_reward_on_point_mass() -> None:
     assert late > early + 0.3, (early, late)
     # The estimator learns the velocity from the noisy history (Eq. 4).
     assert np.mean(estimator[-5:]) < 0.3 * np.mean(estimator[:5])
-    assert int(state.iteration) == ITERATIONS
-    assert float(state.env_steps) == ITERATIONS * NUM_ENVS * config.num_steps
+    assert int(state.iteration[0]) == ITERATIONS
+    assert float(state.env_steps[0]) == ITERATIONS * NUM_ENVS * config.num_steps
     assert elapsed < 120
 
 
@@ -71,7 +71,7 @@ def test_a_flag_raised_in_one_world_step_reaches_the_metrics() -> None:
     state, env_state = point_mass.fresh_learner(config, NUM_ENVS)
     env_state = env_state._replace(time=jnp.zeros_like(env_state.time))
     _, _, metrics = jax.jit(make_train_iteration(step_with_spike, config))(state, env_state)
-    np.testing.assert_array_equal(np.asarray(metrics["info_max"]), [1000.0, 1000.0])
+    np.testing.assert_array_equal(np.asarray(metrics["info_max"]), [[1000.0, 1000.0]])
     assert np.all(np.asarray(metrics["info"]) < 1000.0 / (NUM_ENVS * config.num_steps) + 10.0)
 
 
@@ -87,13 +87,15 @@ def test_pinned_command_features_bypass_the_running_normalisers() -> None:
     for _ in range(2):
         state, env_state, _ = iteration(state, env_state)
     for normalizer, mask in ((state.obs_normalizer, policy), (state.privileged_normalizer, privileged)):
-        mean, var = np.asarray(normalizer.mean), np.asarray(normalizer.var)
+        mean, var = np.asarray(normalizer.mean)[0], np.asarray(normalizer.var)[0]
         np.testing.assert_array_equal(mean[mask], 0.0)
         np.testing.assert_array_equal(var[mask], 1.0)
         assert np.all(var[~mask] != 1.0)  # the others moved to the data's statistics
     free_state, free_env = point_mass.fresh_learner(config, 16)
     free_state, _, _ = jax.jit(make_train_iteration(point_mass.step, config))(free_state, free_env)
-    assert np.all(np.asarray(free_state.obs_normalizer.var)[policy] != 1.0)  # without pinning they move too
+    assert np.all(
+        np.asarray(free_state.obs_normalizer.var)[0, policy] != 1.0
+    )  # without pinning they move too
 
 
 def test_host_loop_trains_like_the_scan() -> None:
@@ -119,7 +121,7 @@ def test_host_loop_trains_like_the_scan() -> None:
     scan, host_loop = (jax.tree_util.tree_flatten_with_path(result)[0] for result in results)
     for (path, a), (_, b) in zip(scan, host_loop, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=jax.tree_util.keystr(path))
-    assert int(results[1][0].iteration) == 2
+    assert int(results[1][0].iteration[0]) == 2
     with pytest.raises(ConfigError, match="ppo.rollout must be"):
         compile_train_iteration(
             point_mass.step, dataclasses.replace(SMALL, rollout="python"), mesh, state, env_state

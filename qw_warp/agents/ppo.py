@@ -11,6 +11,12 @@ Minibatches are stratified by world (:func:`stratified_minibatches`): in every e
 shuffles its own ``T`` steps and hands ``T / num_minibatches`` of them to each minibatch, so every
 minibatch holds the same number of samples of every world.
 
+Several runs (a batch, ``qw_warp.training.train``): every field of the learner carries a leading run
+axis ``[R, ...]`` and the iteration is ``jax.vmap``-ed over it, each run acting on and learning from its
+own worlds only (run ``r`` owns worlds ``r N ... (r + 1) N - 1`` of the env's batch, which steps all
+``R N`` worlds at once). A run's world keys are folded with its index within the run, so a run in a
+batch computes what it computes alone, up to float rounding. One run is the case ``R = 1``.
+
 Several devices: with ``axis_name`` the iteration runs under ``jax.shard_map``, each device holding
 an equal share of the worlds (``qw_warp.training.distributed``). It then computes what one device holding all
 worlds computes, up to float rounding: a world's action noise and minibatch order come from keys folded
@@ -63,7 +69,11 @@ Metrics = dict[str, jax.Array]
 
 
 class TrainState(struct.PyTreeNode):
-    """Everything the learner carries from one iteration to the next."""
+    """Everything the learner carries from one iteration to the next.
+
+    Of a batch of ``R`` runs (:func:`stack_runs`): every field but ``networks`` and ``last_step`` has a
+    leading run axis ``[R, ...]``, and ``last_step`` holds every run's worlds, run-major ``[R N, ...]``
+    (as the env steps them)."""
 
     networks: ActorCritic = struct.field(pytree_node=False)
     """Static network structure (hashable, part of the jit cache key)."""
@@ -230,6 +240,38 @@ def init_train_state(
     )
 
 
+def stack_runs(states: list[TrainState]) -> TrainState:
+    """One ``TrainState`` of a batch from the runs' own (:func:`init_train_state` each, with the same
+    networks): learner fields stacked along a new run axis, the last steps joined run-major."""
+    learners = [s.replace(last_step=None) for s in states]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *learners)
+    last = jax.tree.map(lambda *x: jnp.concatenate(x), *(s.last_step for s in states))
+    return stacked.replace(last_step=last)
+
+
+def num_runs(train_state: TrainState) -> int:
+    """``R``, the runs of a batch's ``TrainState``."""
+    return int(train_state.iteration.shape[0])
+
+
+def run_state(train_state: TrainState, run: int) -> TrainState:
+    """Run ``run``'s own ``TrainState`` out of a batch's (host or device arrays)."""
+    runs = num_runs(train_state)
+    last = jax.tree.map(lambda x: _per_run(x, runs)[run], train_state.last_step)
+    learner = jax.tree.map(lambda x: x[run], train_state.replace(last_step=None))
+    return learner.replace(last_step=last)
+
+
+def _per_run(x: jax.Array, runs: int) -> jax.Array:
+    """``[R N, ...]`` per-world values as ``[R, N, ...]``."""
+    return x.reshape(runs, x.shape[0] // runs, *x.shape[1:])
+
+
+def _joined(x: jax.Array) -> jax.Array:
+    """``[R, N, ...]`` as ``[R N, ...]``."""
+    return x.reshape(-1, *x.shape[2:])
+
+
 def _set_learning_rate(
     opt_state: optax.InjectStatefulHyperparamsState, learning_rate: jax.Array
 ) -> optax.InjectStatefulHyperparamsState:
@@ -256,13 +298,13 @@ class IterationParts(NamedTuple):
     program; :class:`HostLoopIteration` jits each and calls ``act`` from a Python loop."""
 
     split_rng: Callable[[jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
-    """``train_state.rng -> (next rng, step keys [T], update key)``."""
+    """``train_state.rng [R] -> (next rngs [R], step keys [T, R], update keys [R])``."""
     act: Callable[[TrainState, EnvState, EnvStep, jax.Array], tuple[EnvState, EnvStep, Transition]]
-    """``(train_state, env_state, last step, step key) -> (env_state, step, transition)``: one control
-    step of every world."""
+    """``(train_state, env_state, last step, step keys [R]) -> (env_state, step, transition)``: one
+    control step of every world."""
     learn: Callable[[TrainState, EnvStep, Transition, jax.Array, jax.Array], tuple[TrainState, Metrics]]
-    """``(train_state, last step, transitions [T, B, ...], next rng, update key) -> (train_state,
-    metrics)``: statistics, GAE, the gradient steps and the metrics."""
+    """``(train_state, last step, transitions [T, B, ...], next rngs [R], update keys [R]) ->
+    (train_state, metrics [R, ...])``: statistics, GAE, the gradient steps and the metrics of every run."""
 
 
 def make_iteration_parts(
@@ -271,7 +313,9 @@ def make_iteration_parts(
     axis_name: str | None = None,
     pinned_features: PinnedFeatures | None = None,
 ) -> IterationParts:
-    """The three pure pieces of one PPO iteration (see :class:`IterationParts`).
+    """The three pure pieces of one PPO iteration of a batch of runs (see :class:`IterationParts`):
+    each run's part is the function of one run, ``jax.vmap``-ed over the run axis; the env steps every
+    run's worlds in one call.
 
     Each traces under ``jax.default_matmul_precision(config.matmul_precision)`` itself, so the caller
     need not set it; functions used outside them (e.g. evaluation with ``policy_mean``) run at the
@@ -282,30 +326,49 @@ def make_iteration_parts(
     validate_config(config)
     pinned = pinned_features or PinnedFeatures(None, None)
 
-    def split_rng(rng: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def split_run_rng(rng: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         next_rng, rollout_rng, update_rng = jax.random.split(rng, 3)
         return next_rng, jax.random.split(rollout_rng, config.num_steps), update_rng
 
+    def split_rng(rng: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """``[R]`` keys -> next ``[R]``, step keys ``[T, R]``, update ``[R]``."""
+        next_rng, step_keys, update_rng = jax.vmap(split_run_rng)(rng)
+        return next_rng, jnp.swapaxes(step_keys, 0, 1), update_rng
+
+    def sample(
+        learner: TrainState, history: jax.Array, privileged: jax.Array, key: jax.Array
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """One run's sampled actions, policy mean and values for its worlds' observations."""
+        networks, params = learner.networks, learner.params
+        policy = networks.policy(params, learner.obs_normalizer, history)
+        num_worlds, num_actions = policy.action_mean.shape
+        noise = jax.vmap(lambda k: jax.random.normal(k, (num_actions,)))(
+            world_keys(key, num_worlds, axis_name)
+        )
+        actions = policy.action_mean + jnp.exp(policy.action_log_std) * noise
+        values = networks.value(params, learner.privileged_normalizer, privileged)
+        return actions, policy.action_mean, values
+
     def act(
-        train_state: TrainState, env_state: EnvState, last: EnvStep, key: jax.Array
+        train_state: TrainState, env_state: EnvState, last: EnvStep, keys: jax.Array
     ) -> tuple[EnvState, EnvStep, Transition]:
-        """One control step of all worlds with the current stochastic policy."""
+        """One control step of all worlds of every run with the runs' current stochastic policies."""
         with jax.default_matmul_precision(config.matmul_precision):
-            networks, params = train_state.networks, train_state.params
-            policy = networks.policy(params, train_state.obs_normalizer, last.history)
-            num_worlds, num_actions = policy.action_mean.shape
-            noise = jax.vmap(lambda k: jax.random.normal(k, (num_actions,)))(
-                world_keys(key, num_worlds, axis_name)
+            runs = keys.shape[0]
+            actions, action_mean, values = jax.vmap(sample)(
+                train_state.replace(last_step=None),
+                _per_run(last.history, runs),
+                _per_run(last.privileged, runs),
+                keys,
             )
-            actions = policy.action_mean + jnp.exp(policy.action_log_std) * noise
-            values = networks.value(params, train_state.privileged_normalizer, last.privileged)
+            actions, action_mean, values = _joined(actions), _joined(action_mean), _joined(values)
             env_state, step = env_step_fn(env_state, actions)
             transition = Transition(
                 history=last.history,
                 privileged=last.privileged,
                 base_velocity=last.base_velocity,
                 actions=actions,
-                action_mean=policy.action_mean,
+                action_mean=action_mean,
                 values=values,
                 reward=step.reward,
                 done=step.done,
@@ -391,14 +454,14 @@ def make_iteration_parts(
         )
         return params, opt_state, learning_rate, _mean_metrics(metrics)
 
-    def learn(
+    def learn_run(
         train_state: TrainState,
         last_step: EnvStep,
         transitions: Transition,
         rng: jax.Array,
         update_rng: jax.Array,
     ) -> tuple[TrainState, Metrics]:
-        """Everything after the rollout: statistics, GAE, the update and the metrics."""
+        """Everything after one run's rollout: statistics, GAE, the update and the metrics."""
         with jax.default_matmul_precision(config.matmul_precision):
             # Running statistics of the observations, applied from the next iteration.
             obs_normalizer, privileged_normalizer = update_normalizers(train_state, transitions)
@@ -460,6 +523,30 @@ def make_iteration_parts(
                 "action_std": jnp.mean(jnp.exp(train_state.networks.action_log_std(params))),
             }
             return new_state, metrics
+
+    def learn(
+        train_state: TrainState,
+        last_step: EnvStep,
+        transitions: Transition,
+        rng: jax.Array,
+        update_rng: jax.Array,
+    ) -> tuple[TrainState, Metrics]:
+        """:func:`learn_run` of every run on its own worlds' transitions ``[T, R N, ...]``; the metrics
+        come back ``[R, ...]``."""
+        runs = rng.shape[0]
+
+        def by_run(x: jax.Array) -> jax.Array:  # [T, R N, ...] -> [R, T, N, ...]
+            return jnp.moveaxis(x.reshape(x.shape[0], runs, -1, *x.shape[2:]), 1, 0)
+
+        per_run = jax.tree.map(lambda x: _per_run(x, runs), last_step)
+        new_state, metrics = jax.vmap(learn_run)(
+            train_state.replace(last_step=per_run),
+            per_run,
+            jax.tree.map(by_run, transitions),
+            rng,
+            update_rng,
+        )
+        return new_state.replace(last_step=jax.tree.map(_joined, new_state.last_step)), metrics
 
     return IterationParts(split_rng=split_rng, act=act, learn=learn)
 

@@ -3,11 +3,15 @@
 Everything runs inside the control step, one thread per world, with no host round trip: a world
 whose ``done`` flag is set is reset in place while the others carry on.
 
-Random numbers: each kernel seeds Warp's PCG generator with ``(seed, purpose)`` mixed with the
-step counter ``rng_counter[0]`` and the *global* world index ``world_offset + worldid``, so a run is
-reproducible from its seed and world ``w`` draws the same numbers whether it is simulated in one batch
-of ``B`` worlds or in a shard of another process (``world_offset`` = the global index of the shard's
-first world; 0 on one device).
+Random numbers: each kernel seeds Warp's PCG generator with ``(world_seed[w], purpose)`` mixed with
+the step counter ``rng_counter[0]`` and the world's index within its run ``world_index[w]``, so a run
+is reproducible from its seed, and world ``i`` of a run draws the same numbers whether it is simulated
+alone, beside other runs in one batch (``world_seed`` holds each world's run seed), or in a shard of
+another process (``world_index`` then starts at the shard's first world).
+
+Per-world parameters: what may differ between the runs of one batch (``configs.variants``) is an
+array over the worlds, read at ``[worldid]``: the seed, the K range (``k_range``) and, in
+``qw_warp.kernels.rewards`` and ``foot_contact``, Eq. 12's scale and its input.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ RNG_OBS_NOISE = 4
 
 @wp.func
 def world_rng(seed: int, purpose: int, counter: int, world: int) -> wp.uint32:
-    """PCG state of global world ``world`` for one ``purpose`` at control step ``counter``."""
+    """PCG state of world ``world`` (its index within its run) of the run seeded ``seed``, for one
+    ``purpose`` at control step ``counter``."""
     return wp.rand_init(seed * 1000003 + purpose * 7919 + counter, world)
 
 
@@ -51,8 +56,8 @@ def sample_motion_command(
 @wp.kernel
 def reset_worlds(
     # Config:
-    seed: int,
-    world_offset: int,
+    world_seed: wp.array[int],
+    world_index: wp.array[int],
     qpos_stand: wp.array[float],
     ctrl_stand: wp.array[float],
     leg_qpos_adr: wp.array[int],
@@ -103,7 +108,7 @@ def reset_worlds(
     worldid = wp.tid()
     if reset_mask[worldid] <= 0.0:
         return
-    state = world_rng(seed, RNG_RESET, rng_counter[0], world_offset + worldid)
+    state = world_rng(world_seed[worldid], RNG_RESET, rng_counter[0], world_index[worldid])
 
     for i in range(qpos_out.shape[1]):
         qpos_out[worldid, i] = qpos_stand[i]
@@ -122,7 +127,7 @@ def reset_worlds(
         action_out[worldid, j] = 0.0
 
     sample_motion_command(state, worldid, command_ranges, standing_probability, command_out)
-    k_low_high = k_range[0]
+    k_low_high = k_range[worldid]
     command_out[worldid, 4] = wp.randf(state, k_low_high[0], k_low_high[1])
 
     friction = float(0.0)
@@ -156,8 +161,8 @@ def reset_worlds(
 
 @wp.kernel
 def advance_episode(
-    seed: int,
-    world_offset: int,
+    world_seed: wp.array[int],
+    world_index: wp.array[int],
     command_ranges: wp.array2d[float],
     standing_probability: float,
     resample_steps: int,
@@ -192,14 +197,14 @@ def advance_episode(
         return
     step = episode_step_in[worldid]
     if step % resample_steps == 0:
-        state = world_rng(seed, RNG_COMMAND, rng_counter[0], world_offset + worldid)
+        state = world_rng(world_seed[worldid], RNG_COMMAND, rng_counter[0], world_index[worldid])
         sample_motion_command(state, worldid, command_ranges, standing_probability, command_io)
     if push == 0:
         return
     timer = push_timer_io[worldid] - 1
     left = push_left_io[worldid]
     if timer <= 0:
-        state = world_rng(seed, RNG_PUSH, rng_counter[0], world_offset + worldid)
+        state = world_rng(world_seed[worldid], RNG_PUSH, rng_counter[0], world_index[worldid])
         magnitude = wp.randf(state, 0.0, push_force)
         angle = wp.randf(state, 0.0, 2.0 * wp.pi)
         push_vector_io[worldid] = wp.vec3(magnitude * wp.cos(angle), magnitude * wp.sin(angle), 0.0)
@@ -310,7 +315,7 @@ def pack_info(
     nan_in: wp.array[float],
     overflow_in: wp.array[int],
     reward_terms_in: wp.array2d[float],
-    reward_scale_dt: wp.array[float],
+    reward_scale_dt: wp.array2d[float],
     k_range: wp.array[wp.vec2],
     leg_work_in: wp.array[float],
     max_contacts_in: wp.array[int],
@@ -339,9 +344,9 @@ def pack_info(
     info_out[worldid, 12] = nan_in[worldid]
     info_out[worldid, 13] = float(overflow_in[worldid] & serious_overflow)
     tracking_vx = float(0.0)
-    if reward_scale_dt[0] != 0.0:
-        tracking_vx = reward_terms_in[worldid, 0] / reward_scale_dt[0]
-    k_low_high = k_range[0]
+    if reward_scale_dt[worldid, 0] != 0.0:
+        tracking_vx = reward_terms_in[worldid, 0] / reward_scale_dt[worldid, 0]
+    k_low_high = k_range[worldid]
     upper = float(0.0)
     if command_in[worldid, 4] >= 0.5 * (k_low_high[0] + k_low_high[1]):
         upper = 1.0

@@ -253,7 +253,7 @@ def foot_substep(
     foot_body: wp.array[int],
     foot_root: wp.array[int],
     corner_local: wp.array2d[wp.vec3],
-    use_corners: int,
+    use_corners: wp.array[int],
     contact_threshold: float,
     min_air_substeps: int,
     window_substeps: int,
@@ -279,7 +279,7 @@ def foot_substep(
     For corner i with body-frame offset ``c_i`` (m): ``p_i = xpos + xmat c_i`` and
     ``v_i = v + w x (p_i - subtree_com_root)`` (world frame, m/s). The corners' descending speed is
     ``s = max(0, max_i -v_i,z)`` and ``h_foot = min_i p_i,z`` the lowest corner's height above the
-    ground plane z = 0 (m). Eq. 12 prices ``(s, h_foot)`` with ``use_corners`` (the proposed method),
+    ground plane z = 0 (m). Eq. 12 prices ``(s, h_foot)`` where ``use_corners[world]`` (the proposed method),
     else the foot centre of mass's ``(max(0, -v_com,z), z_com)`` (the ablation). ``foot_vel`` is the
     centre of mass's velocity (m/s, world), ``foot_height`` the lowest corner's height.
     """
@@ -308,7 +308,7 @@ def foot_substep(
 
     eq12_speed = corner_speed
     eq12_height = h_foot
-    if use_corners == 0:
+    if use_corners[worldid] == 0:
         eq12_speed = wp.max(0.0, -foot_vel[2])
         eq12_height = com[2]
     foot_statistics(

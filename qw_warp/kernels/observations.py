@@ -91,8 +91,8 @@ def put(
 
 @wp.kernel
 def compute_observations(
-    seed: int,
-    world_offset: int,
+    world_seed: wp.array[int],
+    world_index: wp.array[int],
     leg_qpos_adr: wp.array[int],
     leg_dof_adr: wp.array[int],
     leg_stand: wp.array[float],
@@ -132,7 +132,7 @@ def compute_observations(
     history filled with the current o_t.
     """
     worldid = wp.tid()
-    state = world_rng(seed, RNG_OBS_NOISE, rng_counter[0], world_offset + worldid)
+    state = world_rng(world_seed[worldid], RNG_OBS_NOISE, rng_counter[0], world_index[worldid])
     rot = base_rotation(qpos_in, worldid)
     gravity = projected_gravity(rot)
     ang_vel = base_angular_velocity(qvel_in, worldid)

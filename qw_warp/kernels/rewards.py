@@ -93,7 +93,7 @@ def compute_rewards(
     leg_actuator: wp.array[int],
     deviation_qpos_adr: wp.array[int],
     deviation_stand: wp.array[float],
-    scale_dt: wp.array[float],
+    scale_dt: wp.array2d[float],
     tracking_sigma: wp.vec4,
     air_time_target: float,
     h_max: float,
@@ -142,8 +142,10 @@ def compute_rewards(
 ):
     """Reward terms, termination and episode bookkeeping of one control step, per world.
 
-    ``tracking_sigma`` holds the kernels' sigmas of vx, vy, yaw rate and base height. A touchdown (not a
-    re-contact) ends a swing for the air-time term."""
+    ``tracking_sigma`` holds the kernels' sigmas of vx, vy, yaw rate and base height; ``scale_dt[w, t]``
+    is term ``t``'s scale times the control step in world ``w`` (the same in every world but for Eq. 12,
+    whose scale may differ between the runs of a batch). A touchdown (not a re-contact) ends a swing for
+    the air-time term."""
     worldid = wp.tid()
     step = episode_step_io[worldid] + 1
     episode_step_io[worldid] = step
@@ -240,7 +242,7 @@ def compute_rewards(
 
     total = float(0.0)
     for t in range(NUM_TERMS):
-        scaled = terms_out[worldid, t] * scale_dt[t]
+        scaled = terms_out[worldid, t] * scale_dt[worldid, t]
         terms_out[worldid, t] = scaled
         total += scaled
     reward_out[worldid] = total

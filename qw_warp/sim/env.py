@@ -18,6 +18,7 @@ One control step (0.02 s) is:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Literal
 
 import jax
@@ -27,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from configs.env import EnvConfig
+from configs.variants import VARIANT_FIELDS, differing_shared_fields
 from qw_warp.errors import ConfigError, DeviceError, SimulationError
 from qw_warp.kernels.episode import INFO_SCALARS, apply_actions, pack_info
 from qw_warp.kernels.foot_contact import (
@@ -124,31 +126,57 @@ class QuietWalkEnv:
     ``reward_manager`` (rewards and termination, ``qw_warp.sim.rewards``); resets and episode progress
     are ``qw_warp.sim.episodes``. :meth:`_control_step` calls them in the order of the module docstring.
 
+    One env may hold several training runs side by side (a batch, ``qw_warp.training.train``): run
+    ``r`` owns worlds ``r N ... (r + 1) N - 1``. The runs share everything but the fields of
+    ``configs.variants.VARIANT_FIELDS`` (Eq. 12's scale, its input, how K is drawn, the scale ramp) and
+    their seeds, which become per-world parameters of the same kernels; world ``i`` of run ``r`` draws
+    the random numbers it would draw in that run alone.
+
     Args:
-        config: environment configuration.
-        num_envs: number of worlds ``B`` (>= 1).
+        config: environment configuration, or one per run (they may differ only in the variant fields).
+        num_envs: number of worlds ``N`` of each run (>= 1); the env steps ``B = R N`` worlds.
         device: ``cuda`` or ``cpu`` (the Warp CPU device, for testing).
-        seed: seed of every random stream (resets, commands, pushes, observation noise).
-        world_offset: global index of this env's first world when the worlds of one run are split
-            over several processes (``qw_warp.training.distributed``): world ``w`` of this env draws the
-            random numbers of global world ``world_offset + w``, so the split does not change the run.
+        seed: seed of every random stream (resets, commands, pushes, observation noise), or one per run.
+        world_offset: index of this env's first world within its run when the worlds of a run are split
+            over several processes (``qw_warp.training.distributed``): world ``w`` of a run here draws the
+            random numbers of that run's world ``world_offset + w``, so the split does not change the run.
+
+    Raises:
+        ConfigError: on a bad size or range, on runs that differ in a shared field, or on seeds that
+            do not match the runs.
     """
 
     def __init__(
         self,
-        config: EnvConfig,
+        config: EnvConfig | Sequence[EnvConfig],
         num_envs: int,
         device: Literal["cuda", "cpu"] = "cuda",
-        seed: int = 0,
+        seed: int | Sequence[int] = 0,
         world_offset: int = 0,
     ):
+        configs = (config,) if isinstance(config, EnvConfig) else tuple(config)
+        seeds = (seed,) * len(configs) if isinstance(seed, int) else tuple(seed)
+        if not configs or len(seeds) != len(configs):
+            raise ConfigError(f"{len(configs)} run config(s) need as many seeds, got {len(seeds)}")
+        differ = differing_shared_fields(configs)
+        if differ:
+            raise ConfigError(
+                f"the runs of one batch may differ only in {', '.join(VARIANT_FIELDS)}; "
+                f"they differ in {', '.join(differ)}"
+            )
         if num_envs < 1:
             raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
         if world_offset < 0:
             raise ConfigError(f"world_offset must be >= 0, got {world_offset}")
+        config = configs[0]
         self.config = config
-        self.num_envs = num_envs
-        self.seed = int(seed) % (2**31 - 1)
+        """The first run's config: every field but the variant ones is every run's (:attr:`configs`)."""
+        self.configs = configs
+        self.num_runs = len(configs)
+        self.worlds_per_run = num_envs
+        self.num_envs = self.num_runs * num_envs
+        """Worlds of the whole batch, ``R N``."""
+        self.seeds = tuple(int(s) % (2**31 - 1) for s in seeds)
         self.world_offset = world_offset
         self.device = resolve_device(device)
         self.mj_model, self.layout = build_model(config)
@@ -163,12 +191,15 @@ class QuietWalkEnv:
             )
         if not 0.0 <= config.gait.k_relief <= 1.0:
             raise ConfigError(f"gait.k_relief must lie in [0, 1], got {config.gait.k_relief}")
+        n = self.worlds_per_run
         with wp.ScopedDevice(self.device):
             self._build_robot()
-            self.command_manager = CommandManager(config, num_envs, self.control_dt, self.device)
-            self.event_manager = EventManager(config, self.mj_model, self.layout, num_envs, self.control_dt)
-            self.observation_manager = ObservationManager(config, num_envs)
-            self.reward_manager = RewardManager(config, self.layout, num_envs, self.control_dt)
+            self.command_manager = CommandManager(configs, n, self.control_dt, self.device)
+            self.event_manager = EventManager(
+                config, self.mj_model, self.layout, self.num_envs, self.control_dt
+            )
+            self.observation_manager = ObservationManager(config, self.num_envs)
+            self.reward_manager = RewardManager(configs, self.layout, n, self.control_dt)
         self.max_episode_steps = self.reward_manager.max_episode_steps
         self._step_callable = wp.jax_callable(
             _callable_control_step(self),
@@ -180,6 +211,12 @@ class QuietWalkEnv:
             vmap_method=None,
             has_side_effect=True,
         )
+
+    def run_worlds(self, run: int) -> slice:
+        """The worlds of run ``run`` in every per-world array (``[B, ...]``)."""
+        if not 0 <= run < self.num_runs:
+            raise ConfigError(f"run {run} is not one of this env's {self.num_runs}")
+        return slice(run * self.worlds_per_run, (run + 1) * self.worlds_per_run)
 
     # ------------------------------------------------------------------ construction
     def _build_robot(self) -> None:
@@ -207,6 +244,14 @@ class QuietWalkEnv:
         self.foot_body = i32(layout.foot_body)
         self.foot_root = i32(layout.foot_root)
         self.corner_local = wp.array(layout.corner_local.astype(np.float32), dtype=wp.vec3)
+        runs = np.repeat(np.arange(self.num_runs), self.worlds_per_run)
+        self.world_seed = i32(np.asarray(self.seeds)[runs])
+        """``[B]`` the seed of each world's run."""
+        self.world_index = i32(self.world_offset + np.tile(np.arange(self.worlds_per_run), self.num_runs))
+        """``[B]`` each world's index within its run (the key of its random streams)."""
+        corners = [c.noise_penalty.velocity_source == "corners" for c in self.configs]
+        self.use_corners = i32(np.asarray(corners, dtype=np.int32)[runs])
+        """``[B]`` 1 where Eq. 12 prices the sole corners, 0 the foot's centre of mass (the ablation)."""
 
         zeros = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
         self.rng_counter = zeros(1, dtype=int)
@@ -322,7 +367,6 @@ class QuietWalkEnv:
         cfg = self.config
         for buffer in (self.event_stats, self.peak_force, self.floor_contacts, self.leg_work, d.overflow):
             buffer.zero_()
-        use_corners = 1 if cfg.noise_penalty.velocity_source == "corners" else 0
         for substep in range(cfg.sim.substeps):
             mjw.step(m, d)
             self.foot_force.zero_()
@@ -361,7 +405,7 @@ class QuietWalkEnv:
                     self.foot_body,
                     self.foot_root,
                     self.corner_local,
-                    use_corners,
+                    self.use_corners,
                     cfg.noise_penalty.contact_force_threshold,
                     self.min_air_substeps,
                     self.window_substeps,
@@ -569,15 +613,16 @@ class QuietWalkEnv:
         wp.synchronize_device(self.device)
 
     # ------------------------------------------------------------------ K curriculum and Eq. 12's ramp
-    def set_k_level(self, level: float) -> None:
-        """Sample K from ``level`` (in [0, 1]) of the configured range at the following resets
-        (``CommandManager.set_k_level``). Call it between control steps."""
-        self.command_manager.set_k_level(level)
+    def set_k_level(self, level: float, run: int | None = None) -> None:
+        """Sample K from ``level`` (in [0, 1]) of the configured range at the following resets of run
+        ``run`` (``None``: every run; ``CommandManager.set_k_level``). Call it between control steps."""
+        self.command_manager.set_k_level(level, run)
 
-    def set_noise_penalty_fraction(self, fraction: float) -> None:
-        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on
-        (``RewardManager.set_noise_penalty_fraction``). Call it between control steps."""
-        self.reward_manager.set_noise_penalty_fraction(fraction)
+    def set_noise_penalty_fraction(self, fraction: float, run: int | None = None) -> None:
+        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on in run ``run``
+        (``None``: every run; ``RewardManager.set_noise_penalty_fraction``). Call it between control
+        steps."""
+        self.reward_manager.set_noise_penalty_fraction(fraction, run)
         wp.synchronize_device(self.device)
 
     # ------------------------------------------------------------------ health and metadata
@@ -588,9 +633,10 @@ class QuietWalkEnv:
         if bits:
             raise SimulationError(overflow_message(bits, self.config))
 
-    def deployment_metadata(self) -> dict[str, Any]:
-        """What a runner on the robot needs beside the ONNX file (written to ``policy.json``)."""
-        return deployment_metadata(self.config, self.mj_model, self.layout)
+    def deployment_metadata(self, run: int = 0) -> dict[str, Any]:
+        """What a runner on the robot needs beside the ONNX file (written to ``policy.json``) for the
+        policy of run ``run``."""
+        return deployment_metadata(self.configs[run], self.mj_model, self.layout)
 
 
 def _callable_control_step(env: QuietWalkEnv):

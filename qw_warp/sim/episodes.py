@@ -28,8 +28,8 @@ def reset_masked(env: QuietWalkEnv, mask: wp.array) -> None:
         reset_worlds,
         dim=env.num_envs,
         inputs=[
-            env.seed,
-            env.world_offset,
+            env.world_seed,
+            env.world_index,
             env.qpos_stand,
             env.ctrl_stand,
             env.leg_qpos_adr,
@@ -85,8 +85,8 @@ def advance_episodes(env: QuietWalkEnv, done: wp.array) -> None:
         advance_episode,
         dim=env.num_envs,
         inputs=[
-            env.seed,
-            env.world_offset,
+            env.world_seed,
+            env.world_index,
             commands.command_ranges,
             commands.standing_probability,
             commands.resample_steps,

@@ -84,8 +84,8 @@ class ObservationManager:
             compute_observations,
             dim=env.num_envs,
             inputs=[
-                env.seed,
-                env.world_offset,
+                env.world_seed,
+                env.world_index,
                 env.leg_qpos_adr,
                 env.leg_dof_adr,
                 env.leg_stand,

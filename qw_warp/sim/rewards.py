@@ -6,6 +6,7 @@ computed by ``kernels.rewards.compute_rewards`` after the physics of each contro
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import mujoco_warp as mjw
@@ -31,20 +32,27 @@ SERIOUS_OVERFLOW = int(
 
 
 class RewardManager:
-    """The reward scales and the termination outputs of ``num_envs`` worlds.
+    """The reward scales and the termination outputs of the worlds of ``configs`` (one per run,
+    ``worlds_per_run`` worlds each; the runs may differ in Eq. 12's scale alone).
 
     Attributes:
-        reward_scales: ``[NUM_TERMS]`` Table 1's scales (1/s), in the order of ``REWARD_TERMS``.
-        reward_scale_dt: the same times the control step, with Eq. 12's share of the moment
-            (:meth:`set_noise_penalty_fraction`), on the Warp device.
+        reward_scales: ``[R, NUM_TERMS]`` Table 1's scales (1/s) of each run, in the order of
+            ``REWARD_TERMS``.
+        reward_scale_dt: ``[B, NUM_TERMS]`` each world's scales times the control step, with its run's
+            share of Eq. 12 at the moment (:meth:`set_noise_penalty_fraction`), on the Warp device.
         fell, nan: ``[B]`` 1 where this step's episode ended in a fall, or on a non-finite state.
         episode_return_done, episode_length_done: ``[B]`` the return and length (s) of the episodes
             that ended at this step.
     """
 
-    def __init__(self, config: EnvConfig, layout: RobotLayout, num_envs: int, control_dt: float):
+    def __init__(
+        self, configs: Sequence[EnvConfig], layout: RobotLayout, worlds_per_run: int, control_dt: float
+    ):
+        config = configs[0]
         rewards = config.rewards
         self.config = config
+        self.worlds_per_run = worlds_per_run
+        num_envs = len(configs) * worlds_per_run
         self.control_dt = control_dt
         self.max_episode_steps = int(round(config.termination.episode_length_s / control_dt))
         deviation = [
@@ -60,8 +68,12 @@ class RewardManager:
         self.deviation_stand = wp.array(
             np.asarray(layout.leg_stand, dtype=np.float32)[deviation], dtype=float
         )
-        self.reward_scales = np.array([getattr(rewards, name) for name in REWARD_TERMS], dtype=np.float32)
-        self.reward_scale_dt = wp.array(self.reward_scales * control_dt, dtype=float)
+        self.reward_scales = np.array(
+            [[getattr(c.rewards, name) for name in REWARD_TERMS] for c in configs], dtype=np.float32
+        )
+        self._fractions = np.ones(len(configs), dtype=np.float32)
+        self.reward_scale_dt = wp.zeros((num_envs, len(REWARD_TERMS)), dtype=float)
+        self._write_scales()
         self.tracking_sigma = wp.vec4(
             rewards.tracking_sigma,
             rewards.lateral_tracking_sigma,
@@ -74,14 +86,20 @@ class RewardManager:
         self.episode_return_done = zeros(num_envs)
         self.episode_length_done = zeros(num_envs)
 
-    def set_noise_penalty_fraction(self, fraction: float) -> None:
-        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on (the scale's ramp,
-        ``NoisePenaltyConfig.scale_ramp_iterations``). Call it between control steps."""
+    def set_noise_penalty_fraction(self, fraction: float, run: int | None = None) -> None:
+        """Pay ``fraction`` (in [0, 1]) of Eq. 12's scale from the next control step on in run ``run``
+        (``None``: every run; the scale's ramp, ``NoisePenaltyConfig.scale_ramp_iterations``). Call it
+        between control steps."""
         if not 0.0 <= fraction <= 1.0:
             raise ConfigError(f"the share of Eq. 12's scale must lie in [0, 1], got {fraction}")
+        self._fractions[slice(None) if run is None else run] = fraction
+        self._write_scales()
+
+    def _write_scales(self) -> None:
         scales = self.reward_scales.copy()
-        scales[REWARD_TERMS.index("noise_penalty")] *= fraction
-        self.reward_scale_dt.assign((scales * self.control_dt).astype(np.float32))
+        scales[:, REWARD_TERMS.index("noise_penalty")] *= self._fractions
+        per_world = np.repeat(scales * self.control_dt, self.worlds_per_run, axis=0)
+        self.reward_scale_dt.assign(per_world.astype(np.float32))
 
     def compute(
         self, env: QuietWalkEnv, reward_terms: wp.array, reward: wp.array, done: wp.array, timeout: wp.array

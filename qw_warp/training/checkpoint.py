@@ -1,8 +1,10 @@
 """Training checkpoints with orbax-checkpoint: atomic, rotated, validated on restore.
 
 A checkpoint holds the learner (``TrainState``: parameters, optimiser, normalisers, RNG, counters and
-the last env output), the simulator state of every world (``QuietWalkEnv.simulator_state``) and a
-JSON record of the run's config. Orbax writes each one into a temporary folder and renames it when
+the last env output; of a batch of runs, with a leading run axis: ``qw_warp.agents.ppo.stack_runs``),
+the simulator state of every world (``QuietWalkEnv.simulator_state``) and a JSON record of the runs'
+names and configs. A checkpoint of one run written before batches existed (no run axis, no ``runs``
+record) restores as a batch of that one run. Orbax writes each one into a temporary folder and renames it when
 complete; we then add a SHA-256 manifest of its files. A checkpoint counts only once its manifest
 exists, so a run killed mid-save resumes from the one before, and a file damaged later is caught by
 its checksum before orbax reads it.
@@ -65,8 +67,9 @@ class Checkpointer:
     def save(
         self, train_state: TrainState, simulator: dict[str, np.ndarray], metadata: dict[str, Any]
     ) -> None:
-        """Write the checkpoint of ``train_state.iteration`` and its checksum manifest."""
-        step = int(train_state.iteration)
+        """Write the checkpoint of ``train_state.iteration`` (every run's, the same) and its checksum
+        manifest."""
+        step = int(np.asarray(train_state.iteration)[0])
         tree = {"train": serialization.to_state_dict(train_state), "simulator": simulator}
         self.manager.save(
             step,
@@ -148,16 +151,23 @@ class Checkpointer:
             CheckpointError: no checkpoint, or one that is truncated, corrupt or shaped differently.
         """
         step, state, metadata = self._restore_raw(step)
-        train = _validated(template, state["train"], f"checkpoint {step}")
+        train = _validated(template, _with_run_axis(state["train"], metadata), f"checkpoint {step}")
         simulator = _validated(simulator_template, state["simulator"], f"checkpoint {step} simulator")
         return train, {k: np.asarray(v) for k, v in simulator.items()}, metadata
 
-    def restore_policy(self, networks: ActorCritic, step: int | None = None) -> PolicyCheckpoint:
-        """Only what the deployed policy needs (no env or simulator required)."""
+    def restore_policy(
+        self, networks: ActorCritic, step: int | None = None, run: int = 0
+    ) -> PolicyCheckpoint:
+        """Only what the deployed policy of run ``run`` (its index in the batch) needs (no env or
+        simulator required)."""
         step, state, metadata = self._restore_raw(step)
-        train = state["train"]
+        train = _with_run_axis(state["train"], metadata)
+        runs = int(np.shape(train["iteration"])[0])
+        if not 0 <= run < runs:
+            raise CheckpointError(f"checkpoint {step} holds {runs} run(s), not a run {run}")
+        learner = {key: jax.tree.map(lambda x: x[run], train[key]) for key in ("params", "obs_normalizer")}
         try:
-            obs_normalizer = serialization.from_state_dict(init_normalizer(1), train["obs_normalizer"])
+            obs_normalizer = serialization.from_state_dict(init_normalizer(1), learner["obs_normalizer"])
             num_obs = int(np.shape(obs_normalizer.mean)[0])
             history_length = int(np.shape(train["last_step"]["history"])[1])
             template = networks.init(
@@ -168,7 +178,7 @@ class Checkpointer:
             )
         except (KeyError, IndexError, TypeError) as err:
             raise CheckpointError(f"checkpoint {step} lacks the policy ({err})") from err
-        params = _validated(template, train["params"], f"checkpoint {step} parameters")
+        params = _validated(template, learner["params"], f"checkpoint {step} parameters")
         return PolicyCheckpoint(
             params=params,
             obs_normalizer=obs_normalizer,
@@ -176,6 +186,18 @@ class Checkpointer:
             iteration=int(metadata.get("iteration", step)),
             env_steps=int(metadata.get("env_steps", 0)),
         )
+
+
+def _with_run_axis(train: dict[str, Any], metadata: dict[str, Any]) -> dict[str, Any]:
+    """The saved learner with its run axis: as saved, or, from a one-run checkpoint written before
+    batches existed (no ``runs`` in its metadata), with a run axis of 1 on every field but the last
+    step."""
+    if "runs" in metadata:
+        return train
+    return {
+        key: value if key == "last_step" else jax.tree.map(lambda x: x[None], value)
+        for key, value in train.items()
+    }
 
 
 def _checksums(step_dir: pathlib.Path) -> dict[str, str]:

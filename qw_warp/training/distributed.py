@@ -192,20 +192,36 @@ def host_replicated(tree: T) -> T:
     return jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), tree)
 
 
-def gather_worlds(tree: T) -> T:
-    """Every process's per-world host arrays (leading axis: its worlds) joined in global world order.
+def gather_worlds(tree: T, runs: int = 1) -> T:
+    """Every process's per-world host arrays (leading axis: its worlds, run-major when it holds
+    ``runs`` runs' shares) joined in global world order: run-major, each run's worlds in their global
+    order (:func:`run_major`).
 
     A collective: every process must call it.
     """
     if jax.process_count() == 1:
         return jax.tree.map(np.asarray, tree)
     stacked = multihost_utils.process_allgather(tree)  # [num_processes, worlds, ...] per leaf
-    return jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), stacked)
+    return jax.tree.map(lambda x: run_major(x.reshape(-1, *x.shape[2:]), jax.process_count(), runs), stacked)
 
 
-def local_worlds(tree: T, offset: int, count: int) -> T:
-    """Worlds ``offset ... offset + count - 1`` of per-world arrays in global order."""
-    return jax.tree.map(lambda x: x[offset : offset + count], tree)
+def run_major(x: np.ndarray, processes: int, runs: int) -> np.ndarray:
+    """Per-world values joined process by process (``[P, R, N / P, ...]`` flattened, as a world-split
+    global array holds them) in run-major order (``[R, P, N / P, ...]`` flattened: each run's worlds
+    together, in their order within the run)."""
+    shaped = x.reshape(processes, runs, -1, *x.shape[1:])
+    return np.swapaxes(shaped, 0, 1).reshape(x.shape)
+
+
+def local_worlds(tree: T, offset: int, count: int, runs: int = 1) -> T:
+    """Worlds ``offset ... offset + count - 1`` of every run, out of per-world arrays in run-major
+    global order (run-major again: what a process holding those worlds of each run steps)."""
+
+    def local(x: np.ndarray) -> np.ndarray:
+        per_run = x.reshape(runs, -1, *x.shape[1:])
+        return per_run[:, offset : offset + count].reshape(-1, *x.shape[1:])
+
+    return jax.tree.map(local, tree)
 
 
 def broadcast_from_main(load: Callable[[], T], template: T) -> T:

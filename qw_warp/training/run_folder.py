@@ -1,6 +1,10 @@
 """A training run's folder: its file names, its ``config.json``, its JSON-lines logs, and the check
 that a folder named on the command line is one (the layout: ``qw_warp.training.train``).
 
+A batch of runs trained in one process (``train_warp.py --runs``) is a folder holding ``batch.json``
+(the runs, in batch order), the batch's ``checkpoints/`` and one run folder per run, laid out as a
+single run's but for the checkpoints, which its parent holds.
+
 Nothing here imports JAX or Warp, so that scripts check their input before they load either.
 """
 
@@ -21,6 +25,8 @@ CHECKPOINT_DIR = "checkpoints"
 TENSORBOARD_DIR = "tb"
 METRICS_FILE = "metrics.jsonl"
 SESSIONS_FILE = "sessions.jsonl"
+BATCH_FILE = "batch.json"
+BATCH_FORMAT = "qw-warp batch 1"
 RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
 """Fields a resumed run may change; every other field must equal the checkpoint's."""
 
@@ -70,15 +76,64 @@ def check_run_folder(path: pathlib.Path, flag: str, needs_checkpoint: bool) -> T
             version or out of range, or it has no checkpoint when one is needed.
     """
     if not (path / CONFIG_FILE).is_file():
+        names = load_batch(path)
+        if names:
+            raise ConfigError(
+                f"{flag} {path} is a batch of {len(names)} runs, not one run: name one of its runs "
+                f"({', '.join(str(path / n) for n in names)})"
+            )
         raise ConfigError(f"{flag} {path} is not a training run folder: it holds no {CONFIG_FILE}")
     config = load_config(path)
     try:
         validate(config)
     except ConfigError as err:
         raise ConfigError(f"{path / CONFIG_FILE}: {err}") from None
-    checkpoints = path / CHECKPOINT_DIR
-    if needs_checkpoint and not (
-        checkpoints.is_dir() and any(p.name.isdigit() and p.is_dir() for p in checkpoints.iterdir())
-    ):
-        raise ConfigError(f"{flag} {path} has no checkpoint in {CHECKPOINT_DIR}/")
+    checkpoints, _ = checkpoint_of(path)
+    if needs_checkpoint and not _has_checkpoint(checkpoints):
+        raise ConfigError(f"{flag} {path} has no checkpoint in {checkpoints}")
     return config
+
+
+def save_batch(batch_dir: pathlib.Path, names: list[str]) -> None:
+    """``batch.json``: the runs of the batch in ``batch_dir``, in batch order."""
+    write_json(batch_dir / BATCH_FILE, {"format": BATCH_FORMAT, "runs": names})
+
+
+def load_batch(batch_dir: pathlib.Path) -> list[str] | None:
+    """The run names of the batch in ``batch_dir`` (``None`` if it holds no ``batch.json``).
+
+    Raises:
+        ConfigError: if ``batch.json`` is unreadable or of another format.
+    """
+    path = batch_dir / BATCH_FILE
+    if not path.is_file():
+        return None
+    data = read_json(path, "batch file")
+    names = data.get("runs") if isinstance(data, dict) else None
+    if (
+        not isinstance(data, dict)
+        or data.get("format") != BATCH_FORMAT
+        or not isinstance(names, list)
+        or not names
+        or not all(isinstance(n, str) and n for n in names)
+        or len(set(names)) != len(names)
+    ):
+        raise ConfigError(f"{path} is not a {BATCH_FORMAT!r} file listing distinct run names")
+    return names
+
+
+def checkpoint_of(run_dir: pathlib.Path) -> tuple[pathlib.Path, int]:
+    """Where the checkpoints of the run in ``run_dir`` are, and the run's index in them: its own
+    ``checkpoints/`` (index 0), or its batch's, when ``run_dir`` is a run of the batch above it."""
+    own = run_dir / CHECKPOINT_DIR
+    if own.is_dir():
+        return own, 0
+    parent = run_dir.absolute().parent
+    names = load_batch(parent) or []
+    if run_dir.name in names:
+        return parent / CHECKPOINT_DIR, names.index(run_dir.name)
+    return own, 0
+
+
+def _has_checkpoint(checkpoints: pathlib.Path) -> bool:
+    return checkpoints.is_dir() and any(p.name.isdigit() and p.is_dir() for p in checkpoints.iterdir())
