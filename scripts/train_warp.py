@@ -290,7 +290,8 @@ def main(args: TrainArgs, argv: list[str]) -> None:
                 config.device if cluster.num_processes == 1 else f"{cluster.num_processes} x {config.device}"
             )
             what = ", ".join(member.name for member in runs) if resolved.batch else config.config
-            print(f"run folder: {resolved.out}  ({what}, {config.num_envs} envs per run on {where})")
+            envs = f"{config.num_envs} envs" + (" per run" if resolved.batch else "")
+            print(f"run folder: {resolved.out}  ({what}, {envs} on {where})")
         result = trainer.run(progress=args.progress)
     if not trainer.is_main:
         return

@@ -198,7 +198,46 @@ def test_two_processes_train_like_one_and_resume_across_process_counts(tmp_path:
         step = NoisePenaltyConfig().k_curriculum_step
         assert [line["command/k_level"] for line in logged[run_dir.name]] == pytest.approx([0.0, step])
         saved = json.loads((run_dir / "checkpoints" / "2" / "metadata" / "metadata").read_text())
-        assert saved["k_level"] == pytest.approx(2 * step)
+        assert saved["k_level"] == pytest.approx([2 * step])
+
+
+def test_a_batch_on_two_processes_trains_like_one(tmp_path: pathlib.Path) -> None:
+    """Two runs on two CPU processes (each holding 4 worlds of each run) and on one: the same per-run
+    logs and parameters, a batch checkpoint in run-major order that the one-process batch resumes."""
+    batch = ["--runs", "quiet:0", "baseline:1"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    result = run(TRAIN, *SMALL, *batch, "--iterations", "2", "--out", one, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    result = run(TRAIN, *SMALL, *batch, "--num-gpus", "2", "--iterations", "1", "--out", two, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "8 envs per run on 2 x cpu" in result.stdout
+    result = run(TRAIN, "--resume", "--iterations", "2", "--no-progress", "--out", two, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    for name in ("quiet_s0", "baseline_s1"):
+        first_one, first_two = _metrics(one / name)[0], _metrics(two / name)[0]
+        for key, value in first_one.items():
+            if key.startswith(("reward/", "learner/", "episode/", "command/")) and value is not None:
+                np.testing.assert_allclose(
+                    first_two[key], value, rtol=1e-5, atol=1e-7, err_msg=f"{name} {key}"
+                )
+    for index in range(2):
+        for step in (1, 2):
+            a = _batch_params(one / "checkpoints", index, step)
+            b = _batch_params(two / "checkpoints", index, step)
+            for key in a:
+                assert np.max(np.abs(a[key] - b[key])) <= 1e-3 * np.max(np.abs(a[key])), (index, step, key)
+
+
+def _batch_params(checkpoints: pathlib.Path, run_index: int, step: int) -> dict[str, np.ndarray]:
+    import jax
+
+    from configs.ppo import PPOConfig
+    from qw_warp.agents.networks import make_actor_critic
+    from qw_warp.training.checkpoint import Checkpointer
+
+    policy = Checkpointer(checkpoints).restore_policy(make_actor_critic(PPOConfig(), 12), step, run=run_index)
+    leaves = jax.tree_util.tree_flatten_with_path(policy.params)[0]
+    return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in leaves}
 
 
 @pytest.mark.parametrize(
