@@ -41,8 +41,9 @@ from qw_warp.errors import ConfigError
 
 
 def flag_name(prefix: str, field: str) -> str:
-    """The flag tyro makes of ``field`` under ``prefix`` (``"--ppo."``, ``"learning_rate"``)."""
-    return prefix + field.replace("_", "-")
+    """The flag tyro makes of ``field`` under ``prefix`` (``"--ppo."``, ``"learning_rate"``); under a
+    prefix that is no flag (a field of a file, ``"env_config."``) the field keeps its name."""
+    return prefix + (field.replace("_", "-") if prefix.startswith("--") else field)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,8 +151,10 @@ class Each:
             raise ConfigError(f"{flag} must hold at least {self.min_length} value(s), got {value!r}")
         for i, entry in enumerate(value):
             self.item.check(entry, f"{flag}[{i}]")
-        if self.unique and len(set(value)) != len(value):
-            raise ConfigError(f"{flag} must not repeat an entry, got {value!r}")
+        repeated = [i for i, entry in enumerate(value) if entry in value[:i]] if self.unique else []
+        if repeated:
+            i = repeated[0]
+            raise ConfigError(f"{flag} must not repeat an entry ({flag}[{i}] repeats {value[i]!r})")
 
 
 Rule = Number | Interval | Name | NamedValue | Record | Each
@@ -211,11 +214,11 @@ RULES: Mapping[type, Mapping[str, Rule]] = {
         "foot_bodies": NAMES,
         "foot_geom_prefix": NAMES,
         "leg_joints": NAMES,
-        "standing_pose": Each(NamedValue(FINITE), min_length=0),
+        "standing_pose": Each(NamedValue(FINITE), min_length=0, unique=True),
         "standing_height": POSITIVE,
         "action_scale": POSITIVE,
         "action_clip": POSITIVE,
-        "gains": Each(Record()),
+        "gains": Each(Record(), unique=True),
     },
     JointGroupGains: {"kp": NON_NEGATIVE, "kd": NON_NEGATIVE, "effort_limit": POSITIVE},
     RewardScales: {

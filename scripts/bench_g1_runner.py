@@ -65,8 +65,9 @@ class BenchArgs:
 def validate(args: BenchArgs) -> dict[str, Any]:
     from qw_warp.robot.g1_dds import check_interface
     from qw_warp.robot.g1_runner import MotorLayout
+    from qw_warp.sim.metadata import check_against_model
 
-    meta = check_policy_folder(args.policy, "--policy")
+    meta = check_policy_folder(args.policy, "--policy", check_against_model)
     MotorLayout.from_policy(meta)
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)

@@ -143,7 +143,9 @@ def validate_args(args: BenchArgs) -> dict[str, SimConfig]:
     check_fields(args, RULES)
     settings = {text: parse_setting(text) for text in args.settings}
     parse_setting(args.warmup_setting)
-    check_policy_folder(args.policy, "--policy")
+    from qw_warp.sim.metadata import check_against_model
+
+    check_policy_folder(args.policy, "--policy", check_against_model)
     if args.out is not None:
         check_output_file(args.out, "--out")
     return settings

@@ -155,9 +155,11 @@ def measure(args: BenchArgs, policies: list[pathlib.Path]) -> dict[str, Any]:
 
 
 def main(args: BenchArgs) -> list[dict[str, Any]]:
-    check_policy_folder(pathlib.Path(args.policy), "--policy")
+    from qw_warp.sim.metadata import check_against_model
+
+    check_policy_folder(pathlib.Path(args.policy), "--policy", check_against_model)
     if args.compare is not None:
-        check_policy_folder(pathlib.Path(args.compare), "--compare")
+        check_policy_folder(pathlib.Path(args.compare), "--compare", check_against_model)
     check_finite(args.seconds, "--seconds", 0.0, 3600.0, low_open=True)
     check_finite(args.warmup_s, "--warmup-s", 0.0, 3600.0)
     check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)

@@ -27,7 +27,7 @@ import tyro
 from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
 from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
-from qw_warp.policy.folder import POLICY_KEYS
+from qw_warp.policy.folder import check_policy_folder
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,49 +64,16 @@ class DeployArgs:
 
 
 def check_policy(folder: pathlib.Path) -> dict[str, Any]:
-    """policy.json of a complete policy folder, read as the robot's computer reads it (onnxruntime, no
-    project code beyond the runner)."""
-    from qw_warp.files import read_json
-    from qw_warp.policy.onnx_policy import POLICY_FILES
+    """policy.json of a policy folder, after the one check of the folder (``qw_warp.policy.folder``,
+    which needs numpy, onnx, onnxruntime and jsonschema only) and of its joints against the G1's
+    motors."""
     from qw_warp.robot.g1_runner import MotorLayout
 
-    if not folder.is_dir():
-        raise ConfigError(
-            f"POLICY {folder} is not a folder (a policy folder holds policy.onnx and policy.json)"
-        )
-    for name in POLICY_FILES:
-        if not (folder / name).is_file():
-            raise ConfigError(f"POLICY {folder} is incomplete: it has no {name}")
-    meta = read_json(folder / "policy.json", "POLICY")
-    if not isinstance(meta, dict):
-        raise ConfigError(f"POLICY {folder}/policy.json is not a policy.json: it holds no JSON object")
-    missing = [
-        key
-        for key in (*POLICY_KEYS, "pd_gains", "held_joints", "standing_pose", "command_ranges")
-        if key not in meta
-    ]
-    if missing:
-        raise ConfigError(f"POLICY {folder}/policy.json is incomplete: it has no {', '.join(missing)}")
+    meta = check_policy_folder(folder, "POLICY")
     try:
         MotorLayout.from_policy(meta)
-    except (KeyError, TypeError, ValueError) as err:
-        raise ConfigError(f"POLICY {folder}/policy.json: {err}") from None
-    import onnxruntime
-
-    try:
-        session = onnxruntime.InferenceSession(
-            str(folder / "policy.onnx"), providers=["CPUExecutionProvider"]
-        )
-    except Exception as err:  # onnxruntime's own exceptions: a broken or truncated file
-        raise ConfigError(
-            f"POLICY {folder}/policy.onnx is not an ONNX model onnxruntime can load ({type(err).__name__})"
-        ) from None
-    shapes = {i.name: i.shape for i in session.get_inputs()}
-    if len(shapes.get("history", ())) != 3 or shapes["history"][1] != meta["history_length"]:
-        raise ConfigError(
-            f"POLICY {folder}/policy.onnx: expected an input history [batch, {meta['history_length']}, obs] "
-            f"(policy.json's history_length), got {shapes}"
-        )
+    except ConfigError as err:
+        raise ConfigError(f"POLICY {folder / 'policy.json'}: {err}") from None
     return meta
 
 

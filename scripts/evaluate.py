@@ -62,9 +62,11 @@ def validate(args: EvaluateArgs) -> None:
     """Every argument checked before anything runs or is written."""
     if not args.policies:
         raise ConfigError("give at least one policy folder")
+    from qw_warp.sim.metadata import check_against_model
+
     labels: dict[tuple[str, int], pathlib.Path] = {}
     for path in args.policies:
-        meta = check_policy_folder(path, "POLICY")
+        meta = check_policy_folder(path, "POLICY", check_against_model)
         # The report names each policy by its variant (and training seed): two alike would overwrite.
         key = (policy_variant(meta), policy_seed(meta))
         if key in labels:

@@ -86,7 +86,9 @@ def validate(args: GuardArgs) -> dict[str, SimConfig]:
         raise ConfigError("--settings needs a reference and at least one setting to compare with it")
     check_fields(args, RULES)
     settings = {text: parse_setting(text) for text in args.settings}
-    check_policy_folder(args.policy, "--policy")
+    from qw_warp.sim.metadata import check_against_model
+
+    check_policy_folder(args.policy, "--policy", check_against_model)
     if args.out is not None:
         check_output_file(args.out, "--out")
     return settings

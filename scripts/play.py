@@ -69,10 +69,13 @@ def validate(args: PlayArgs) -> tuple[list[float | None], str]:
     default) and the viewer to open."""
     import numpy as np
 
-    meta = check_policy_folder(args.policy, "POLICY")
+    from qw_warp.sim.metadata import check_against_model
+
+    meta = check_policy_folder(args.policy, "POLICY", check_against_model)
     folders = [("POLICY", args.policy, meta)]
     if args.compare is not None:
-        folders.append(("--compare", args.compare, check_policy_folder(args.compare, "--compare")))
+        compared = check_policy_folder(args.compare, "--compare", check_against_model)
+        folders.append(("--compare", args.compare, compared))
     for flag, folder, metadata in folders:
         if not isinstance(metadata.get("command_ranges"), dict):
             raise ConfigError(

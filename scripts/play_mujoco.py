@@ -112,7 +112,9 @@ def report_entry(path: pathlib.Path, label: str) -> dict:
 def validate(args: PlayArgs) -> tuple[dict, float, dict | None]:
     """Every argument checked before anything runs; returns policy.json, the K to walk at and the
     report's entry (with ``--report``)."""
-    meta = check_policy_folder(args.policy, "POLICY")
+    from qw_warp.sim.metadata import check_against_model
+
+    meta = check_policy_folder(args.policy, "POLICY", check_against_model)
     check_finite(args.vx, "--vx", -2.0, 2.0)
     check_finite(args.vy, "--vy", -2.0, 2.0)
     check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)

@@ -76,8 +76,10 @@ def validate_args(args: RolloutArgs) -> None:
     if args.actions == "policy":
         if not args.policies:
             raise ConfigError("give at least one policy folder, or --actions zero")
+        from qw_warp.sim.metadata import check_against_model
+
         for path in args.policies:
-            check_policy_folder(path, "POLICY")
+            check_policy_folder(path, "POLICY", check_against_model)
 
 
 def walk_policies(args: RolloutArgs) -> None:

@@ -16,13 +16,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-from typing import Annotated, Any
+from typing import Annotated
 
 import tyro
 
 from qw_warp.checks import check_output_dir, read_json_object
 from qw_warp.cli import run
-from qw_warp.evaluation.cards import evaluation_section, targets_section, use_section
+from qw_warp.evaluation.cards import report_sections, use_section
 from qw_warp.files import read_json, write_atomically
 from qw_warp.policy.folder import check_policy_folder
 from qw_warp.training.run_folder import METRICS_FILE, SESSIONS_FILE, check_run_folder, load_config, read_jsonl
@@ -43,10 +43,11 @@ class ShipArgs:
     dest: tyro.conf.Positional[Annotated[pathlib.Path, tyro.conf.arg(metavar="DEST")]]
     """Folder to write (created; its policy files and card are replaced)."""
     report: pathlib.Path | None = None
-    """report.json of scripts/evaluate.py to quote in the card."""
+    """report.json of scripts/evaluate.py to quote in the card (it must hold the run's variant)."""
 
 
-def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
+def model_card(run_dir: pathlib.Path, sections: tuple[list[str], list[str]] | None) -> str:
+    """The card of the run's policy; ``sections``: the evaluation and targets sections it quotes."""
     config = load_config(run_dir)
     metadata = read_json(run_dir / "policy.json", "policy metadata")
     metrics, sessions = read_jsonl(run_dir / METRICS_FILE), read_jsonl(run_dir / SESSIONS_FILE)
@@ -88,21 +89,23 @@ def model_card(run_dir: pathlib.Path, report: dict[str, Any] | None) -> str:
         f"{metadata['onnx']['max_abs_error_vs_jax']:.1e}",
         "",
     ]
-    if report is not None:
-        lines += evaluation_section(report, config.config) + targets_section(report, config.config)
+    if sections is not None:
+        lines += [*sections[0], *sections[1]]
     return "\n".join(lines)
 
 
 def main(args: ShipArgs) -> None:
-    check_run_folder(args.run_dir, "RUN_DIR", needs_checkpoint=False)
-    report = (
-        None
-        if args.report is None
-        else read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["main"])
-    )
+    config = check_run_folder(args.run_dir, "RUN_DIR", needs_checkpoint=False)
+    sections = None
+    if args.report is not None:
+        report = read_json_object(args.report, "--report", "a report.json of scripts/evaluate.py", ["main"])
+        sections = report_sections(report, config.config, f"--report {args.report}")
     check_output_dir(args.dest, "DEST")
-    check_policy_folder(args.run_dir, "RUN_DIR")  # the slowest check (it loads onnx) comes last
-    card = model_card(args.run_dir, report)
+    from qw_warp.sim.metadata import check_against_model
+
+    # The slowest check (it loads onnx and builds the model) comes last.
+    check_policy_folder(args.run_dir, "RUN_DIR", check_against_model)
+    card = model_card(args.run_dir, sections)
     args.dest.mkdir(parents=True, exist_ok=True)
     for name in ("policy.onnx", "policy.json"):
         write_atomically(args.dest / name, (args.run_dir / name).read_bytes())

@@ -95,8 +95,9 @@ def validate(args: SimArgs) -> tuple[dict, object]:
     """Every argument checked before DDS starts; policy.json and the scripted remote."""
     from qw_warp.robot.g1_dds import check_interface
     from qw_warp.robot.g1_runner import DEMO_REMOTE, ScriptedRemote
+    from qw_warp.sim.metadata import check_against_model
 
-    meta = check_policy_folder(args.policy, "POLICY")
+    meta = check_policy_folder(args.policy, "POLICY", check_against_model)
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     if args.seconds is not None:
         check_finite(args.seconds, "--seconds", 0.0, 86400.0, low_open=True)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import os
 import pathlib
+import stat
 import subprocess
 import sys
 import types
@@ -40,4 +43,22 @@ def error_line(result: subprocess.CompletedProcess[str]) -> str:
 
 def tree(folder: pathlib.Path) -> set[str]:
     """Every file and folder under ``folder``, as paths relative to it."""
-    return {str(path.relative_to(folder)) for path in folder.rglob("*")}
+    return set(contents(folder))
+
+
+def contents(folder: pathlib.Path) -> dict[str, str]:
+    """Every entry under ``folder`` (symlinks not followed), as paths relative to it, with what it is:
+    a regular file's SHA-256, a symlink's target, or its kind (folder, FIFO, socket)."""
+    entries = {}
+    for top, folders, files in os.walk(folder):
+        for name in folders + files:
+            path = pathlib.Path(top) / name
+            mode = path.lstat().st_mode
+            if stat.S_ISLNK(mode):
+                what = f"-> {os.readlink(path)}"
+            elif stat.S_ISREG(mode):
+                what = hashlib.sha256(path.read_bytes()).hexdigest()
+            else:
+                what = stat.filemode(mode)[0]
+            entries[str(path.relative_to(folder))] = what
+    return entries

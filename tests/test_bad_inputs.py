@@ -21,8 +21,11 @@ import subprocess
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+import onnx
 import pytest
-from script_runs import ROOT, SCRIPTS, run, tree
+from onnx import numpy_helper
+from script_runs import ROOT, SCRIPTS, contents, run
 
 from configs.serialize import to_dict
 from configs.train import TrainConfig
@@ -93,10 +96,83 @@ def _empty_folder(tmp: pathlib.Path) -> pathlib.Path:
     return tmp / "empty"
 
 
+def _fifo(tmp: pathlib.Path) -> pathlib.Path:
+    os.mkfifo(tmp / "fifo")
+    return tmp / "fifo"
+
+
+def _socket(tmp: pathlib.Path) -> pathlib.Path:
+    """A socket file (bound by a process that is gone: the file stays)."""
+    with socket.socket(socket.AF_UNIX) as server:
+        server.bind(str(tmp / "socket"))
+    return tmp / "socket"
+
+
+def _symlink(name: str, target: str) -> Callable[[pathlib.Path], pathlib.Path]:
+    def make(tmp: pathlib.Path) -> pathlib.Path:
+        os.symlink(target, tmp / name)
+        if target == "loop-b":
+            os.symlink(name, tmp / "loop-b")
+        return tmp / name
+
+    return make
+
+
+def _shipped(tmp: pathlib.Path) -> pathlib.Path:
+    """A copy of the shipped quiet policy folder, model card and all."""
+    shutil.copytree(POLICY, tmp / "shipped")
+    return tmp / "shipped"
+
+
+def _not_a_run(tmp: pathlib.Path) -> pathlib.Path:
+    """A folder holding something that is not a training run."""
+    (tmp / "notes").mkdir()
+    (tmp / "notes" / "todo.txt").write_text("keep me")
+    return tmp / "notes"
+
+
 def _report(main: object) -> Callable[[pathlib.Path], pathlib.Path]:
     """An evaluate.py ``report.json`` whose ``main`` (the settings play_mujoco compares with) is ``main``."""
     return _file("report.json", json.dumps({"protocol": {}, "main": main}))
 
+
+def _eleven_actions(declared: bool) -> Callable[[pathlib.Path], None]:
+    """``policy.onnx`` with an actor that computes 11 actions, declared as 11 (``declared``) or still
+    as 12."""
+
+    def spoil(folder: pathlib.Path) -> None:
+        model = onnx.load(str(folder / "policy.onnx"))
+        for tensor in model.graph.initializer:
+            if tensor.name in ("actor.output.kernel", "actor.output.bias"):
+                cut = numpy_helper.to_array(tensor)[..., :11]
+                tensor.CopyFrom(numpy_helper.from_array(np.ascontiguousarray(cut), tensor.name))
+        if declared:
+            actions = next(o for o in model.graph.output if o.name == "actions")
+            actions.type.tensor_type.shape.dim[1].dim_value = 11
+        onnx.save(model, str(folder / "policy.onnx"))
+
+    return spoil
+
+
+ISSUE_41_POLICIES: dict[str, Callable[[pathlib.Path], None]] = {
+    "11-actions": _eleven_actions(declared=True),
+    "computes-11": _eleven_actions(declared=False),
+    "11-joints": _policy_json(lambda m: m.update(joint_names=m["joint_names"][:11])),
+    "nan-pose": _policy_json(lambda m: m["standing_pose"].__setitem__(3, math.nan)),
+    "nan-kp": _policy_json(lambda m: m["pd_gains"][3].__setitem__("kp", math.nan)),
+    "no-scales": _policy_json(lambda m: m.pop("observation_scales")),
+    "rate-0": _policy_json(lambda m: m.update(control_rate_hz=0)),
+}
+"""The policy folders of issue 41 that went wrong, as spoilers of a copy of a policy."""
+ISSUE_41_MESSAGES = {
+    "11-actions": "policy.onnx: expected an output actions [batch, 12]",
+    "computes-11": "policy.onnx computes actions of shape [1, 11]",
+    "11-joints": "joint_names must hold 12 entries, got 11",
+    "nan-pose": "standing_pose[3] must be a finite number, got nan",
+    "nan-kp": "pd_gains[3].kp must be a finite number, got nan",
+    "no-scales": "it has no observation_scales",
+    "rate-0": "control_rate_hz must be > 0, got 0",
+}
 
 FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "run": lambda tmp: _run_folder(tmp, _config()),
@@ -137,6 +213,16 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "remote-unordered": _file("remote.json", '[{"t": 2.0}, {"t": 1.0}]'),
     "remote-stick": _file("remote.json", '[{"t": 0.0, "ly": 2}]'),
     "remote-field": _file("remote.json", '[{"t": 0.0, "vx": 0.4}]'),
+    "fifo": _fifo,
+    "socket": _socket,
+    "dangling": _symlink("dangling", "nowhere"),
+    "loop": _symlink("loop-a", "loop-b"),
+    "shipped": _shipped,
+    "not-a-run": _not_a_run,
+    **{
+        f"run-{name}": lambda tmp, spoil=spoil: _run_folder(tmp, _config(), policy=spoil)
+        for name, spoil in ISSUE_41_POLICIES.items()
+    },
 }
 """``@name`` -> how to build it in the case's folder (``@name/rest`` names a path below it)."""
 
@@ -161,6 +247,8 @@ POLICY_FIXTURES: dict[str, Callable[[pathlib.Path], object]] = {
     "policy-env-config-unknown": _policy_json(lambda m: m["env_config"].update(loudness=1.0)),
     "policy-onnx-truncated": _truncate("policy.onnx"),
     "policy-no-ranges": _policy_json(lambda m: [entry.pop("joint_range") for entry in m["pd_gains"]]),
+    "policy-card": lambda folder: shutil.copy(POLICY / "MODEL_CARD.md", folder / "MODEL_CARD.md"),
+    **{f"policy-{name}": spoil for name, spoil in ISSUE_41_POLICIES.items()},
 }
 """``@name`` -> how to spoil a copy of the untrained policy, made as the folder ``name`` in the case's
 folder."""
@@ -248,7 +336,7 @@ SHIP_CASES = [
     (["@run-config-broken", "dest"], "run/config.json"),
     (["@run-not-exported", "dest"], "has no policy.onnx"),
     (["@run-policy-broken", "dest"], "run/policy.json"),
-    (["@run-policy-joints", "dest"], "joint_names must be the 12 leg joints"),
+    (["@run-policy-joints", "dest"], "joint_names must hold 12 entries, got 11"),
     (["@run-policy-keys", "dest"], "it has no history_length"),
     (["@run-policy-onnx", "dest"], "is not a valid ONNX model"),
     (["@run", "dest", "--report", "missing.json"], "--report missing.json"),
@@ -260,6 +348,12 @@ SHIP_CASES = [
     (["@run", "@file/dest"], "is a file, not a folder"),
     (["@run", "/proc/qw-warp-ship"], "/proc is not writable"),
     (["@run", "dest", "--force"], "unknown option(s) --force"),
+    (
+        ["@run", "dest", "--report", "@report-other"],
+        "holds no evaluation of variant 'quiet' (its settings: baseline)",
+    ),
+    (["@run", "dest", "--report", "@report-main-list"], "main must be an object of settings, got list"),
+    (["@run", "dest", "--report", "@report-entry-empty"], "its quiet settings lack what a card quotes"),
 ]
 BENCH_ENV_CASES = [
     (["--num-envs", "0"], "--num-envs[0] must be an integer >= 1, got 0"),
@@ -325,9 +419,9 @@ EVALUATE_CASES = [  # out: eval_report/ (the default --out)
     (["@empty"], "POLICY empty has no policy.onnx"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy", "@policy"], "are both variant 'quiet' with training seed 0"),
     (["@policy", "--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
     (["@policy", "--sweep-episodes", "1.5"], "--sweep-episodes"),
@@ -352,10 +446,10 @@ PLAY_CASES = [
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list"], "holds a JSON list, not an object"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
-    (["@policy-history"], "expected an input history [batch, 5, obs]"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
+    (["@policy-history"], "expected one input history [batch, 5, 49]"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-env-config-unknown"], "env_config: unknown field(s) loudness"),
     (["@policy", "--k", "nan"], "--k must be a finite number in [0, 1], got nan"),
     (["@policy", "--k", "1.5"], "--k must be a finite number in [0, 1], got 1.5"),
@@ -393,7 +487,7 @@ VIEWER_CASES = [
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
     (["@policy", "--compare", "missing"], "--compare missing is not a folder"),
-    (["@policy", "--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy", "--compare", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy", "--vx", "5"], "--vx must be a finite number in ["),
     (["@policy", "--vy", "-1"], "--vy must be a finite number in ["),
     (["@policy", "--yaw-rate", "nan"], "--yaw-rate must be a finite number in ["),
@@ -415,7 +509,7 @@ BENCH_PLAY_CASES = [
     (["--policy", "@policy-json-broken"], "--policy policy-json-broken/policy.json"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
     (["--compare", "missing"], "--compare missing is not a folder"),
-    (["--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--compare", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["--seconds", "0"], "--seconds must be a finite number in (0, 3600], got 0.0"),
     (["--seconds", "nan"], "--seconds must be a finite number in (0, 3600], got nan"),
     (["--warmup-s", "-1"], "--warmup-s must be a finite number in [0, 3600], got -1.0"),
@@ -445,9 +539,9 @@ ROLLOUT_CASES = [  # writes nothing when it runs either: a slipped input fails b
     (["--device", "tpu"], "invalid choice 'tpu'"),
     (["missing"], "POLICY missing is not a folder"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--fast"], "unknown option(s) --fast"),
 ]
 BENCH_PHYSICS_CASES = [
@@ -471,9 +565,9 @@ BENCH_PHYSICS_CASES = [
     (["--states", "fly"], "invalid choice 'fly'"),
     (["--warmup-setting", "old:njmax=-8"], "njmax must be an integer >= 1, got -8"),
     (["--policy", "missing"], "--policy missing is not a folder"),
-    (["--policy", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--policy", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--out", "@empty"], "--out empty is a folder, not a file"),
     (["--out", "missing/physics.json"], "does not exist"),
     (["--out", "/proc/qw-warp-physics.json"], "/proc is not writable"),
@@ -487,7 +581,7 @@ GUARD_CASES = [
     (["--settings", "old", "new:njmax=0"], "setting 'new:njmax=0': njmax must be an integer >= 1, got 0"),
     (["--policy", "missing"], "--policy missing is not a folder"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--episodes", "1"], "--episodes must be an integer in [2, 100000], got 1"),
     (["--duration-s", "0"], "--duration-s must be a finite number in (0, 3600], got 0.0"),
     (["--tolerance", "0"], "--tolerance must be a finite number in (0, 1], got 0.0"),
@@ -507,9 +601,9 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list"], "holds a JSON list, not an object"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-history"], "history"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-env-config-unknown"], "unknown field(s) loudness"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
     (["@policy", "--report", "missing.json"], "--report missing.json"),
@@ -517,6 +611,7 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy", "--report", "@json-list"], "holds a JSON list, not an object"),
     (["@policy", "--report", "@json-object"], "is not a report.json of scripts/evaluate.py"),
     (["@policy", "--report", "@report-other"], "has no MODEL_CARD.md to refresh"),
+    (["@policy-card", "--report", "@report-other"], "holds no evaluation of variant 'quiet'"),
     (["@policy", "--fast"], "unknown option(s) --fast"),
     (["@policy", "second"], "unknown option(s) second"),
 ]
@@ -526,15 +621,15 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
     ([*LO], "Missing from"),
     (["missing", *LO], "POLICY missing is not a folder"),
     (["@file", *LO], "POLICY file.txt is not a folder"),
-    (["@empty", *LO], "POLICY empty is incomplete: it has no policy.onnx"),
-    (["@policy-no-onnx", *LO], "is incomplete: it has no policy.onnx"),
+    (["@empty", *LO], "POLICY empty has no policy.onnx"),
+    (["@policy-no-onnx", *LO], "has no policy.onnx"),
     (["@policy-json-broken", *LO], "POLICY policy-json-broken/policy.json"),
-    (["@policy-json-list", *LO], "holds no JSON object"),
-    (["@policy-keys", *LO], "is incomplete: it has no history_length"),
-    (["@policy-joints", *LO], "pd_gains do not follow its joint_names"),
-    (["@policy-no-ranges", *LO], "gives no joint ranges"),
-    (["@policy-history", *LO], "expected an input history [batch, 5, obs]"),
-    (["@policy-onnx-truncated", *LO], "is not an ONNX model onnxruntime can load"),
+    (["@policy-json-list", *LO], "holds a JSON list, not an object"),
+    (["@policy-keys", *LO], "it has no history_length"),
+    (["@policy-joints", *LO], "joint_names must hold 12 entries, got 10"),
+    (["@policy-no-ranges", *LO], "it has no pd_gains[0].joint_range"),
+    (["@policy-history", *LO], "expected one input history [batch, 5, 49]"),
+    (["@policy-onnx-truncated", *LO], "policy.onnx is not a valid ONNX model"),
     (["@policy"], "--net"),
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["@policy", *LO, "--domain", "300"], "--domain must be an integer in [0, 232], got 300"),
@@ -552,7 +647,7 @@ SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop befo
     ([], "Missing from"),
     (["missing"], "POLICY missing is not a folder"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
     (["@policy", "--domain", "-1"], "--domain must be an integer in [0, 232], got -1"),
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
@@ -582,10 +677,10 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--policy", "@file"], "--policy file.txt is not a folder"),
     (["--policy", "@empty"], "--policy empty has no policy.onnx"),
     (["--policy", "@policy-json-broken"], "--policy policy-json-broken/policy.json"),
-    (["--policy", "@policy-joints"], "joint_names must be the 12 leg joints"),
-    (["--policy", "@policy-no-ranges"], "gives no joint ranges"),
+    (["--policy", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
+    (["--policy", "@policy-no-ranges"], "it has no pd_gains[0].joint_range"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--domain", "233"], "--domain must be an integer in [0, 232], got 233"),
     (["--domain", "many"], "--domain"),
     (["--state-hz", "2000"], "--state-hz must be a finite number in [50, 1000], got 2000.0"),
@@ -598,7 +693,68 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--fast"], "unknown option(s) --fast"),
     (["extra"], "unknown option(s) extra"),
 ]
+POLICY_ARGS = {
+    "rollout.py": [*ROLLOUT_DEFAULTS, "@policy-{}"],
+    "evaluate.py": [*EVALUATE_DEFAULTS, "@policy-{}"],
+    "play.py": [*VIEWER_DEFAULTS, "@policy-{}"],
+    "play_mujoco.py": [*PLAY_DEFAULTS, "@policy-{}"],
+    "deploy_g1.py": ["@policy-{}", *LO, *NOBODY],
+    "sim_robot.py": ["--domain", "231", "@policy-{}"],
+    "ship_policy.py": ["@run-{}", "dest"],
+    "upgrade_policy.py": ["@policy-{}"],
+    "bench_g1_runner.py": ["--policy", "@policy-{}"],
+    "bench_play.py": [*BENCH_PLAY_DEFAULTS, "--policy", "@policy-{}"],
+    "bench_physics.py": [*BENCH_PHYSICS_DEFAULTS, "--policy", "@policy-{}"],
+    "physics_guard.py": ["--policy", "@policy-{}"],
+}
+"""How each script that takes a policy folder is given one (``{}``: the case's name)."""
+ISSUE_41_POLICY_CASES = [
+    (script, [token.format(name) for token in args], ISSUE_41_MESSAGES[name])
+    for script, args in POLICY_ARGS.items()
+    for name in ISSUE_41_POLICIES
+]
+"""The policy folders of issue 41 that went wrong, each refused by every script that takes one."""
+NOT_UTF8 = os.fsdecode(b"caf\xe9")
+ODD = {
+    "@fifo": "FIFO (named pipe)",
+    "@socket": "a socket",
+    "/dev/null": "a character device",
+    "@dangling": "is a dangling symlink",
+    "@loop": "is a symlink loop",
+    NOT_UTF8: "the path is not valid UTF-8",
+}
+"""Paths that are neither a regular file nor a folder (or not to be looked at), and what is said of them."""
+OUTPUTS = [
+    ("evaluate.py", [*EVALUATE_DEFAULTS, "@policy", "--out"], ("@socket", "@dangling")),
+    ("ship_policy.py", ["@run"], ("@loop", "/dev/null")),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--out"], ("@fifo", "@dangling")),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--video"], ("@socket", NOT_UTF8)),
+    ("deploy_g1.py", ["@policy", *LO, *NOBODY, "--out"], ("/dev/null", "@loop")),
+    ("sim_robot.py", ["--domain", "231", "@policy", "--out"], ("/dev/null", "@fifo")),
+    ("bench_env.py", [*BENCH_ENV_DEFAULTS, "--out"], ("@socket", "@loop")),
+    ("bench_train.py", [*BENCH_TRAIN_DEFAULTS, "--out"], ("@dangling", NOT_UTF8)),
+    ("bench_scaling.py", [*BENCH_SCALING_DEFAULTS, "--out"], ("@fifo", "@loop")),
+    ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, "--out"], ("/dev/null", "@dangling")),
+    ("physics_guard.py", ["--out"], ("@socket", NOT_UTF8)),
+    ("bench_play.py", [*BENCH_PLAY_DEFAULTS, "--out"], ("@fifo", "@loop")),
+    ("bench_g1_runner.py", ["--out"], ("/dev/null", "@dangling")),
+]
+"""Every output path of every script (but the run folder export_onnx.py writes in, which must be a run),
+each given two of :data:`ODD`."""
+INPUTS = [
+    ("ship_policy.py", ["@run", "dest", "--report"]),
+    ("upgrade_policy.py", ["@policy-card", "--report"]),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--report"]),
+    ("sim_robot.py", ["--domain", "231", "@policy", "--remote"]),
+]
+"""The JSON files scripts read, each given a FIFO (which would be read forever)."""
+ISSUE_41_PATH_CASES = [
+    *[(script, [*args, path], ODD[path]) for script, args, paths in OUTPUTS for path in paths],
+    *[(script, [*args, "@fifo"], "fifo is a FIFO (named pipe), not a JSON file") for script, args in INPUTS],
+]
 CASES = [
+    *ISSUE_41_POLICY_CASES,
+    *ISSUE_41_PATH_CASES,
     *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],
     *[("bench_g1_runner.py", args, message) for args, message in BENCH_G1_CASES],
     *[("deploy_g1.py", args, message) for args, message in DEPLOY_CASES],
@@ -654,8 +810,8 @@ class Outcome:
     """A case's run: what the script printed and returned, and its folder's tree before and after."""
 
     result: subprocess.CompletedProcess[str]
-    before: set[str]
-    after: set[str]
+    before: dict[str, str]
+    after: dict[str, str]
 
 
 @pytest.fixture(scope="module")
@@ -687,9 +843,9 @@ def outcomes(
         prepared.append(((script, args), folder, argv))
 
     def run_case(folder: pathlib.Path, script: str, argv: list[str]) -> Outcome:
-        before = tree(folder)
+        before = contents(folder)
         result = run(SCRIPTS / script, *argv, cwd=folder)
-        return Outcome(result, before, tree(folder))
+        return Outcome(result, before, contents(folder))
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     workers = max(1, min(4, cores))
@@ -726,7 +882,7 @@ def test_help_lists_verbose_and_exits_0(tmp_path: pathlib.Path, script: str) -> 
     result = run(SCRIPTS / script, "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "--verbose" in result.stdout and not result.stderr
-    assert tree(tmp_path) == set()
+    assert contents(tmp_path) == {}
 
 
 def test_resume_honours_no_export_and_output_is_quiet(tmp_path: pathlib.Path) -> None:

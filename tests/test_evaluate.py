@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import onnxruntime
 import pytest
+from test_sim2sim import export_fields
 
 from configs.env import EnvConfig
 from configs.ppo import PPOConfig
@@ -23,7 +24,7 @@ from qw_warp.evaluation.evaluate import Recording, Setting, summarize, swing_cle
 from qw_warp.evaluation.report import check_targets
 from qw_warp.evaluation.stats import mean_ci, relative_level_db
 from qw_warp.kernels.observations import observation_terms, terms_size
-from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.policy.export import policy_to_onnx, write_policy
 from qw_warp.policy.jax_policy import load_policy
 from qw_warp.sim.env import INFO_FIELDS
 from qw_warp.sim.metadata import deployment_metadata
@@ -50,9 +51,7 @@ def policy_dir(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     folder = tmp_path_factory.mktemp("policy")
     model = policy_to_onnx(networks, params, normalizer, HISTORY, N_OBS)
     metadata = {
-        "format": POLICY_FORMAT,
-        "onnx": {"file": "policy.onnx"},
-        "training": {"config": "quiet"},
+        **export_fields(model, networks, params, normalizer, HISTORY, N_OBS),
         **deployment_metadata(EnvConfig(), *build_model(EnvConfig())),
     }
     write_policy(folder, model, metadata)
@@ -305,8 +304,12 @@ def test_policy_whose_onnx_disagrees_with_its_env_config_is_a_clear_error(tmp_pa
     params = networks.init(jax.random.PRNGKey(0), HISTORY, N_OBS - 2, 85)  # no clock in the ONNX
     model = policy_to_onnx(networks, params, init_normalizer(N_OBS - 2), HISTORY, N_OBS - 2)
     metadata = {"env_config": dataclasses.asdict(EnvConfig()), "training": {"config": "quiet"}}  # clock on
-    write_policy(tmp_path, model, metadata)
     from qw_warp.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="it has no format"):  # the exporter writes no such folder
+        write_policy(tmp_path, model, metadata)
+    (tmp_path / "policy.onnx").write_bytes(model.SerializeToString())
+    (tmp_path / "policy.json").write_text(json.dumps(metadata))
 
     with pytest.raises(ConfigError, match="takes 47 observation values, its env_config builds 49"):
         _ = load_policy(tmp_path).env_config

@@ -151,13 +151,8 @@ def test_layout_maps_policy_joints_onto_motors_by_name() -> None:
     assert held["right_elbow_joint"] == 25 and held["waist_pitch_joint"] == 14
     assert sorted(LAYOUT.motor.tolist()) == list(range(29))
     old = json.loads(json.dumps(META))
-    for entry in old["pd_gains"]:
-        del entry["joint_range"]
-    with pytest.raises(ConfigError, match="upgrade_policy.py"):
-        MotorLayout.from_policy(old)
-    old = json.loads(json.dumps(META))
     old["held_joints"][0]["joint"] = "tail_joint"
-    with pytest.raises(ConfigError, match="tail_joint"):
+    with pytest.raises(ConfigError, match="not G1 motors: tail_joint"):
         MotorLayout.from_policy(old)
 
 

@@ -55,6 +55,7 @@ def test_the_tree_keeps_every_contract(tree: pathlib.Path) -> None:
     [
         ("robot/g1_runner.py", "import jax", "neither JAX, Warp nor MuJoCo"),
         ("robot/g1_dds.py", "import mujoco", "neither JAX, Warp nor MuJoCo"),
+        ("policy/folder.py", "from qw_warp.sim import metadata", "neither JAX, Warp nor MuJoCo"),
         ("sim/metrics.py", "from qw_warp.training import train", "layers"),
         ("policy/onnx_policy.py", "from qw_warp.evaluation import report", "layers"),
         ("training/train.py", "from qw_warp.evaluation import evaluate", "layers"),

@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import quiet_test_config
+from test_sim2sim import export_fields
 
 from configs.env import EnvConfig, GaitConfig
 from configs.ppo import PPOConfig
@@ -66,10 +67,10 @@ def untrained_policy(folder: pathlib.Path, config: EnvConfig) -> pathlib.Path:
     history = config.observations.history_length
     networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
     params = networks.init(jax.random.PRNGKey(1), history, num_obs, num_privileged)
-    model = policy_to_onnx(networks, params, init_normalizer(num_obs), history, num_obs)
+    normalizer = init_normalizer(num_obs)
+    model = policy_to_onnx(networks, params, normalizer, history, num_obs)
     metadata = {
-        "format": POLICY_FORMAT,
-        "training": {"config": "quiet"},
+        **export_fields(model, networks, params, normalizer, history, num_obs),
         **deployment_metadata(config, mjm, layout),
     }
     write_policy(folder, model, metadata)

@@ -9,24 +9,49 @@ import os
 import pathlib
 import subprocess
 import sys
+from typing import Any
 
 import jax
 import mujoco
 import numpy as np
+import onnx
 import pytest
 from conftest import quiet_test_config
 
 from configs.env import GaitConfig
 from configs.ppo import PPOConfig
-from qw_warp.agents.networks import make_actor_critic
-from qw_warp.agents.normalizer import init_normalizer
+from qw_warp.agents.networks import ActorCritic, ActorCriticParams, make_actor_critic
+from qw_warp.agents.normalizer import NormalizerState, init_normalizer
 from qw_warp.evaluation.evaluate import Setting, summarize
 from qw_warp.evaluation.report import sim2sim_check
 from qw_warp.evaluation.sim2sim import PolicyRunner, VideoWriter, stiff_contact_config, walk_mujoco
-from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, write_policy
+from qw_warp.policy.export import POLICY_FORMAT, policy_to_onnx, verify_onnx, write_policy
 from qw_warp.sim.env import QuietWalkEnv
 
 PLAY = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "play_mujoco.py"
+
+
+def export_fields(
+    model: onnx.ModelProto,
+    networks: ActorCritic,
+    params: ActorCriticParams,
+    normalizer: NormalizerState,
+    history_length: int,
+    num_obs: int,
+) -> dict[str, Any]:
+    """``policy.json``'s format, ``onnx`` and ``training`` of an untrained ``quiet`` policy, as the
+    exporter writes them (its ONNX checked against JAX)."""
+    error = verify_onnx(model, networks, params, normalizer, history_length, num_obs)
+    return {
+        "format": POLICY_FORMAT,
+        "onnx": {
+            "file": "policy.onnx",
+            "inputs": {"history": ["batch", history_length, num_obs]},
+            "outputs": {"actions": ["batch", 12], "velocity_estimate": ["batch", 3]},
+            "max_abs_error_vs_jax": error,
+        },
+        "training": {"config": "quiet", "iteration": 0, "env_steps": 0},
+    }
 
 
 def write_untrained_policy(folder: pathlib.Path, env: QuietWalkEnv | None = None) -> None:
@@ -34,9 +59,10 @@ def write_untrained_policy(folder: pathlib.Path, env: QuietWalkEnv | None = None
     env = env or QuietWalkEnv(quiet_test_config(), num_envs=1, device="cpu")
     networks = make_actor_critic(PPOConfig(encoder_hidden=(16,), actor_hidden=(16,), critic_hidden=(16,)), 12)
     params = networks.init(jax.random.PRNGKey(1), env.history_length, env.num_obs, env.num_privileged)
-    model = policy_to_onnx(networks, params, init_normalizer(env.num_obs), env.history_length, env.num_obs)
-    metadata = {"format": POLICY_FORMAT, "onnx": {"file": "policy.onnx"}, "training": {"config": "quiet"}}
-    write_policy(folder, model, {**metadata, **env.deployment_metadata()})
+    normalizer = init_normalizer(env.num_obs)
+    model = policy_to_onnx(networks, params, normalizer, env.history_length, env.num_obs)
+    header = export_fields(model, networks, params, normalizer, env.history_length, env.num_obs)
+    write_policy(folder, model, {**header, **env.deployment_metadata()})
 
 
 @pytest.mark.parametrize("gait_clock", [False, True])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from qw_warp.errors import ConfigError
 from qw_warp.evaluation.stats import fmt_ci
 
 
@@ -104,3 +105,29 @@ def targets_section(report: dict[str, Any], variant: str) -> list[str]:
         *(f"| {target} | {measured} | {'yes' if met else '**no**'} |" for target, measured, met in rows),
         "",
     ]
+
+
+def report_sections(report: dict[str, Any], variant: str, where: str) -> tuple[list[str], list[str]]:
+    """The card's evaluation and targets sections of ``variant`` from ``report`` (read from the file
+    ``where`` names), made before anything is written.
+
+    Raises:
+        ConfigError: if the report holds no evaluation of ``variant`` (a card quotes its own policy's
+            figures, never none or another's), or is not a report that ``scripts/evaluate.py`` wrote.
+    """
+    main = report.get("main")
+    if not isinstance(main, dict):
+        raise ConfigError(f"{where}: main must be an object of settings, got {type(main).__name__}")
+    if not variant_settings(report, variant):
+        raise ConfigError(
+            f"{where} holds no evaluation of variant {variant!r} (its settings: "
+            f"{', '.join(main) or 'none'}); a card quotes its own policy's figures: pass the report of "
+            "an evaluation of this policy"
+        )
+    try:
+        return evaluation_section(report, variant), targets_section(report, variant)
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise ConfigError(
+            f"{where} is not a report.json of scripts/evaluate.py: its {variant} settings lack what a card "
+            f"quotes ({type(err).__name__}: {err})"
+        ) from None

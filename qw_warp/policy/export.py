@@ -14,6 +14,7 @@ is checked against the JAX policy with onnxruntime on random histories (``verify
 
 from __future__ import annotations
 
+import json
 import pathlib
 from typing import Any
 
@@ -25,13 +26,11 @@ from onnx import TensorProto, helper, numpy_helper
 from qw_warp.agents.networks import VELOCITY_DIM, ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState
 from qw_warp.files import write_atomically, write_json
+from qw_warp.policy.folder import POLICY_FORMAT as POLICY_FORMAT
+from qw_warp.policy.folder import check_policy
 from qw_warp.policy.onnx_policy import METADATA_FILE, ONNX_FILE
 
 OPSET = 17
-POLICY_FORMAT = "qw-warp policy 2"
-"""Schema of ``policy.json``. Version 2 added what a runner needs beyond the observation layout: the
-simulation to rebuild (``simulation``), the PD model, the held joints' effort limits, the nominal
-command, the K the policy was trained with, the velocity estimate's frame and how to fill the history."""
 
 
 class _Graph:
@@ -154,9 +153,17 @@ def write_policy(
     model: onnx.ModelProto,
     metadata: dict[str, Any],
 ) -> tuple[pathlib.Path, pathlib.Path]:
-    """``policy.onnx`` and ``policy.json`` into ``directory``, each atomically."""
-    directory.mkdir(parents=True, exist_ok=True)
+    """``policy.onnx`` and ``policy.json`` into ``directory``, each atomically, once they pass the one
+    check of a policy folder (``qw_warp.policy.folder``): nothing is written that a runner would refuse.
+
+    Raises:
+        ConfigError: naming the field of ``metadata`` or the shape of ``model`` that is wrong.
+    """
     onnx_path, json_path = directory / ONNX_FILE, directory / METADATA_FILE
-    write_atomically(onnx_path, model.SerializeToString())
+    graph = model.SerializeToString()
+    written = json.loads(json.dumps(metadata, default=float))  # what policy.json will hold
+    check_policy(written, graph, f"the {json_path} to write", f"the {onnx_path} to write")
+    directory.mkdir(parents=True, exist_ok=True)
+    write_atomically(onnx_path, graph)
     write_json(json_path, metadata)
     return onnx_path, json_path

@@ -35,6 +35,9 @@ OBSERVATION_TERMS = (
     "command",
 )
 """The observation terms a runner can compute (``policy.json``'s ``observation_terms`` name them)."""
+COMMANDS = ("vx", "vy", "yaw_rate", "base_height", "K")
+"""The command's entries, in ``policy.json``'s ``command_layout`` order (keys of its
+``command_ranges``)."""
 
 
 def read_policy_metadata(folder: pathlib.Path) -> dict[str, Any]:

@@ -260,6 +260,9 @@ class MotorLayout:
     """``[n]`` motor index of each joint."""
     kp: np.ndarray
     kd: np.ndarray
+    """``[n]`` the gains of ``policy.json``: the most the runner ever commands."""
+    effort: np.ndarray
+    """``[n]`` effort limits (N m)."""
     stand: np.ndarray
     """``[n]`` the standing pose: ``standing_pose`` for the legs, each held joint's target."""
     low: np.ndarray
@@ -268,21 +271,13 @@ class MotorLayout:
 
     @classmethod
     def from_policy(cls, meta: dict[str, Any]) -> MotorLayout:
-        """From ``policy.json``; ``ConfigError`` if a joint is not a G1 motor or lacks a range."""
+        """From a ``policy.json`` that passed ``qw_warp.policy.folder``'s check; ``ConfigError`` if a
+        joint is not a G1 motor."""
         entries = [*meta["pd_gains"], *meta["held_joints"]]
         names = [e["joint"] for e in entries]
-        if [e["joint"] for e in meta["pd_gains"]] != list(meta["joint_names"]):
-            raise ConfigError("policy.json's pd_gains do not follow its joint_names")
         unknown = [n for n in names if n not in G1_MOTORS]
-        if unknown or len(set(names)) != len(names):
-            raise ConfigError(
-                f"policy.json commands joints that are not distinct G1 motors: {unknown or names}"
-            )
-        if any("joint_range" not in e for e in entries):
-            raise ConfigError(
-                "policy.json gives no joint ranges (format before the robot runner); "
-                "run scripts/upgrade_policy.py on the folder"
-            )
+        if unknown:
+            raise ConfigError(f"policy.json commands joints that are not G1 motors: {', '.join(unknown)}")
         ranges = np.array([e["joint_range"] for e in entries], float)
         stand = [*meta["standing_pose"], *(e["target"] for e in meta["held_joints"])]
         return cls(
@@ -290,6 +285,7 @@ class MotorLayout:
             motor=np.array([G1_MOTORS.index(n) for n in names]),
             kp=np.array([e["kp"] for e in entries], float),
             kd=np.array([e["kd"] for e in entries], float),
+            effort=np.array([e["effort_limit"] for e in entries], float),
             stand=np.array(stand, float),
             low=ranges[:, 0],
             high=ranges[:, 1],

@@ -6,11 +6,13 @@ nothing but MuJoCo (``tests/minimal_runner.py`` does)."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import mujoco
 
 from configs.env import EnvConfig
+from qw_warp.errors import ConfigError, ModelError
 from qw_warp.kernels.observations import observation_terms, privileged_terms
 from qw_warp.sim.model import RobotLayout
 
@@ -230,3 +232,95 @@ def deployment_metadata(config: EnvConfig, mjm: mujoco.MjModel, layout: RobotLay
         "simulation": simulation_metadata(config, mjm, layout),
         "env_config": dataclasses.asdict(config),
     }
+
+
+MODEL_FIELDS = (
+    "joint_names",
+    "standing_pose",
+    "action_scale",
+    "action_clip",
+    "pd_gains",
+    "held_joints",
+    "control_rate_hz",
+    "pd_rate_hz",
+    "history_length",
+    "observation_terms",
+    "observation_scales",
+    "gait",
+    "command_ranges",
+    "nominal_command",
+    ("simulation", "model", "file"),
+    ("simulation", "option"),
+    ("simulation", "actuators"),
+    ("simulation", "floor_geom"),
+    ("simulation", "collision_geoms"),
+    ("simulation", "contact_exclusions"),
+    ("simulation", "initial_qpos"),
+    ("simulation", "feet", "bodies"),
+    ("simulation", "feet", "corners_body_frame"),
+)
+"""The fields of ``policy.json`` that :func:`deployment_metadata` derives from the model and that a
+runner or a simulator reads (its prose is left out)."""
+
+
+def _difference(path: str, given: Any, derived: Any) -> tuple[str, Any, Any] | None:
+    """Where ``given`` (a field of the file) first differs from ``derived``: ``None``, or that place's
+    path, its value and the derived one."""
+    if isinstance(derived, dict):
+        if not isinstance(given, dict):
+            return path, given, derived
+        for key, value in derived.items():
+            found = _difference(f"{path}.{key}", given.get(key), value)
+            if found:
+                return found
+        return None
+    if isinstance(derived, list | tuple):
+        if not isinstance(given, list) or len(given) != len(derived):
+            return path, given, derived
+        for i, (a, b) in enumerate(zip(given, derived, strict=True)):
+            found = _difference(f"{path}[{i}]", a, b)
+            if found:
+                return found
+        return None
+    numbers = [isinstance(x, int | float) and not isinstance(x, bool) for x in (given, derived)]
+    if all(numbers) and math.isclose(given, derived, rel_tol=1e-9, abs_tol=1e-12):
+        return None
+    return None if not all(numbers) and given == derived else (path, given, derived)
+
+
+def check_against_model(metadata: dict[str, Any], where: str) -> None:
+    """The check of a ``policy.json`` (``qw_warp.policy.folder``'s, passed already) against the model its
+    ``env_config`` builds: every field of :data:`MODEL_FIELDS` is what :func:`deployment_metadata`
+    derives from that model, so that the joint names, gains, ranges, standing pose and rates a runner
+    reads are those of the robot that training simulated.
+
+    Raises:
+        ConfigError: ``<where>: <field> is <its value> where ...`` for the first that differs;
+        ModelError: when its env_config builds no model (a joint, body, gain or file missing).
+    """
+    from configs.serialize import from_dict
+    from qw_warp.sim.model import build_model
+
+    config = from_dict(EnvConfig, metadata["env_config"], where=f"{where} env_config")
+    try:
+        model, layout = build_model(config)
+    except ModelError as err:
+        raise ModelError(f"{where}: its env_config builds no model: {err}") from None
+    derived = deployment_metadata(config, model, layout)
+    for field in MODEL_FIELDS:
+        path = (field,) if isinstance(field, str) else field
+        given, want = metadata, derived
+        for key in path:
+            given, want = given.get(key) if isinstance(given, dict) else None, want[key]
+        found = _difference(".".join(path), given, want)
+        if found:
+            place, value, expected = found
+            raise ConfigError(
+                f"{where}: {place} is {_brief(value)} where the model that its env_config builds gives "
+                f"{_brief(expected)} (scripts/upgrade_policy.py writes the fields env_config derives)"
+            )
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:77]}..."

@@ -47,9 +47,10 @@ from qw_warp.evaluation.sim2sim import (
 )
 from qw_warp.evaluation.stats import relative_level_db
 from qw_warp.kernels.foot_contact import EVENT_KINDS
+from qw_warp.policy.onnx_policy import COMMANDS
 from qw_warp.sim.env import INFO_FIELDS
 from qw_warp.sim.metrics import FEET
-from qw_warp.viewer.options import COMMANDS, SPEEDS
+from qw_warp.viewer.options import SPEEDS
 
 FALL_RESET_S = 1.0
 """How long a fallen robot lies before the loop resets every robot to the start state."""

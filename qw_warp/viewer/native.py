@@ -8,9 +8,10 @@ from __future__ import annotations
 import threading
 import time
 
+from qw_warp.policy.onnx_policy import COMMANDS
 from qw_warp.viewer.drawing import RobotPose
 from qw_warp.viewer.loop import PlayLoop, Push
-from qw_warp.viewer.options import COMMANDS, SPEEDS
+from qw_warp.viewer.options import SPEEDS
 
 # GLFW key codes (mujoco.viewer passes them to the key callback).
 KEY_SPACE, KEY_COMMA, KEY_MINUS, KEY_PERIOD, KEY_EQUAL = 32, 44, 45, 46, 61

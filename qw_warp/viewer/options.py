@@ -1,4 +1,4 @@
-"""What the viewer's command line checks before anything loads: the command entries, the speeds, whether
+"""What the viewer's command line checks before anything loads: the speeds, whether
 a display exists, whether the web viewer's port is free (no simulation, JAX or Warp imported here)."""
 
 from __future__ import annotations
@@ -10,9 +10,6 @@ import sys
 
 from qw_warp.errors import ConfigError
 
-COMMANDS = ("vx", "vy", "yaw_rate", "base_height", "K")
-"""The command's entries, in ``policy.json``'s ``command_layout`` order (keys of its
-``command_ranges``)."""
 SPEEDS = (1.0, 0.5, 0.25, 0.1, 0.05)
 """Simulated seconds per wall-clock second the viewer can run at: real time or slower."""
 

@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 
 from qw_warp.errors import ConfigError
+from qw_warp.policy.onnx_policy import COMMANDS
 from qw_warp.viewer.drawing import MESH_REDUCTION, RobotPose, corner_bodies, geom_mesh, geom_rgb, mesh_geoms
 from qw_warp.viewer.loop import PlayLoop, Push, Snapshot
-from qw_warp.viewer.options import COMMANDS, SPEEDS, check_port_free
+from qw_warp.viewer.options import SPEEDS, check_port_free
 
 POLICY_COLORS = ("#1f77b4", "#d95f02", "#2ca02c", "#9467bd")
 """Plot colour of each policy (the first is the one played; the others from ``--compare``)."""
