@@ -14,7 +14,9 @@ config; only the run length (``--iterations``/``--timesteps``/``--max-minutes``)
 flags may change, and any other config flag is refused.
 
 Every value is checked (``configs.validation``, ``Cluster.validate``, ``--out``) before anything is
-written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2.
+written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2. A new
+run's ``--out`` is a new or empty folder (never a shipped policy, nor anything else that is not this
+run); a resumed run's is its own, and it must ask for more iterations than its newest checkpoint has.
 
 Several GPUs (``qw_warp.training.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
 host, each simulating ``num_envs / N`` worlds, and averages the PPO gradients over them; the run
@@ -40,7 +42,14 @@ from qw_warp.checks import check_output_dir
 from qw_warp.cli import run
 from qw_warp.errors import ConfigError
 from qw_warp.training.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
-from qw_warp.training.run_folder import CONFIG_FILE, RUN_LENGTH_FIELDS, check_run_folder, save_config
+from qw_warp.training.run_folder import (
+    CHECKPOINT_DIR,
+    RUN_LENGTH_FIELDS,
+    check_new_run_folder,
+    check_run_folder,
+    newest_checkpoint,
+    save_config,
+)
 
 DEVICES = ("cuda", "cpu")
 CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out")
@@ -50,7 +59,8 @@ CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out"
 @dataclasses.dataclass(frozen=True)
 class TrainArgs(TrainConfig):
     out: str | None = None
-    """Run folder (default: runs/<config>-<date>-<time>). Must not hold a run unless --resume."""
+    """Run folder (default: runs/<config>-<date>-<time>): a new or empty folder, or with --resume the
+    run's own."""
     resume: bool = False
     """Continue the run in --out from its newest checkpoint."""
     progress: bool = True
@@ -143,16 +153,23 @@ def resolve(args: TrainArgs, argv: list[str]) -> tuple[TrainConfig, pathlib.Path
                 f"(only {allowed} may change; start a new run to change the rest)"
             )
         run_dir = pathlib.Path(args.out)
+        if cluster.writes:
+            check_output_dir(run_dir, "--out")
         saved = check_run_folder(run_dir, "--out", needs_checkpoint=cluster.writes)
         changes = {field: getattr(config, field) for field in set(flags.values())}
         config = dataclasses.replace(saved, **changes)
+        reached = newest_checkpoint(run_dir / CHECKPOINT_DIR) if cluster.writes else None
+        if reached is not None and reached >= config.total_iterations():
+            raise ConfigError(
+                f"--out {run_dir} is at iteration {reached} already and would train to "
+                f"{config.total_iterations()}: ask for more with --iterations (or --timesteps)"
+            )
     else:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = pathlib.Path(args.out or f"runs/{config.config}-{stamp}")
-        if cluster.writes and (run_dir / CONFIG_FILE).exists():
-            raise ConfigError(f"--out {run_dir} already holds a run; pass --resume or choose another folder")
-    if cluster.writes:
-        check_output_dir(run_dir, "--out")
+        if cluster.writes:
+            check_output_dir(run_dir, "--out")
+            check_new_run_folder(run_dir, "--out")
     validate(config)
     validate_config(config.ppo)
     cluster.validate(config.num_envs)

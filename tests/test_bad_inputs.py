@@ -58,6 +58,7 @@ def _run_folder(
         (folder / "config.json").write_text(config)
     if checkpoint:
         (folder / "checkpoints" / "1").mkdir(parents=True)
+        (folder / "checkpoints" / "1" / "checksums.json").write_text("{}")  # a checkpoint whose save ended
     for name in ("policy.onnx", "policy.json"):
         shutil.copyfile(POLICY / name, folder / name)
     if policy is not None:
@@ -300,6 +301,10 @@ TRAIN_CASES = [
     (["--out", "@file/run"], "is a file, not a folder"),
     (["--out", "/proc/qw-warp-run"], "/proc is not writable"),
     (["--out", "@run"], "already holds a run"),
+    (["--out", "@shipped"], "--out shipped holds a shipped policy (policy.json, policy.onnx, MODEL_CARD.md)"),
+    (["--out", "@not-a-run"], "--out notes holds todo.txt, which is no training run"),
+    (["--out", "@dangling"], "--out dangling: dangling is a dangling symlink"),
+    (["--out", "@loop"], "--out loop-a: loop-a is a symlink loop"),
 ]
 RESUME_CASES = [
     (["--resume"], "--resume needs --out RUN_DIR"),
@@ -329,6 +334,9 @@ EXPORT_CASES = [
     (["@run-no-checkpoint"], "has no checkpoint"),
     (["@run", "second"], "unknown option(s) second"),
     (["@run", "--fast"], "unknown option(s) --fast"),
+]
+RESUME_LENGTH_CASES = [  # --iterations not appended: these ask for no more than the run has
+    (["--resume", "--out", "@run", "--iterations", "1"], "--out run is at iteration 1 already"),
 ]
 SHIP_CASES = [
     (["@run"], "Missing from"),
@@ -725,6 +733,7 @@ ODD = {
 }
 """Paths that are neither a regular file nor a folder (or not to be looked at), and what is said of them."""
 OUTPUTS = [
+    ("train_warp.py", [*TRAIN_DEFAULTS, "--out"], ("@fifo", NOT_UTF8)),
     ("evaluate.py", [*EVALUATE_DEFAULTS, "@policy", "--out"], ("@socket", "@dangling")),
     ("ship_policy.py", ["@run"], ("@loop", "/dev/null")),
     ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--out"], ("@fifo", "@dangling")),
@@ -755,6 +764,7 @@ ISSUE_41_PATH_CASES = [
 CASES = [
     *ISSUE_41_POLICY_CASES,
     *ISSUE_41_PATH_CASES,
+    *[("train_warp.py", args, message) for args, message in RESUME_LENGTH_CASES],
     *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],
     *[("bench_g1_runner.py", args, message) for args, message in BENCH_G1_CASES],
     *[("deploy_g1.py", args, message) for args, message in DEPLOY_CASES],

@@ -25,8 +25,7 @@ from qw_warp.agents.networks import ActorCritic, ActorCriticParams
 from qw_warp.agents.normalizer import NormalizerState, init_normalizer
 from qw_warp.agents.ppo import TrainState
 from qw_warp.errors import CheckpointError
-
-MANIFEST = "checksums.json"
+from qw_warp.training.run_folder import MANIFEST, newest_checkpoint
 
 
 class Checkpointer:
@@ -57,10 +56,7 @@ class Checkpointer:
 
     def latest_iteration(self) -> int | None:
         """Iteration of the newest complete checkpoint (committed by orbax, manifest written), or ``None``."""
-        for step in sorted(self.manager.all_steps(), reverse=True):
-            if (self.directory / str(step) / MANIFEST).is_file():
-                return step
-        return None
+        return newest_checkpoint(self.directory)
 
     def save(
         self, train_state: TrainState, simulator: dict[str, np.ndarray], metadata: dict[str, Any]

@@ -21,6 +21,10 @@ CHECKPOINT_DIR = "checkpoints"
 TENSORBOARD_DIR = "tb"
 METRICS_FILE = "metrics.jsonl"
 SESSIONS_FILE = "sessions.jsonl"
+MANIFEST = "checksums.json"
+"""The SHA-256 manifest of a checkpoint's files, written last: a checkpoint without one is incomplete."""
+SHIPPED_FILES = ("policy.json", "policy.onnx", "MODEL_CARD.md")
+"""What a shipped policy folder holds (``scripts/ship_policy.py``)."""
 RUN_LENGTH_FIELDS = ("iterations", "timesteps", "max_minutes", "checkpoint_every", "log_every", "export")
 """Fields a resumed run may change; every other field must equal the checkpoint's."""
 
@@ -56,14 +60,43 @@ def read_jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
     return records
 
 
+def newest_checkpoint(checkpoints: pathlib.Path) -> int | None:
+    """The iteration of the newest complete checkpoint (its :data:`MANIFEST` written) in the folder
+    ``checkpoints``, or ``None``."""
+    if not checkpoints.is_dir():
+        return None
+    complete = [int(p.name) for p in checkpoints.iterdir() if p.name.isdigit() and (p / MANIFEST).is_file()]
+    return max(complete, default=None)
+
+
+def check_new_run_folder(path: pathlib.Path, flag: str) -> None:
+    """Raise unless ``path`` (named by ``flag``) can hold a new run: a folder to create, or an empty
+    one. A run, a shipped policy and anything else already there would be overwritten or mixed in.
+    """
+    if (path / CONFIG_FILE).exists():
+        raise ConfigError(f"{flag} {path} already holds a run; pass --resume or choose another folder")
+    held = sorted(p.name for p in path.iterdir()) if path.is_dir() else []
+    shipped = [name for name in SHIPPED_FILES if name in held]
+    if shipped:
+        raise ConfigError(
+            f"{flag} {path} holds a shipped policy ({', '.join(shipped)}), which training would overwrite; "
+            "choose a new folder"
+        )
+    if held:
+        listed = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
+        raise ConfigError(
+            f"{flag} {path} holds {listed}, which is no training run: a new run needs a new or empty folder"
+        )
+
+
 def check_run_folder(path: pathlib.Path, flag: str, needs_checkpoint: bool) -> TrainConfig:
     """The config of the run folder ``path`` (named by ``flag``), after checking that it is one.
 
     Args:
         path: the folder.
         flag: how the user named it (``--out``, ``RUN_DIR``), for the messages.
-        needs_checkpoint: also require a checkpoint in ``checkpoints/`` (whether it is complete and
-            intact is checked when it is read).
+        needs_checkpoint: also require a complete checkpoint in ``checkpoints/`` (whether it is intact
+            is checked when it is read).
 
     Raises:
         ConfigError: if ``path`` holds no ``config.json``, or one that is unreadable, from another
@@ -76,9 +109,6 @@ def check_run_folder(path: pathlib.Path, flag: str, needs_checkpoint: bool) -> T
         validate(config)
     except ConfigError as err:
         raise ConfigError(f"{path / CONFIG_FILE}: {err}") from None
-    checkpoints = path / CHECKPOINT_DIR
-    if needs_checkpoint and not (
-        checkpoints.is_dir() and any(p.name.isdigit() and p.is_dir() for p in checkpoints.iterdir())
-    ):
-        raise ConfigError(f"{flag} {path} has no checkpoint in {CHECKPOINT_DIR}/")
+    if needs_checkpoint and newest_checkpoint(path / CHECKPOINT_DIR) is None:
+        raise ConfigError(f"{flag} {path} has no checkpoint in {CHECKPOINT_DIR}/ (none whose save completed)")
     return config
