@@ -37,3 +37,8 @@ class CheckpointError(QwWarpError):
 
 class DistributedError(QwWarpError):
     """A process of a run over several devices could not join the others, or one of them failed."""
+
+
+class LoopError(QwWarpError):
+    """A loop that drives the robot or a simulation stopped on an exception: the robot runner's (after
+    it sent damping for a second) or the viewer's. The message says where and why."""

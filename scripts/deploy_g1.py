@@ -3,11 +3,14 @@
     python scripts/deploy_g1.py policies/quiet --net eth0          # the robot, on a gantry first
     python scripts/deploy_g1.py policies/quiet --net lo            # sim_robot.py on this machine
 
-Reads only policy.json and policy.onnx; needs numpy, onnxruntime and unitree_sdk2py (pip install -e
-".[robot]"), neither JAX nor Warp. It waits for the robot's LowState_, checks that the robot's motors are
-the ones policy.json commands, prints what it will do, and only then sends LowCmd_ on rt/lowcmd at
-50 Hz: passive (damping) until the start button, a stand-up to the standing pose, hold until A, then
-the policy. select (the stop button) and every fault go to damping; see the README, "On the robot".
+Reads only policy.json and policy.onnx, checked whole first (qw_warp.policy.folder); needs numpy, onnx,
+onnxruntime, jsonschema and unitree_sdk2py (pip install -e ".[robot]"), neither JAX, Warp nor MuJoCo.
+It waits for the robot's LowState_, checks that the robot's motors are the ones policy.json commands,
+prints what it will do, and only then sends LowCmd_ on rt/lowcmd at 50 Hz: passive (damping) until the
+start button, a stand-up to the standing pose, hold until A, then the policy. select (the stop button),
+every fault and every command that fails the runner's check go to damping; an exception in the loop
+sends damping for a second, then ends the run with one error: line and exit status 2. See the README,
+"On the robot".
 
 Remote: left stick vx and vy, right stick left-right the yaw rate, right stick up-down turns K (0.5 per
 second at full stick), up and down step the base height by 1 cm. The command is printed once a second,
@@ -26,7 +29,7 @@ import tyro
 
 from qw_warp.checks import check_finite, check_output_file
 from qw_warp.cli import run
-from qw_warp.errors import EXIT_STATUS, ConfigError, QwWarpError, error_line
+from qw_warp.errors import EXIT_STATUS, ConfigError, LoopError, QwWarpError, error_line
 from qw_warp.policy.folder import check_policy_folder
 
 
@@ -115,7 +118,9 @@ def plan(runner: Any, kind: str, args: DeployArgs) -> str:
             f"  gains kp {sorted(set(layout.kp.tolist()))}, kd {sorted(set(layout.kd.tolist()))}; "
             "damping: kp 0, the same kd",
             f"  damping on: select, LowState_ {limits.lost_after:g} periods old, tilt > "
-            f"{limits.max_tilt:g} rad, a joint {limits.joint_margin:g} rad out of range, a non-finite action",
+            f"{limits.max_tilt:g} rad, a joint {limits.joint_margin:g} rad out of range, a non-finite "
+            "or missing action, a command that fails the check (finite, gains and torques within "
+            "policy.json's limits, targets within the joint ranges), an error (then exit)",
             f"  stand-up: >= {limits.stand_s:g} s, joints <= {limits.stand_speed:g} rad/s",
             "  remote: start = stand up, A = walk, select = stop (damping); left stick vx "
             f"{ranges['vx']} / vy {ranges['vy']}, right stick x yaw {ranges['yaw_rate']}, "
@@ -128,6 +133,14 @@ def plan(runner: Any, kind: str, args: DeployArgs) -> str:
 def main(args: DeployArgs) -> None:
     validate(args)
     from qw_warp.policy.onnx_policy import OnnxPolicy
+
+    serve(args, OnnxPolicy(args.policy))
+
+
+def serve(args: DeployArgs, policy: Any) -> None:
+    """Run ``policy`` (an ``OnnxPolicy``) on the robot of ``args``, then end the process: with 0, or
+    with one ``error:`` line and exit status 2 when the robot is refused or the loop stopped on an
+    error (after a second of damping)."""
     from qw_warp.robot import g1_dds
     from qw_warp.robot.g1_runner import (
         G1Runner,
@@ -138,7 +151,6 @@ def main(args: DeployArgs) -> None:
         use_realtime_priority,
     )
 
-    policy = OnnxPolicy(args.policy)
     limits = SafetyLimits(
         lost_after=args.lost_after,
         max_tilt=args.max_tilt,
@@ -154,7 +166,7 @@ def main(args: DeployArgs) -> None:
     link = g1_dds.RobotLink(kit)
     try:
         run_on(args, runner, link)
-    except QwWarpError as err:  # refused once DDS runs: the same one line, then the same way out
+    except QwWarpError as err:  # refused or failed once DDS runs: the same one line, then the same way out
         print(error_line(err), file=sys.stderr)
         g1_dds.leave(EXIT_STATUS)
     g1_dds.leave(0)
@@ -163,7 +175,7 @@ def main(args: DeployArgs) -> None:
 def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
     """Wait for the robot, check it, say what will happen, run, report."""
     from qw_warp.robot import g1_dds
-    from qw_warp.robot.g1_runner import check_robot_motors, control_loop
+    from qw_warp.robot.g1_runner import DAMPING_HOLD_S, check_robot_motors, control_loop
 
     try:
         first = link.wait_newer(-1, args.wait_s)
@@ -189,6 +201,7 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
         from qw_warp.files import write_json
 
         result = {
+            "error": report.error,
             "transitions": [
                 {
                     "time": t.time,
@@ -209,6 +222,10 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         write_json(args.out, result)
+    if report.error is not None:
+        raise LoopError(
+            f"the control loop stopped on {report.error}; the robot was sent damping for {DAMPING_HOLD_S:g} s"
+        )
 
 
 if __name__ == "__main__":

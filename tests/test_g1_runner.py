@@ -19,6 +19,7 @@ from qw_warp.policy.onnx_policy import OnnxPolicy
 from qw_warp.robot.g1_runner import (
     G1_MOTORS,
     G1Runner,
+    MotorCommand,
     MotorLayout,
     Remote,
     RobotState,
@@ -27,6 +28,7 @@ from qw_warp.robot.g1_runner import (
     State,
     Sticks,
     check_robot_motors,
+    command_fault,
     command_ranges,
     encode_remote,
     fault,
@@ -214,3 +216,103 @@ print("walks", runner.targets.round(3).tolist())
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.startswith("walks")
+
+
+def walking_command() -> MotorCommand:
+    """A command as the runner sends it while walking: the standing pose with the policy's gains."""
+    n = len(G1_MOTORS)
+    cmd = MotorCommand(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, bool), 5)
+    cmd.q[LAYOUT.motor], cmd.kp[LAYOUT.motor], cmd.kd[LAYOUT.motor] = LAYOUT.stand, LAYOUT.kp, LAYOUT.kd
+    cmd.enabled[LAYOUT.motor] = True
+    return cmd
+
+
+def test_the_command_check_refuses_every_kind_of_bad_command() -> None:
+    assert command_fault(walking_command(), LAYOUT) is None
+    knee = G1_MOTORS.index("left_knee_joint")
+    j = LAYOUT.names.index("left_knee_joint")
+    cases = [
+        ("q", np.nan, "its q of left_knee_joint is nan, not a finite number"),
+        ("dq", np.inf, "its dq of left_knee_joint is inf"),
+        ("kd", -np.inf, "its kd of left_knee_joint is -inf"),
+        ("tau", np.nan, "its tau of left_knee_joint is nan"),
+        ("kp", LAYOUT.kp[j] + 1.0, "its kp of left_knee_joint is 151, outside [0, 150]"),
+        ("kp", -1.0, "its kp of left_knee_joint is -1, outside [0, 150]"),
+        ("kd", LAYOUT.kd[j] * 2, "its kd of left_knee_joint is 8, outside [0, 4]"),
+        ("tau", LAYOUT.effort[j] + 1.0, "its tau of left_knee_joint is 140, outside [-139, 139]"),
+        ("q", LAYOUT.high[j] + 0.01, "its target of left_knee_joint is 2.890 rad, outside the joint's range"),
+    ]
+    for field, value, message in cases:
+        cmd = walking_command()
+        getattr(cmd, field)[knee] = value
+        assert command_fault(cmd, LAYOUT).startswith(message), (field, value)
+    damping = walking_command()
+    damping.kp[:] = 0.0
+    damping.q[knee] = 10.0  # no position held: the target is not one
+    assert command_fault(damping, LAYOUT) is None
+    short = dataclasses.replace(walking_command(), q=np.zeros(28))
+    assert command_fault(short, LAYOUT) == "its q holds 28 values, not one per motor (29)"
+    legs_only = MotorLayout.from_policy({**META, "held_joints": []})
+    assert command_fault(walking_command(), legs_only).startswith("it drives waist_yaw_joint, which")
+
+
+def walking_runner() -> tuple[G1Runner, float]:
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    runner.state, now = State.HOLD, 0.0
+    for keys in ({"A"}, set(), {"A"}):
+        now += runner.dt
+        runner.step(standing(Remote(keys=frozenset(keys)), now), now)
+    assert runner.state is State.WALK
+    return runner, now
+
+
+def test_a_command_that_fails_the_check_is_replaced_by_damping_which_latches() -> None:
+    """A NaN in the standing pose (which the check of policy.json refuses) never reaches the robot."""
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    runner.state = State.HOLD
+    stand = runner.layout.stand.copy()
+    stand[3] = np.nan
+    runner.layout = dataclasses.replace(runner.layout, stand=stand)
+    cmd = runner.step(standing(received=0.02), 0.02)
+    assert runner.state is State.DAMPING and command_fault(cmd, runner.layout) is None
+    assert (cmd.kp == 0).all() and (cmd.kd[LAYOUT.motor] == LAYOUT.kd).all()
+    assert runner.transitions[-1].cause == (
+        "a bad command withheld: its q of left_knee_joint is nan, not a finite number"
+    )
+    assert runner.step(standing(Remote(keys=frozenset({"A"})), 0.04), 0.04).kp.max() == 0.0  # latched
+    # Should damping itself fail the check (a layout no policy.json check passed), every motor is off.
+    runner.layout = dataclasses.replace(runner.layout, kd=np.full_like(LAYOUT.kd, np.nan))
+    off = runner.outgoing(0.06, standing(received=0.06))
+    assert not off.enabled.any() and not np.any([off.q, off.dq, off.kp, off.kd, off.tau])
+
+
+def test_walking_targets_are_held_to_the_joint_ranges() -> None:
+    """The shipped policies ask for an ankle up to 0.63 rad past its range while walking: the runner
+    sends the nearest target within it, so every command passes its check."""
+    runner, now = walking_runner()
+    runner.targets = LAYOUT.stand[:12] + np.where(np.arange(12) % 2, 3.0, -3.0)
+    cmd = runner._motor_command(now, standing(received=now))
+    np.testing.assert_allclose(
+        cmd.q[LAYOUT.motor[:12]], np.where(np.arange(12) % 2, LAYOUT.high[:12], LAYOUT.low[:12])
+    )
+    assert command_fault(cmd, LAYOUT) is None
+
+
+def test_the_stand_up_starts_from_the_joints_held_to_their_ranges() -> None:
+    """A knee read just past its range (within the fault margin) stands up from the range's end."""
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    knee = G1_MOTORS.index("left_knee_joint")
+    j = LAYOUT.names.index("left_knee_joint")
+    first = standing(received=0.02)
+    first.q[knee] = LAYOUT.high[j] + 0.05
+    runner.step(first, 0.02)
+    pressed = standing(Remote(keys=frozenset({"start"})), received=0.04)
+    pressed.q[knee] = LAYOUT.high[j] + 0.05
+    cmd = runner.step(pressed, 0.04)
+    assert runner.state is State.STAND and cmd.q[knee] == LAYOUT.high[j]
+    assert command_fault(cmd, LAYOUT) is None
+
+
+def test_a_wrong_sized_action_is_a_fault() -> None:
+    state = standing()
+    assert fault(state, 0.0, LAYOUT, LIMITS, np.zeros(11)) == "the policy returned 11 actions, not 12"

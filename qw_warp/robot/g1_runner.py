@@ -10,7 +10,8 @@ States, each a name in the log::
     passive --start--> stand --pose reached--> hold --A--> walk
        ^                 |                       |           |
        +---- damping <---+-----------------------+-----------+   stop (select), lost LowState_, tilt,
-                                                                 joint out of range, non-finite action
+                                                                 joint out of range, non-finite action,
+                                                                 a command that fails its check
 
 * ``passive`` and ``damping``: every motor damps (kp 0, the policy's kd). ``passive`` is the start,
   ``damping`` follows a stop or a fault; from either only the start button leaves, to ``stand``.
@@ -22,13 +23,21 @@ States, each a name in the log::
 From ``walk`` (and ``stand``, ``hold``) the runner goes to ``damping`` on the stop button, when
 ``LowState_`` is older than ``lost_after`` control periods, when the pelvis tilts past ``max_tilt``,
 when a joint leaves its range by more than ``joint_margin``, or (in ``walk``) when the policy returns a
-non-finite action; the checks are :func:`fault`, apart from the control law. Nothing but the start
-button leaves ``damping``, and nothing but A leaves ``hold``: no command brings the robot back to
-walking without the operator.
+non-finite action or not one per leg joint; the checks are :func:`fault`, apart from the control law.
+Nothing but the start button leaves ``damping``, and nothing but A leaves ``hold``: no command brings
+the robot back to walking without the operator.
+
+Every ``LowCmd_`` the runner sends is made by :meth:`G1Runner.outgoing`, which checks it
+(:func:`command_fault`: finite numbers, gains and torques within ``policy.json``'s limits, targets within
+the joint ranges; the policy's leg targets are held to those ranges) and sends damping instead of one
+that fails, which latches as a fault does. However :func:`control_loop` ends (its steps done, Ctrl-C,
+SIGTERM or SIGHUP, or an exception in the policy, the observation or the messages), the runner goes to
+damping and sends it for :data:`DAMPING_HOLD_S`; an exception is then reported.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import math
@@ -361,8 +370,58 @@ def fault(
             f"{layout.names[j]} at {q[j]:.3f} rad, outside its range [{layout.low[j]:.3f}, "
             f"{layout.high[j]:.3f}] by more than {limits.joint_margin:g} rad"
         )
+    if targets is not None and targets.shape != (12,):
+        return f"the policy returned {targets.size} actions, not 12"
     if targets is not None and not np.all(np.isfinite(targets)):
         return "the policy returned a non-finite action"
+    return None
+
+
+def command_fault(cmd: MotorCommand, layout: MotorLayout) -> str | None:
+    """Why ``cmd`` must not go to the robot, or ``None``: every ``LowCmd_`` the runner sends passes this
+    check first (``G1Runner.outgoing``), whatever state and rate it is sent at.
+
+    A command is good when its targets, velocities, gains and feed-forward torques are finite numbers,
+    one per motor; only the motors ``policy.json`` commands are enabled or given gains or torque; each
+    of those has gains within ``[0, policy.json's]``, a torque within its effort limit, and, where it
+    holds a position (kp > 0), a target within its joint range.
+    """
+    n = len(G1_MOTORS)
+    for name in ("q", "dq", "kp", "kd", "tau"):
+        values = np.asarray(getattr(cmd, name), float)
+        if values.shape != (n,):
+            return f"its {name} holds {values.size} values, not one per motor ({n})"
+        bad = ~np.isfinite(values)
+        if bad.any():
+            m = int(np.argmax(bad))
+            return f"its {name} of {G1_MOTORS[m]} is {values[m]}, not a finite number"
+    commanded = np.zeros(n, bool)
+    commanded[layout.motor] = True
+    stray = ~commanded & (np.asarray(cmd.enabled, bool) | (cmd.kp != 0) | (cmd.kd != 0) | (cmd.tau != 0))
+    if stray.any():
+        return f"it drives {G1_MOTORS[int(np.argmax(stray))]}, which policy.json does not command"
+    motor = layout.motor
+    rules = (
+        ("kp", cmd.kp[motor], 0.0, layout.kp),
+        ("kd", cmd.kd[motor], 0.0, layout.kd),
+        ("tau", cmd.tau[motor], -layout.effort, layout.effort),
+    )
+    for name, values, low, high in rules:
+        outside = ~((values >= low) & (values <= high))
+        if outside.any():
+            j = int(np.argmax(outside))
+            return (
+                f"its {name} of {layout.names[j]} is {values[j]:g}, outside "
+                f"[{np.broadcast_to(low, values.shape)[j]:g}, {high[j]:g}] (policy.json's limits)"
+            )
+    q = cmd.q[motor]
+    outside = (cmd.kp[motor] > 0) & ~((q >= layout.low) & (q <= layout.high))
+    if outside.any():
+        j = int(np.argmax(outside))
+        return (
+            f"its target of {layout.names[j]} is {q[j]:.3f} rad, outside the joint's range "
+            f"[{layout.low[j]:.3f}, {layout.high[j]:.3f}]"
+        )
     return None
 
 
@@ -473,7 +532,8 @@ class G1Runner:
         self.state, self.entered = after, now
         if after is State.STAND:
             assert robot is not None
-            self.stand_up = StandUp.towards(robot.q[self.layout.motor], self.layout.stand, self.limits)
+            start = np.clip(robot.q[self.layout.motor], self.layout.low, self.layout.high)
+            self.stand_up = StandUp.towards(start, self.layout.stand, self.limits)
         if after is State.WALK:
             self.policy.restart()
 
@@ -503,7 +563,7 @@ class G1Runner:
             cause = fault(robot, age, self.layout, self.limits, self.targets)
             if cause is not None:
                 self._go(State.DAMPING, cause, now, robot)
-        return self._motor_command(now, robot)
+        return self.outgoing(now, robot)
 
     def _walk_targets(self, robot: RobotState) -> np.ndarray:
         legs = self.layout.motor[:12]
@@ -513,7 +573,25 @@ class G1Runner:
         self.policy.push(obs[None])
         return self.policy.infer()[0]
 
+    def outgoing(self, now: float, robot: RobotState | None) -> MotorCommand:
+        """The ``LowCmd_`` of the state the runner is in at ``now``, checked (:func:`command_fault`):
+        every command the runner sends is made here. One that fails the check is replaced by damping,
+        which latches as every fault does; should damping itself fail it (a layout that never passed
+        ``policy.json``'s check), every motor is switched off."""
+        cmd = self._motor_command(now, robot)
+        cause = command_fault(cmd, self.layout)
+        if cause is None:
+            return cmd
+        self._go(State.DAMPING, f"a bad command withheld: {cause}", now, robot)
+        cmd = self._motor_command(now, robot)
+        if command_fault(cmd, self.layout) is None:
+            return cmd
+        off = np.zeros(len(G1_MOTORS))
+        return MotorCommand(off, off, off, off, off, np.zeros(len(G1_MOTORS), bool), cmd.mode_machine)
+
     def _motor_command(self, now: float, robot: RobotState | None) -> MotorCommand:
+        """The command of the state the runner is in: damping, the stand-up, the standing pose, or the
+        policy's leg targets held to their joint ranges (the policies push an ankle past its range)."""
         n = len(G1_MOTORS)
         layout = self.layout
         cmd = MotorCommand(
@@ -535,7 +613,7 @@ class G1Runner:
         else:
             cmd.q[layout.motor] = layout.stand
         if self.state is State.WALK:
-            cmd.q[layout.motor[:12]] = self.targets
+            cmd.q[layout.motor[:12]] = np.clip(self.targets, layout.low[:12], layout.high[:12])
         return cmd
 
     def stop(self, now: float, cause: str) -> None:
@@ -576,13 +654,15 @@ def use_realtime_priority(priority: int) -> None:
 
 
 def stop_on_terminate() -> None:
-    """Make SIGTERM (``kill``) interrupt this process as Ctrl-C does, so that a runner told to stop
-    goes to damping (and a simulator writes its ``--out``) before it exits."""
+    """Make SIGTERM (``kill``) and SIGHUP (the terminal closing) interrupt this process as Ctrl-C does,
+    so that a runner told to stop goes to damping (and a simulator writes its ``--out``) before it
+    exits, where either signal would end it at once."""
 
     def interrupt(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, interrupt)
+    for number in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(number, interrupt)
 
 
 LOCKSTEP_WAIT_S = 1.0
@@ -599,6 +679,8 @@ class LoopReport:
     """The policy's command ``[5]`` at each step."""
     lateness: list[float] = dataclasses.field(default_factory=list)
     """Real time only: how late (s) each step's command was sent, after its deadline."""
+    error: str | None = None
+    """The exception that ended the loop (its type and message), if one did."""
 
     def lateness_figures(self) -> dict[str, float | int]:
         """p50, p99 and the worst lateness (ms) over the steps, and the deadlines missed by more than a
@@ -616,6 +698,11 @@ class LoopReport:
         }
 
 
+DAMPING_HOLD_S = 1.0
+"""How long (s) a runner keeps sending damping when it stops, whatever stopped it: a single last
+command could be lost, and the robot keeps the last one it got."""
+
+
 def control_loop(
     runner: G1Runner,
     link: Link,
@@ -631,6 +718,10 @@ def control_loop(
     command; the clock is the step count, and a state that does not come within
     :data:`LOCKSTEP_WAIT_S` leaves the period without one. Transitions and, once a second, the command
     go to ``say``.
+
+    However the loop ends (its steps done, Ctrl-C or a signal, or an exception anywhere in it: the
+    policy, the observation, the messages), the runner goes to damping and sends it for
+    :data:`DAMPING_HOLD_S`; an exception is then in the report's ``error``.
     """
     dt = runner.dt
     report = LoopReport()
@@ -666,9 +757,35 @@ def control_loop(
             step += 1
     except KeyboardInterrupt:
         say("interrupted")
+    except Exception as err:  # whatever it is, the robot must not keep the last command
+        report.error = one_line(err)
     now = (step * dt) if lockstep else time.monotonic() - start
-    runner.stop(now, "the runner stops")
-    link.send(runner.step(robot, now))
+    runner.stop(now, "the runner stops" if report.error is None else f"an error: {report.error}")
+    failure = hold_damping(runner, link, robot, now)
+    if report.error is None and failure is not None:
+        report.error = f"damping could not be sent ({failure})"
     for transition in runner.transitions[shown:]:
         say(transition.line())
     return report
+
+
+def one_line(err: BaseException) -> str:
+    """An exception as one line: its type and the first line of its message."""
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+def hold_damping(runner: G1Runner, link: Link, robot: RobotState | None, now: float) -> str | None:
+    """Send the runner's command (damping: it has stopped) every control period for
+    :data:`DAMPING_HOLD_S` of wall time, through a second Ctrl-C and past a send that fails; returns
+    the first failure (:func:`one_line`), if any."""
+    failure = None
+    start = time.monotonic()
+    for i in range(int(math.ceil(DAMPING_HOLD_S / runner.dt)) + 1):
+        with contextlib.suppress(KeyboardInterrupt):  # stopping already
+            time.sleep(max(0.0, start + i * runner.dt - time.monotonic()))
+        try:
+            link.send(runner.outgoing(now + i * runner.dt, robot))
+        except Exception as err:  # the next period tries again
+            failure = failure or one_line(err)
+    return failure

@@ -155,9 +155,9 @@ class SimRobot:
         start, ``ctrl``, the force on the pelvis), and its actuator forces and joint velocities after."""
         self.steps: dict[str, list[np.ndarray]] = {"qpos": [], "qvel": []}
         """The state at the end of every recorded control step."""
-        self.log: dict[str, list[Any]] = {"time": [], "q": [], "kp": [], "kd": [], "tilt": []}
-        """Every command applied: when (s), its targets and gains ``[29]``, and the pelvis's tilt then
-        (rad)."""
+        self.log: dict[str, list[Any]] = {key: [] for key in ("time", "q", "dq", "kp", "kd", "tau", "tilt")}
+        """Every command applied: when (s), its targets, velocities, gains and torques ``[29]``, and the
+        pelvis's tilt then (rad)."""
 
     def state(self) -> RobotState | None:
         """What the robot publishes now (``None`` when silent or lost)."""
@@ -222,8 +222,8 @@ class SimRobot:
         for _ in range(int(round(seconds * o.physics_hz))):
             while self.pending and self.pending[0][0] <= self.time + 1e-9:
                 _, self.applied = self.pending.pop(0)
-                for key, value in (("q", self.applied.q), ("kp", self.applied.kp), ("kd", self.applied.kd)):
-                    self.log[key].append(value.tolist())
+                for key in ("q", "dq", "kp", "kd", "tau"):
+                    self.log[key].append(getattr(self.applied, key).tolist())
                 self.log["time"].append(self.time)
                 self.log["tilt"].append(tilt(d.qpos[3:7]))
             d.ctrl[self.actuator] = self._torque()
@@ -329,10 +329,13 @@ class SimRobot:
 
 class InProcessLink:
     """A :class:`SimRobot` driven without DDS (``qw_warp.robot.g1_runner.Link``): every command sent advances
-    it one control period, as ``sim_robot.py --lockstep`` does, and its state is handed over as is."""
+    it one control period, as ``sim_robot.py --lockstep`` does, until ``seconds`` of simulated time (as
+    ``sim_robot.py --seconds`` ends; the runner's damping after that is not simulated), and its state
+    is handed over as is."""
 
-    def __init__(self, robot: SimRobot):
+    def __init__(self, robot: SimRobot, seconds: float):
         self.robot = robot
+        self.seconds = seconds
         self.last = robot.state()
 
     def latest(self, since: float) -> RobotState | None:
@@ -342,6 +345,8 @@ class InProcessLink:
         return self.last if self.last is not None and self.last.tick > tick else None
 
     def send(self, cmd: MotorCommand) -> None:
+        if self.robot.time >= self.seconds - 1e-9:
+            return
         self.robot.receive(cmd)
         self.robot.advance(self.robot.control_dt)
         self.last = self.robot.state()
@@ -355,10 +360,12 @@ def walk_in_process(
     limits: SafetyLimits,
     measure_from: float | None = None,
 ) -> tuple[SimRobot, G1Runner, LoopReport]:
-    """The runner and the simulated robot of ``sim_robot.py --lockstep`` / ``deploy_g1.py --lockstep``
-    in one process, without DDS: the same steps, with nothing between them but a function call."""
+    """The runner and the simulated robot of ``sim_robot.py --lockstep --seconds <seconds + one period>``
+    / ``deploy_g1.py --lockstep --seconds <seconds>`` in one process, without DDS: the same steps, with
+    nothing between them but a function call."""
     robot = SimRobot(folder, options, remote, measure_from)
     runner = G1Runner(OnnxPolicy(folder), limits)
     steps = int(round(seconds / runner.dt))
-    report = control_loop(runner, InProcessLink(robot), steps, lockstep=True, say=lambda line: None)
+    link = InProcessLink(robot, (steps + 1) * runner.dt)
+    report = control_loop(runner, link, steps, lockstep=True, say=lambda line: None)
     return robot, runner, report
