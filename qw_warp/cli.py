@@ -36,8 +36,9 @@ def run(
 
     A :class:`QwWarpError` (bad input, missing model, absent device, corrupt checkpoint), an unknown
     flag and a value tyro cannot parse are printed as one line ``error: <message>`` on stderr with exit
-    status 2; ``--help`` prints the help and exits with 0. Unless ``--verbose`` is given, Warp and JAX
-    print nothing of their own (:func:`quiet_libraries`).
+    status 2; ``--help`` prints the help and exits with 0. Unless ``--verbose`` is given, Warp, JAX and
+    MuJoCo print nothing of their own (:func:`quiet_libraries`, :func:`mujoco_log`); MuJoCo writes no
+    log file.
 
     Args:
         main: the script's body.
@@ -47,6 +48,7 @@ def run(
     """
     try:
         args, verbose = _parse(args_type, description, default)
+        mujoco_log(console=verbose)
         if not verbose:
             quiet_libraries(getattr(args, "device", None))
         main(args)
@@ -147,6 +149,21 @@ def _native_stderr_discarded() -> Iterator[None]:
         os.dup2(saved, 2)
         os.close(saved)
         os.close(devnull)
+
+
+def mujoco_log(console: bool) -> None:
+    """MuJoCo's warnings (a diverged simulation, a full buffer) to the terminal only with ``console``,
+    and never to a file: by default MuJoCo appends them to ``MUJOCO_LOG.TXT`` in the working folder. A
+    script turns a warning that matters into its one ``error:`` line (``SimulationError``). Nothing to
+    set where MuJoCo is not installed (a robot's computer)."""
+    try:
+        import mujoco  # here, not at the top: --help and parse errors need no MuJoCo
+    except ImportError:
+        return
+    config = mujoco.MjLogConfig.get()
+    config.logto_file = False
+    config.logto_console = console
+    config.set()
 
 
 def quiet_libraries(device: str | None) -> None:

@@ -11,6 +11,15 @@ def error_line(err: QwWarpError) -> str:
     return f"error: {err}"
 
 
+def exception_line(err: BaseException) -> str:
+    """Any exception as one line: the message of a ``QwWarpError``, else its type and the first line of
+    its message (for a loop that must report what stopped it)."""
+    lines = str(err).strip().splitlines()
+    if isinstance(err, QwWarpError):
+        return lines[0] if lines else type(err).__name__
+    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
+
+
 class QwWarpError(Exception):
     """Base of every error whose message tells the user what to change."""
 

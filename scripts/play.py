@@ -137,18 +137,19 @@ def main(args: PlayArgs) -> None:
         from qw_warp.viewer.native import run_native
 
         run_native(loop, args.duration_s)
-        return
-    from qw_warp.viewer.web import WebViewer
+    else:
+        from qw_warp.viewer.web import WebViewer
 
-    web = WebViewer(loop, args.host, args.port)
-    print(f"play: open {web.url} in a browser (Ctrl-C stops)", flush=True)
-    if args.open_browser and display_available():
-        webbrowser.open(web.url)
-    web.start(args.duration_s)
-    try:
-        web.wait()
-    finally:
-        web.stop()
+        web = WebViewer(loop, args.host, args.port)
+        print(f"play: open {web.url} in a browser (Ctrl-C stops)", flush=True)
+        if args.open_browser and display_available():
+            webbrowser.open(web.url)
+        web.start(args.duration_s)
+        try:
+            web.wait()
+        finally:
+            web.stop()
+    loop.raise_failure()  # a loop that ended on an error ends the process with it
 
 
 if __name__ == "__main__":

@@ -29,7 +29,10 @@ import dataclasses  # noqa: E402
 
 import warp as wp  # noqa: E402
 
+from qw_warp.cli import mujoco_log  # noqa: E402
+
 wp.config.log_level = wp.LOG_WARNING  # no banner, no module-load lines
+mujoco_log(console=True)  # MuJoCo's warnings in the test output, never in MUJOCO_LOG.TXT
 
 import pytest  # noqa: E402
 

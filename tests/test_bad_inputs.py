@@ -155,6 +155,22 @@ def _eleven_actions(declared: bool) -> Callable[[pathlib.Path], None]:
     return spoil
 
 
+def _diverging(folder: pathlib.Path) -> None:
+    """A policy that passes every check but whose simulation diverges: its env_config's PD gains a
+    million times stiffer (and effort limits out of the way), policy.json derived from that config."""
+    from configs.env import EnvConfig
+    from configs.serialize import from_dict
+    from qw_warp.sim.metadata import deployment_metadata
+    from qw_warp.sim.model import build_model
+
+    metadata = json.loads((folder / "policy.json").read_text())
+    config = from_dict(EnvConfig, metadata["env_config"])
+    gains = tuple(dataclasses.replace(g, kp=g.kp * 1e6, effort_limit=1e9) for g in config.robot.gains)
+    config = dataclasses.replace(config, robot=dataclasses.replace(config.robot, gains=gains))
+    derived = deployment_metadata(config, *build_model(config))
+    (folder / "policy.json").write_text(json.dumps({**metadata, **derived}))
+
+
 ISSUE_41_POLICIES: dict[str, Callable[[pathlib.Path], None]] = {
     "11-actions": _eleven_actions(declared=True),
     "computes-11": _eleven_actions(declared=False),
@@ -250,6 +266,7 @@ POLICY_FIXTURES: dict[str, Callable[[pathlib.Path], object]] = {
     "policy-no-ranges": _policy_json(lambda m: [entry.pop("joint_range") for entry in m["pd_gains"]]),
     "policy-card": lambda folder: shutil.copy(POLICY / "MODEL_CARD.md", folder / "MODEL_CARD.md"),
     **{f"policy-{name}": spoil for name, spoil in ISSUE_41_POLICIES.items()},
+    "policy-diverges": _diverging,
 }
 """``@name`` -> how to spoil a copy of the untrained policy, made as the folder ``name`` in the case's
 folder."""
@@ -761,8 +778,24 @@ ISSUE_41_PATH_CASES = [
     *[(script, [*args, path], ODD[path]) for script, args, paths in OUTPUTS for path in paths],
     *[(script, [*args, "@fifo"], "fifo is a FIFO (named pipe), not a JSON file") for script, args in INPUTS],
 ]
+DIVERGING_CASES = [  # no report, figure or MUJOCO_LOG.TXT may be left behind: the folder is compared
+    ("evaluate.py", [*EVALUATE_DEFAULTS, "@policy-diverges"], "the MuJoCo Warp simulation diverged"),
+    ("rollout.py", [*ROLLOUT_DEFAULTS, "@policy-diverges"], "the MuJoCo Warp simulation diverged"),
+    (
+        "play_mujoco.py",
+        [*PLAY_DEFAULTS, "@policy-diverges", "--out", "summary.json"],
+        "the C MuJoCo simulation of walk 0 diverged at t = ",
+    ),
+    (
+        "play.py",
+        [*VIEWER_DEFAULTS, "@policy-diverges"],
+        "the viewer's simulation stopped: the C MuJoCo simulation of walk 0 diverged",
+    ),
+]
+"""A simulation that diverges stops the evaluation, the sim-to-sim runner and the viewer with one line."""
 CASES = [
     *ISSUE_41_POLICY_CASES,
+    *DIVERGING_CASES,
     *ISSUE_41_PATH_CASES,
     *[("train_warp.py", args, message) for args, message in RESUME_LENGTH_CASES],
     *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],

@@ -165,3 +165,32 @@ def test_play_serves_its_page_offline_and_stops_after_duration(tmp_path: pathlib
     assert f"play: open http://127.0.0.1:{port} in a browser" in stdout
     assert "<title>Viser</title>" in page  # Viser's own client, served from its wheel
     assert not stderr.strip(), stderr[-3000:]
+
+
+def test_an_error_in_the_loop_ends_it_and_is_raised_as_one_line() -> None:
+    """The loop runs on a thread of its own: an exception there ends it (the viewers wait for it) and
+    play.py raises it as one line, rather than serving a page whose robot no longer moves."""
+    import threading
+
+    from qw_warp.errors import LoopError
+
+    loop = PlayLoop([QUIET], command=WALK)
+    loop.raise_failure()  # nothing failed yet
+    steps = 0
+
+    def step() -> object:
+        nonlocal steps
+        steps += 1
+        if steps == 3:
+            raise FloatingPointError("the state is NaN\nand more")
+        return loop.snapshot()
+
+    loop._step = step
+    thread = threading.Thread(target=loop.run, args=(threading.Event(), 10.0))
+    thread.start()
+    thread.join(30.0)
+    assert not thread.is_alive() and steps == 3
+    with pytest.raises(
+        LoopError, match=r"^the viewer's simulation stopped: FloatingPointError: the state is NaN$"
+    ):
+        loop.raise_failure()

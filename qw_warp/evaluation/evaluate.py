@@ -148,7 +148,8 @@ def record(
     (``noise``: see ``evaluation_config``).
 
     The rollout is a Python loop over jitted control steps (as training's), so that pushes can be
-    applied between steps. Raises ``SimulationError`` if any world overflowed MuJoCo Warp's buffers.
+    applied between steps. Raises ``SimulationError`` if any world overflowed MuJoCo Warp's buffers or
+    diverged.
     """
     base = policy.env_config
     config = evaluation_config(base, seconds, randomize, noise)
@@ -192,6 +193,7 @@ def record(
     info, lin_vel, yaw, base_height, force, contact, corners, done = (
         np.stack(x) for x in zip(*rows, strict=True)
     )
+    env.check_diverged(info)  # first: a diverged world overflows its buffers too
     env.check_overflow(info)
     return Recording(
         info,

@@ -33,7 +33,7 @@ import warp as wp
 
 from configs.env import EnvConfig, TerminationConfig
 from configs.serialize import from_dict
-from qw_warp.errors import ConfigError
+from qw_warp.errors import ConfigError, SimulationError
 from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, nominal_height
 from qw_warp.kernels.foot_contact import foot_statistics_substep, make_foot_buffers
 from qw_warp.kernels.joint_extremes import joint_extremes
@@ -177,6 +177,27 @@ def has_fallen(data: mujoco.MjData, termination: TerminationConfig, floor_contac
         or floor_contacts > 0
         or not np.all(np.isfinite(data.qpos))
     )
+
+
+DIVERGED = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+"""MuJoCo's warnings of a diverged simulation: a position, velocity or acceleration that is not finite
+or huge, after which ``mj_step`` resets the state and goes on as if nothing had happened."""
+
+
+def check_diverged(data: mujoco.MjData, what: str) -> None:
+    """Raise ``SimulationError`` when the simulation in ``data`` (``what``: which, for the message) has
+    diverged: a :data:`DIVERGED` warning, or a state that is not finite. Its figures would be garbage."""
+    warned = [w for w in DIVERGED if data.warning[w].number > 0]
+    if warned or not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+        reason = ", ".join(mujoco.mjtWarning(w).name.removeprefix("mjWARN_") for w in warned)
+        raise SimulationError(
+            f"{what} diverged at t = {data.time:.3f} s ({reason or 'a non-finite state'}): stopped, "
+            "nothing measured is kept"
+        )
 
 
 class FootMeter:
@@ -376,6 +397,8 @@ def step_physics(
         meter.substep(substep, speed, low, force, actuator_force, qvel)
     fell = np.zeros(walks)
     for w, data in enumerate(datas):
+        if alive[w]:
+            check_diverged(data, f"the C MuJoCo simulation of walk {w}")
         if alive[w] and has_fallen(data, term, floor_contacts[w]):
             fell[w] = 1.0
     info = meter.info_row(low, k, fell)

@@ -51,7 +51,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from qw_warp.errors import ConfigError
+from qw_warp.errors import ConfigError, exception_line
 from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity
 
 G1_MOTORS = (
@@ -758,7 +758,7 @@ def control_loop(
     except KeyboardInterrupt:
         say("interrupted")
     except Exception as err:  # whatever it is, the robot must not keep the last command
-        report.error = one_line(err)
+        report.error = exception_line(err)
     now = (step * dt) if lockstep else time.monotonic() - start
     runner.stop(now, "the runner stops" if report.error is None else f"an error: {report.error}")
     failure = hold_damping(runner, link, robot, now)
@@ -769,16 +769,10 @@ def control_loop(
     return report
 
 
-def one_line(err: BaseException) -> str:
-    """An exception as one line: its type and the first line of its message."""
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
-
-
 def hold_damping(runner: G1Runner, link: Link, robot: RobotState | None, now: float) -> str | None:
     """Send the runner's command (damping: it has stopped) every control period for
     :data:`DAMPING_HOLD_S` of wall time, through a second Ctrl-C and past a send that fails; returns
-    the first failure (:func:`one_line`), if any."""
+    the first failure (:func:`qw_warp.errors.exception_line`), if any."""
     failure = None
     start = time.monotonic()
     for i in range(int(math.ceil(DAMPING_HOLD_S / runner.dt)) + 1):
@@ -787,5 +781,5 @@ def hold_damping(runner: G1Runner, link: Link, robot: RobotState | None, now: fl
         try:
             link.send(runner.outgoing(now + i * runner.dt, robot))
         except Exception as err:  # the next period tries again
-            failure = failure or one_line(err)
+            failure = failure or exception_line(err)
     return failure

@@ -32,7 +32,13 @@ from configs.env import EnvConfig
 from configs.serialize import from_dict
 from qw_warp.errors import ConfigError
 from qw_warp.evaluation.evaluate import Recording, Setting, summarize
-from qw_warp.evaluation.sim2sim import FootMeter, contact_measurements, corner_measurements, has_fallen
+from qw_warp.evaluation.sim2sim import (
+    FootMeter,
+    check_diverged,
+    contact_measurements,
+    corner_measurements,
+    has_fallen,
+)
 from qw_warp.policy.onnx_policy import OnnxPolicy, read_policy_metadata
 from qw_warp.robot.g1_runner import (
     G1_MOTORS,
@@ -241,6 +247,7 @@ class SimRobot:
                 )
             mujoco.mj_step(model, d)
             self.time += 1.0 / o.physics_hz
+            check_diverged(d, "the simulated robot")
             if record:
                 self.series["before"].append(before)
                 self.series["actuator_force"].append(d.actuator_force.copy())

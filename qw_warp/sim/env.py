@@ -588,6 +588,17 @@ class QuietWalkEnv:
         if bits:
             raise SimulationError(overflow_message(bits, self.config))
 
+    def check_diverged(self, info: jax.Array | np.ndarray) -> None:
+        """Raise ``SimulationError`` if any world's state became non-finite (the env resets such a world:
+        ``info``'s ``nan_reset``, ``[steps, worlds, fields]``): an evaluation's figures would be garbage."""
+        resets = np.argwhere(np.asarray(info)[..., INFO_FIELDS.index("nan_reset")] > 0)
+        if len(resets):
+            step, world = resets[0][:2]
+            raise SimulationError(
+                f"the MuJoCo Warp simulation diverged (a non-finite state in world {world} at control step "
+                f"{step}, {len(resets)} in all): stopped, nothing measured is kept"
+            )
+
     def deployment_metadata(self) -> dict[str, Any]:
         """What a runner on the robot needs beside the ONNX file (written to ``policy.json``)."""
         return deployment_metadata(self.config, self.mj_model, self.layout)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from qw_warp.errors import LoopError, exception_line
 from qw_warp.evaluation.evaluate import PUSH_DURATION_S, Recording, Setting, event_sums, impact_figures
 from qw_warp.evaluation.sim2sim import (
     FootMeter,
@@ -353,6 +354,8 @@ class PlayLoop:
         self._lock = threading.Lock()
         self._rtf_marks: collections.deque[tuple[float, int]] = collections.deque()
         self._snapshot = self._take_snapshot()
+        self.failure: Exception | None = None
+        """The exception that ended :meth:`run`, if one did."""
 
     # ---------------------------------------------------------------- requests (any thread)
     def request_command(self, name: str, value: float) -> None:
@@ -468,7 +471,21 @@ class PlayLoop:
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """Step in real time (or ``speed`` times it) until ``stop`` is set or ``duration_s`` of simulated
         time has passed. Paused, it steps only on single-step requests. Behind the wall clock (a
-        machine too slow for the speed), it runs as fast as it can, never catching up in a burst."""
+        machine too slow for the speed), it runs as fast as it can, never catching up in a burst.
+
+        An exception ends it, kept for :meth:`raise_failure` (this runs on a thread of its own, whose
+        exception would otherwise be lost while the viewer stayed up)."""
+        try:
+            self._run(stop, duration_s)
+        except Exception as err:  # a diverged simulation, or any other: the viewer must end with it
+            self.failure = err
+
+    def raise_failure(self) -> None:
+        """Raise ``LoopError`` (one line) for the exception that ended :meth:`run`, if one did."""
+        if self.failure is not None:
+            raise LoopError(f"the viewer's simulation stopped: {exception_line(self.failure)}")
+
+    def _run(self, stop: threading.Event, duration_s: float | None) -> None:
         next_due = time.perf_counter()
         while not stop.is_set():
             if duration_s is not None and self.session_steps * self.control_dt >= duration_s - 1e-9:
