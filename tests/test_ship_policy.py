@@ -106,3 +106,37 @@ def test_upgrade_brings_a_format_1_policy_to_todays_format_and_refreshes_its_car
     card = (folder / "MODEL_CARD.md").read_text()
     assert "old text" not in card and "- kept" in card and "Feed it any K in the range" in card
     assert "| quiet s0 K=1 | 0.200 +- 0.010 |" in card and "## Targets" in card
+
+
+def test_a_refreshed_card_keeps_every_section_the_report_has_nothing_for() -> None:
+    """upgrade_policy.py replaces the evaluation and the targets with the report's; a report without
+    targets for the variant leaves the card's targets as they were, and any other section stays."""
+    import json
+    import pathlib
+
+    from script_runs import import_script
+
+    from qw_warp.evaluation.cards import report_sections
+
+    upgrade = import_script("upgrade_policy")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    metadata = json.loads((root / "policies" / "quiet" / "policy.json").read_text())
+    card = (
+        "# Model card: `quiet`\n\nold text\n\n## Use\n\nold use\n\n## Training\n\n- kept\n\n"
+        "## Evaluation (old)\n\nold figures\n\n## Targets\n\nold targets\n\n## Notes\n\n- a note\n"
+    )
+    no_targets = {key: value for key, value in REPORT.items() if key != "targets"}
+    refreshed = upgrade.refreshed_card(card, metadata, report_sections(no_targets, "quiet", "--report r"))
+    headings = [line for line in refreshed.splitlines() if line.startswith("## ")]
+    assert headings[0] == "## Use" and headings[1:3] == [
+        "## Training",
+        "## Evaluation (flat ground, 0.4 m/s, `scripts/evaluate.py`, means over episodes with 95 % CIs)",
+    ]
+    assert headings[3:] == ["## Targets", "## Notes"]
+    assert "old targets" in refreshed and "- a note" in refreshed and "- kept" in refreshed
+    assert "old figures" not in refreshed and "old use" not in refreshed and "old text" not in refreshed
+    with_targets = upgrade.refreshed_card(card, metadata, report_sections(REPORT, "quiet", "--report r"))
+    assert (
+        "old targets" not in with_targets and "This policy misses 1 of the 3 targets below." in with_targets
+    )
+    assert "- a note" in with_targets

@@ -189,6 +189,11 @@ def check_consistency(metadata: dict[str, Any], complete: bool = True) -> None:
     for i, name in enumerate(names):
         if name in names[:i]:
             raise ConfigError(f"observation_terms[{i}].name {name!r} repeats an earlier term")
+    if metadata["gait"]["clock"] != ("gait_clock" in names):
+        raise ConfigError(
+            f"gait.clock is {metadata['gait']['clock']}, but observation_terms "
+            f"{'lack' if metadata['gait']['clock'] else 'hold'} gait_clock"
+        )
     ratio = metadata["pd_rate_hz"] / metadata["control_rate_hz"]
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ConfigError(

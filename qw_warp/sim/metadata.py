@@ -257,7 +257,11 @@ MODEL_FIELDS = (
     ("simulation", "contact_exclusions"),
     ("simulation", "initial_qpos"),
     ("simulation", "feet", "bodies"),
+    ("simulation", "feet", "sole_geom_prefixes"),
     ("simulation", "feet", "corners_body_frame"),
+    ("simulation", "feet", "contact_force_threshold_n"),
+    ("simulation", "feet", "touchdown_min_air_s"),
+    ("simulation", "feet", "impact_window_s"),
 )
 """The fields of ``policy.json`` that :func:`deployment_metadata` derives from the model and that a
 runner or a simulator reads (its prose is left out)."""
