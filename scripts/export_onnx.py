@@ -3,8 +3,9 @@
     python scripts/export_onnx.py runs/quiet-20261214-101500
 
 The ONNX graph holds the observation normalisation, the estimator encoder and the actor; it is
-checked against the JAX policy with onnxruntime (to 1e-5) before anything is written. ``RUN_DIR``
-must be a run folder (a valid ``config.json`` and a checkpoint) that this process can write in.
+checked against the JAX policy with onnxruntime (to 1e-5), and both files with the one check of a policy
+folder (``qw_warp.policy.folder``), before anything is written. ``RUN_DIR`` must be a run folder (a
+valid ``config.json`` and a checkpoint) that this process can write in.
 """
 
 from __future__ import annotations

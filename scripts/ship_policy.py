@@ -7,8 +7,8 @@ how it was trained (variant, reward changes, iterations, env steps, training tim
 from ``sessions.jsonl``), with ``--report`` its evaluation at vx = 0.4 m/s (every training seed the
 report holds, the sim-to-sim check in C MuJoCo, the sound proxies) and the targets it meets or misses.
 Every input is checked (RUN_DIR a run
-folder with an exported policy, the JSON files what they claim to be, DEST writable) before anything
-is written.
+folder with an exported policy that passes the policy check, the report one of this variant's
+evaluation, DEST writable) before anything is written.
 """
 
 from __future__ import annotations

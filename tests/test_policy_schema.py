@@ -217,7 +217,11 @@ def run_mutant(metadata: dict[str, Any], run: Callable[[pathlib.Path], tuple[Any
 
 SHIPPED_RUNS = {run: run_mutant(BASE, run) for run in (everything, robot_only)}
 PROPERTY = settings(
-    max_examples=400, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=400,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
 )
 
 

@@ -250,11 +250,10 @@ def check_policy_metadata(metadata: Any, where: str, upgradable: bool = False) -
     if path is not None:
         value = _short(_at(metadata, path))
         raise ConfigError(f"{where}: {field_name(path)} must be a finite number, got {value}")
-    import jsonschema
-
     earlier = upgradable and metadata.get("format") != POLICY_FORMAT
-    error = jsonschema.exceptions.best_match(_validator(earlier).iter_errors(metadata))
-    if error is not None:
+    errors = list(_validator(earlier).iter_errors(metadata))
+    if errors:  # the one nearest the top of the file, the first of those in the file's order
+        error = min(enumerate(errors), key=lambda e: (len(e[1].absolute_path), e[0]))[1]
         raise ConfigError(f"{where}: {_schema_message(error)}")
     try:
         if earlier:
