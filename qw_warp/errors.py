@@ -11,6 +11,15 @@ def error_line(err: QwWarpError) -> str:
     return f"error: {err}"
 
 
+def exception_line(err: BaseException) -> str:
+    """Any exception as one line: the message of a ``QwWarpError``, else its type and the first line of
+    its message (for a loop that must report what stopped it)."""
+    lines = str(err).strip().splitlines()
+    if isinstance(err, QwWarpError):
+        return lines[0] if lines else type(err).__name__
+    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
+
+
 class QwWarpError(Exception):
     """Base of every error whose message tells the user what to change."""
 
@@ -37,3 +46,8 @@ class CheckpointError(QwWarpError):
 
 class DistributedError(QwWarpError):
     """A process of a run over several devices could not join the others, or one of them failed."""
+
+
+class LoopError(QwWarpError):
+    """A loop that drives the robot or a simulation stopped on an exception: the robot runner's (after
+    it sent damping for a second) or the viewer's. The message says where and why."""

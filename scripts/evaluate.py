@@ -68,9 +68,11 @@ def validate(args: EvaluateArgs) -> None:
     """Every argument checked before anything runs or is written."""
     if not args.policies:
         raise ConfigError("give at least one policy folder")
+    from qw_warp.sim.metadata import check_against_model
+
     labels: dict[tuple[str, int], pathlib.Path] = {}
     for path in args.policies:
-        checked = check_policy_or_unitree_folder(path, "POLICY")
+        checked = check_policy_or_unitree_folder(path, "POLICY", check_against_model)
         if isinstance(checked, DeployConfig):
             # The report names a unitree_rl_lab policy by its folder's name.
             name = path.resolve().name
@@ -119,7 +121,7 @@ def main(args: EvaluateArgs) -> None:
     from qw_warp.evaluation.report import Protocol, run_report
     from qw_warp.evaluation.tables import markdown_report
     from qw_warp.policy.jax_policy import load_policy
-    from qw_warp.policy.unitree import load_unitree_policy
+    from qw_warp.policy.unitree_env import load_unitree_policy
 
     policies = [load_unitree_policy(p) if is_unitree_folder(p) else load_policy(p) for p in args.policies]
     protocol = Protocol(

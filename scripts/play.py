@@ -74,7 +74,9 @@ def validate(args: PlayArgs) -> tuple[list[float | None], str]:
     default) and the viewer to open."""
     import numpy as np
 
-    meta = check_policy_or_unitree_folder(args.policy, "POLICY")
+    from qw_warp.sim.metadata import check_against_model
+
+    meta = check_policy_or_unitree_folder(args.policy, "POLICY", check_against_model)
     if isinstance(meta, DeployConfig):
         raise ConfigError(
             f"POLICY {args.policy} is a unitree_rl_lab policy: the viewer's sliders follow POLICY's "
@@ -82,7 +84,8 @@ def validate(args: PlayArgs) -> tuple[list[float | None], str]:
         )
     folders = [("POLICY", args.policy, meta)]
     if args.compare is not None:
-        folders.append(("--compare", args.compare, check_policy_or_unitree_folder(args.compare, "--compare")))
+        compared = check_policy_or_unitree_folder(args.compare, "--compare", check_against_model)
+        folders.append(("--compare", args.compare, compared))
     rates = []
     for flag, folder, metadata in folders:
         if isinstance(metadata, DeployConfig):
@@ -148,18 +151,19 @@ def main(args: PlayArgs) -> None:
         from qw_warp.viewer.native import run_native
 
         run_native(loop, args.duration_s)
-        return
-    from qw_warp.viewer.web import WebViewer
+    else:
+        from qw_warp.viewer.web import WebViewer
 
-    web = WebViewer(loop, args.host, args.port)
-    print(f"play: open {web.url} in a browser (Ctrl-C stops)", flush=True)
-    if args.open_browser and display_available():
-        webbrowser.open(web.url)
-    web.start(args.duration_s)
-    try:
-        web.wait()
-    finally:
-        web.stop()
+        web = WebViewer(loop, args.host, args.port)
+        print(f"play: open {web.url} in a browser (Ctrl-C stops)", flush=True)
+        if args.open_browser and display_available():
+            webbrowser.open(web.url)
+        web.start(args.duration_s)
+        try:
+            web.wait()
+        finally:
+            web.stop()
+    loop.raise_failure()  # a loop that ended on an error ends the process with it
 
 
 if __name__ == "__main__":

@@ -150,7 +150,9 @@ def check_unitree_command(args: PlayArgs, deploy: DeployConfig) -> None:
 def validate(args: PlayArgs) -> tuple[Walked, dict | None]:
     """Every argument checked before anything runs; returns what the run needs of the policy and the
     report's entry (with ``--report``)."""
-    checked = check_policy_or_unitree_folder(args.policy, "POLICY")
+    from qw_warp.sim.metadata import check_against_model
+
+    checked = check_policy_or_unitree_folder(args.policy, "POLICY", check_against_model)
     check_finite(args.vx, "--vx", -2.0, 2.0)
     check_finite(args.vy, "--vy", -2.0, 2.0)
     check_finite(args.yaw_rate, "--yaw-rate", -3.0, 3.0)

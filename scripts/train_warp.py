@@ -23,7 +23,9 @@ batch's ``checkpoints/`` and one run folder per run (``--out/NAME``), which ``ev
 continues every run of the batch.
 
 Every value is checked (``configs.validation``, ``Cluster.validate``, ``--out``) before anything is
-written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2.
+written or the simulator is loaded: bad input stops with one ``error:`` line and exit status 2. A new
+run's ``--out`` is a new or empty folder (never a shipped policy, nor anything else that is not this
+run); a resumed run's is its own, and it must ask for more iterations than its newest checkpoint has.
 
 Several GPUs (``qw_warp.training.distributed``): ``--num-gpus N`` starts one worker process per GPU of this
 host, each simulating ``num_envs / N`` worlds, and averages the PPO gradients over them; the run
@@ -52,12 +54,12 @@ from qw_warp.errors import ConfigError
 from qw_warp.training.batch import Run, check_batch
 from qw_warp.training.distributed import Cluster, fail_fast, free_port, initialize, launch, worker_devices
 from qw_warp.training.run_folder import (
-    BATCH_FILE,
     CHECKPOINT_DIR,
-    CONFIG_FILE,
     RUN_LENGTH_FIELDS,
+    check_new_run_folder,
     check_run_folder,
     load_batch,
+    newest_checkpoint,
     save_batch,
     save_config,
 )
@@ -70,7 +72,8 @@ CLUSTER_FLAGS = ("num-gpus", "num-processes", "process-id", "coordinator", "out"
 @dataclasses.dataclass(frozen=True)
 class TrainArgs(TrainConfig):
     out: str | None = None
-    """Run folder (default: runs/<config>-<date>-<time>). Must not hold a run unless --resume."""
+    """Run folder (default: runs/<config>-<date>-<time>): a new or empty folder, or with --resume the
+    run's own."""
     resume: bool = False
     """Continue the run in --out from its newest checkpoint."""
     progress: bool = True
@@ -212,6 +215,8 @@ def resolve(args: TrainArgs, argv: list[str]) -> Resolved:
             raise ConfigError("--resume needs --out RUN_DIR, the run to continue")
         out = pathlib.Path(args.out)
         changes = {field: getattr(config, field) for field in _resume_changes(argv)}
+        if cluster.writes:
+            check_output_dir(out, "--out")
         names = load_batch(out)
         if names is None:
             if args.runs:
@@ -232,16 +237,22 @@ def resolve(args: TrainArgs, argv: list[str]) -> Resolved:
                 saved = check_run_folder(out / name, "--out", needs_checkpoint=cluster.writes)
                 runs.append(Run(name, dataclasses.replace(saved, **changes), out / name))
             checkpoint_dir, batch = out / CHECKPOINT_DIR, True
+        reached = newest_checkpoint(checkpoint_dir) if cluster.writes else None
+        total = runs[0].config.total_iterations()
+        if reached is not None and reached >= total:
+            raise ConfigError(
+                f"--out {out} is at iteration {reached} already and would train to {total}: ask for more "
+                "with --iterations (or --timesteps)"
+            )
     else:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         batch = bool(args.runs)
         out = pathlib.Path(args.out or f"runs/{'batch' if batch else config.config}-{stamp}")
-        if cluster.writes and ((out / CONFIG_FILE).exists() or (out / BATCH_FILE).exists()):
-            raise ConfigError(f"--out {out} already holds a run; pass --resume or choose another folder")
+        if cluster.writes:
+            check_output_dir(out, "--out")
+            check_new_run_folder(out, "--out")
         runs = batch_runs(args, argv, out) if batch else [Run(config.config, config, out)]
         checkpoint_dir = out / CHECKPOINT_DIR
-    if cluster.writes:
-        check_output_dir(out, "--out")
     for member in runs:
         validate(member.config)
     validate_config(runs[0].config.ppo)

@@ -21,8 +21,11 @@ import subprocess
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+import onnx
 import pytest
-from script_runs import ROOT, SCRIPTS, run, tree
+from onnx import numpy_helper
+from script_runs import ROOT, SCRIPTS, contents, run
 from unitree_folder import SYNTHETIC_OBSERVATION_SIZE, synthetic_deploy_yaml, write_unitree_folder
 
 from configs.serialize import to_dict
@@ -56,6 +59,7 @@ def _run_folder(
         (folder / "config.json").write_text(config)
     if checkpoint:
         (folder / "checkpoints" / "1").mkdir(parents=True)
+        (folder / "checkpoints" / "1" / "checksums.json").write_text("{}")  # a checkpoint whose save ended
     for name in ("policy.onnx", "policy.json"):
         shutil.copyfile(POLICY / name, folder / name)
     if policy is not None:
@@ -124,14 +128,103 @@ def _unitree(
     return make
 
 
+def _fifo(tmp: pathlib.Path) -> pathlib.Path:
+    os.mkfifo(tmp / "fifo")
+    return tmp / "fifo"
+
+
+def _socket(tmp: pathlib.Path) -> pathlib.Path:
+    """A socket file (bound by a process that is gone: the file stays)."""
+    with socket.socket(socket.AF_UNIX) as server:
+        server.bind(str(tmp / "socket"))
+    return tmp / "socket"
+
+
+def _symlink(name: str, target: str) -> Callable[[pathlib.Path], pathlib.Path]:
+    def make(tmp: pathlib.Path) -> pathlib.Path:
+        os.symlink(target, tmp / name)
+        if target == "loop-b":
+            os.symlink(name, tmp / "loop-b")
+        return tmp / name
+
+    return make
+
+
 HEIGHT_SCAN = "  height_scan:\n    params: {}\n    clip: null\n    scale: [1.0]\n    history_length: 1\n"
 """An observation term of Isaac Lab that Unitree's deploy code does not register."""
+
+
+def _shipped(tmp: pathlib.Path) -> pathlib.Path:
+    """A copy of the shipped quiet policy folder, model card and all."""
+    shutil.copytree(POLICY, tmp / "shipped")
+    return tmp / "shipped"
+
+
+def _not_a_run(tmp: pathlib.Path) -> pathlib.Path:
+    """A folder holding something that is not a training run."""
+    (tmp / "notes").mkdir()
+    (tmp / "notes" / "todo.txt").write_text("keep me")
+    return tmp / "notes"
 
 
 def _report(main: object) -> Callable[[pathlib.Path], pathlib.Path]:
     """An evaluate.py ``report.json`` whose ``main`` (the settings play_mujoco compares with) is ``main``."""
     return _file("report.json", json.dumps({"protocol": {}, "main": main}))
 
+
+def _eleven_actions(declared: bool) -> Callable[[pathlib.Path], None]:
+    """``policy.onnx`` with an actor that computes 11 actions, declared as 11 (``declared``) or still
+    as 12."""
+
+    def spoil(folder: pathlib.Path) -> None:
+        model = onnx.load(str(folder / "policy.onnx"))
+        for tensor in model.graph.initializer:
+            if tensor.name in ("actor.output.kernel", "actor.output.bias"):
+                cut = numpy_helper.to_array(tensor)[..., :11]
+                tensor.CopyFrom(numpy_helper.from_array(np.ascontiguousarray(cut), tensor.name))
+        if declared:
+            actions = next(o for o in model.graph.output if o.name == "actions")
+            actions.type.tensor_type.shape.dim[1].dim_value = 11
+        onnx.save(model, str(folder / "policy.onnx"))
+
+    return spoil
+
+
+def _diverging(folder: pathlib.Path) -> None:
+    """A policy that passes every check but whose simulation diverges: its env_config's PD gains a
+    million times stiffer (and effort limits out of the way), policy.json derived from that config."""
+    from configs.env import EnvConfig
+    from configs.serialize import from_dict
+    from qw_warp.sim.metadata import deployment_metadata
+    from qw_warp.sim.model import build_model
+
+    metadata = json.loads((folder / "policy.json").read_text())
+    config = from_dict(EnvConfig, metadata["env_config"])
+    gains = tuple(dataclasses.replace(g, kp=g.kp * 1e6, effort_limit=1e9) for g in config.robot.gains)
+    config = dataclasses.replace(config, robot=dataclasses.replace(config.robot, gains=gains))
+    derived = deployment_metadata(config, *build_model(config))
+    (folder / "policy.json").write_text(json.dumps({**metadata, **derived}))
+
+
+ISSUE_41_POLICIES: dict[str, Callable[[pathlib.Path], None]] = {
+    "11-actions": _eleven_actions(declared=True),
+    "computes-11": _eleven_actions(declared=False),
+    "11-joints": _policy_json(lambda m: m.update(joint_names=m["joint_names"][:11])),
+    "nan-pose": _policy_json(lambda m: m["standing_pose"].__setitem__(3, math.nan)),
+    "nan-kp": _policy_json(lambda m: m["pd_gains"][3].__setitem__("kp", math.nan)),
+    "no-scales": _policy_json(lambda m: m.pop("observation_scales")),
+    "rate-0": _policy_json(lambda m: m.update(control_rate_hz=0)),
+}
+"""The policy folders of issue 41 that went wrong, as spoilers of a copy of a policy."""
+ISSUE_41_MESSAGES = {
+    "11-actions": "policy.onnx: expected an output actions [batch, 12]",
+    "computes-11": "policy.onnx computes actions of shape [1, 11]",
+    "11-joints": "joint_names must hold 12 entries, got 11",
+    "nan-pose": "standing_pose[3] must be a finite number, got nan",
+    "nan-kp": "pd_gains[3].kp must be a finite number, got nan",
+    "no-scales": "it has no observation_scales",
+    "rate-0": "control_rate_hz must be > 0, got 0",
+}
 
 FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
     "run": lambda tmp: _run_folder(tmp, _config()),
@@ -187,6 +280,16 @@ FIXTURES: dict[str, Callable[[pathlib.Path], pathlib.Path]] = {
             "python/object/apply:builtins.slice", "python/object/apply:os.system"
         ),
     ),
+    "fifo": _fifo,
+    "socket": _socket,
+    "dangling": _symlink("dangling", "nowhere"),
+    "loop": _symlink("loop-a", "loop-b"),
+    "shipped": _shipped,
+    "not-a-run": _not_a_run,
+    **{
+        f"run-{name}": lambda tmp, spoil=spoil: _run_folder(tmp, _config(), policy=spoil)
+        for name, spoil in ISSUE_41_POLICIES.items()
+    },
 }
 """``@name`` -> how to build it in the case's folder (``@name/rest`` names a path below it)."""
 
@@ -211,6 +314,9 @@ POLICY_FIXTURES: dict[str, Callable[[pathlib.Path], object]] = {
     "policy-env-config-unknown": _policy_json(lambda m: m["env_config"].update(loudness=1.0)),
     "policy-onnx-truncated": _truncate("policy.onnx"),
     "policy-no-ranges": _policy_json(lambda m: [entry.pop("joint_range") for entry in m["pd_gains"]]),
+    "policy-card": lambda folder: shutil.copy(POLICY / "MODEL_CARD.md", folder / "MODEL_CARD.md"),
+    **{f"policy-{name}": spoil for name, spoil in ISSUE_41_POLICIES.items()},
+    "policy-diverges": _diverging,
 }
 """``@name`` -> how to spoil a copy of the untrained policy, made as the folder ``name`` in the case's
 folder."""
@@ -281,6 +387,10 @@ TRAIN_CASES = [
         ["--runs", "quiet:0", "baseline:0", "--num-envs", "100000000"],
         "2 run(s) x 100000000 worlds need about",
     ),
+    (["--out", "@shipped"], "--out shipped holds a shipped policy (policy.json, policy.onnx, MODEL_CARD.md)"),
+    (["--out", "@not-a-run"], "--out notes holds todo.txt, which is no training run"),
+    (["--out", "@dangling"], "--out dangling: dangling is a dangling symlink"),
+    (["--out", "@loop"], "--out loop-a: loop-a is a symlink loop"),
 ]
 RESUME_CASES = [
     (["--resume"], "--resume needs --out RUN_DIR"),
@@ -317,13 +427,16 @@ EXPORT_CASES = [
     (["@run", "second"], "unknown option(s) second"),
     (["@run", "--fast"], "unknown option(s) --fast"),
 ]
+RESUME_LENGTH_CASES = [  # --iterations not appended: these ask for no more than the run has
+    (["--resume", "--out", "@run", "--iterations", "1"], "--out run is at iteration 1 already"),
+]
 SHIP_CASES = [
     (["@run"], "Missing from"),
     (["missing", "dest"], "RUN_DIR missing is not a training run folder"),
     (["@run-config-broken", "dest"], "run/config.json"),
     (["@run-not-exported", "dest"], "has no policy.onnx"),
     (["@run-policy-broken", "dest"], "run/policy.json"),
-    (["@run-policy-joints", "dest"], "joint_names must be the 12 leg joints"),
+    (["@run-policy-joints", "dest"], "joint_names must hold 12 entries, got 11"),
     (["@run-policy-keys", "dest"], "it has no history_length"),
     (["@run-policy-onnx", "dest"], "is not a valid ONNX model"),
     (["@run", "dest", "--report", "missing.json"], "--report missing.json"),
@@ -335,6 +448,12 @@ SHIP_CASES = [
     (["@run", "@file/dest"], "is a file, not a folder"),
     (["@run", "/proc/qw-warp-ship"], "/proc is not writable"),
     (["@run", "dest", "--force"], "unknown option(s) --force"),
+    (
+        ["@run", "dest", "--report", "@report-other"],
+        "holds no evaluation of variant 'quiet' (its settings: baseline)",
+    ),
+    (["@run", "dest", "--report", "@report-main-list"], "main must be an object of settings, got list"),
+    (["@run", "dest", "--report", "@report-entry-empty"], "its quiet settings lack what a card quotes"),
 ]
 BENCH_ENV_CASES = [
     (["--num-envs", "0"], "--num-envs[0] must be an integer >= 1, got 0"),
@@ -348,7 +467,7 @@ BENCH_ENV_CASES = [
     (["--config", "loud"], "invalid choice 'loud'"),
     (["--out", "@empty"], "--out empty is a folder, not a file"),
     (["--out", "missing/bench.json"], "does not exist"),
-    (["--out", "@file/bench.json"], "does not exist"),
+    (["--out", "@file/bench.json"], "file.txt is a regular file, not a folder"),
     (["--out", "/proc/qw-warp-bench.json"], "/proc is not writable"),
     (["--fast"], "unknown option(s) --fast"),
     (["extra"], "unknown option(s) extra"),
@@ -388,7 +507,7 @@ BENCH_SCALING_CASES = [
     (["--config", "loud"], "invalid choice 'loud'"),
     (["--out", "@empty"], "is a folder, not a file"),
     (["--out", "missing/scaling.json"], "does not exist"),
-    (["--out", "@file/scaling.json"], "does not exist"),
+    (["--out", "@file/scaling.json"], "file.txt is a regular file, not a folder"),
     (["--out", "/proc/qw-warp-scaling.json"], "/proc is not writable"),
     (["--gpus", "2"], "unknown option(s) --gpus 2"),
     (["extra"], "unknown option(s) extra"),
@@ -400,9 +519,9 @@ EVALUATE_CASES = [  # out: eval_report/ (the default --out)
     (["@empty"], "POLICY empty has neither policy.json (a qw-warp policy"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy", "@policy"], "are both variant 'quiet' with training seed 0"),
     (["@unitree-no-onnx"], "has params/deploy.yaml but no exported/policy.onnx"),
     (
@@ -443,10 +562,10 @@ PLAY_CASES = [
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list"], "holds a JSON list, not an object"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
-    (["@policy-history"], "expected an input history [batch, 5, obs]"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
+    (["@policy-history"], "expected one input history [batch, 5, 49]"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-env-config-unknown"], "env_config: unknown field(s) loudness"),
     (["@policy", "--k", "nan"], "--k must be a finite number in [0, 1], got nan"),
     (["@policy", "--k", "1.5"], "--k must be a finite number in [0, 1], got 1.5"),
@@ -463,7 +582,7 @@ PLAY_CASES = [
     (["@policy", "--video", "walk.gif", "--video-size", "8", "8"], "--video-size 8 x 8"),
     (["@policy", "--video", "@empty"], "--video empty is a folder, not a file"),
     (["@policy", "--out", "no/such/summary.json"], "does not exist"),
-    (["@policy", "--out", "@file/summary.json"], "does not exist"),
+    (["@policy", "--out", "@file/summary.json"], "file.txt is a regular file, not a folder"),
     (["@policy", "--out", "/proc/qw-warp-play.json"], "/proc is not writable"),
     (["@policy", "--report", "@report-other"], "has no 'quiet K=1' (it has: baseline); see --label"),
     (["@policy", "--report", "@report-other", "--vx", "0.3"], "--report compares the report's main setting"),
@@ -491,7 +610,7 @@ VIEWER_CASES = [
     (["@unitree"], "give it as --compare beside a qw-warp policy"),
     (["@policy", "--compare", "@unitree-joint"], "'left_hand_joint' names no joint of the G1 model"),
     (["@policy", "--compare", "missing"], "--compare missing is not a folder"),
-    (["@policy", "--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy", "--compare", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy", "--vx", "5"], "--vx must be a finite number in ["),
     (["@policy", "--vy", "-1"], "--vy must be a finite number in ["),
     (["@policy", "--yaw-rate", "nan"], "--yaw-rate must be a finite number in ["),
@@ -514,7 +633,7 @@ BENCH_PLAY_CASES = [
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
     (["--compare", "@unitree"], "--compare unitree is a unitree_rl_lab policy"),
     (["--compare", "missing"], "--compare missing is not a folder"),
-    (["--compare", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--compare", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["--seconds", "0"], "--seconds must be a finite number in (0, 3600], got 0.0"),
     (["--seconds", "nan"], "--seconds must be a finite number in (0, 3600], got nan"),
     (["--warmup-s", "-1"], "--warmup-s must be a finite number in [0, 3600], got -1.0"),
@@ -544,9 +663,9 @@ ROLLOUT_CASES = [  # writes nothing when it runs either: a slipped input fails b
     (["--device", "tpu"], "invalid choice 'tpu'"),
     (["missing"], "POLICY missing is not a folder"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--fast"], "unknown option(s) --fast"),
 ]
 BENCH_PHYSICS_CASES = [
@@ -570,9 +689,9 @@ BENCH_PHYSICS_CASES = [
     (["--states", "fly"], "invalid choice 'fly'"),
     (["--warmup-setting", "old:njmax=-8"], "njmax must be an integer >= 1, got -8"),
     (["--policy", "missing"], "--policy missing is not a folder"),
-    (["--policy", "@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["--policy", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--out", "@empty"], "--out empty is a folder, not a file"),
     (["--out", "missing/physics.json"], "does not exist"),
     (["--out", "/proc/qw-warp-physics.json"], "/proc is not writable"),
@@ -586,7 +705,7 @@ GUARD_CASES = [
     (["--settings", "old", "new:njmax=0"], "setting 'new:njmax=0': njmax must be an integer >= 1, got 0"),
     (["--policy", "missing"], "--policy missing is not a folder"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--episodes", "1"], "--episodes must be an integer in [2, 100000], got 1"),
     (["--duration-s", "0"], "--duration-s must be a finite number in (0, 3600], got 0.0"),
     (["--tolerance", "0"], "--tolerance must be a finite number in (0, 1], got 0.0"),
@@ -607,9 +726,9 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
     (["@policy-json-list"], "holds a JSON list, not an object"),
     (["@policy-keys"], "it has no history_length"),
-    (["@policy-joints"], "joint_names must be the 12 leg joints"),
+    (["@policy-joints"], "joint_names must hold 12 entries, got 10"),
     (["@policy-history"], "history"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-env-config-unknown"], "unknown field(s) loudness"),
     (["@policy-onnx-truncated"], "policy-onnx-truncated/policy.onnx is not a valid ONNX model"),
     (["@policy", "--report", "missing.json"], "--report missing.json"),
@@ -617,6 +736,7 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy", "--report", "@json-list"], "holds a JSON list, not an object"),
     (["@policy", "--report", "@json-object"], "is not a report.json of scripts/evaluate.py"),
     (["@policy", "--report", "@report-other"], "has no MODEL_CARD.md to refresh"),
+    (["@policy-card", "--report", "@report-other"], "holds no evaluation of variant 'quiet'"),
     (["@policy", "--fast"], "unknown option(s) --fast"),
     (["@policy", "second"], "unknown option(s) second"),
 ]
@@ -626,16 +746,16 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
     ([*LO], "Missing from"),
     (["missing", *LO], "POLICY missing is not a folder"),
     (["@file", *LO], "POLICY file.txt is not a folder"),
-    (["@empty", *LO], "POLICY empty is incomplete: it has no policy.onnx"),
-    (["@unitree", *LO], "is a unitree_rl_lab policy: deploy_g1.py runs qw-warp's own"),
-    (["@policy-no-onnx", *LO], "is incomplete: it has no policy.onnx"),
+    (["@empty", *LO], "POLICY empty has no policy.onnx"),
+    (["@unitree", *LO], "is a unitree_rl_lab policy"),
+    (["@policy-no-onnx", *LO], "has no policy.onnx"),
     (["@policy-json-broken", *LO], "POLICY policy-json-broken/policy.json"),
-    (["@policy-json-list", *LO], "holds no JSON object"),
-    (["@policy-keys", *LO], "is incomplete: it has no history_length"),
-    (["@policy-joints", *LO], "pd_gains do not follow its joint_names"),
-    (["@policy-no-ranges", *LO], "gives no joint ranges"),
-    (["@policy-history", *LO], "expected an input history [batch, 5, obs]"),
-    (["@policy-onnx-truncated", *LO], "is not an ONNX model onnxruntime can load"),
+    (["@policy-json-list", *LO], "holds a JSON list, not an object"),
+    (["@policy-keys", *LO], "it has no history_length"),
+    (["@policy-joints", *LO], "joint_names must hold 12 entries, got 10"),
+    (["@policy-no-ranges", *LO], "it has no pd_gains[0].joint_range"),
+    (["@policy-history", *LO], "expected one input history [batch, 5, 49]"),
+    (["@policy-onnx-truncated", *LO], "policy.onnx is not a valid ONNX model"),
     (["@policy"], "--net"),
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["@policy", *LO, "--domain", "300"], "--domain must be an integer in [0, 232], got 300"),
@@ -654,7 +774,7 @@ SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop befo
     (["missing"], "POLICY missing is not a folder"),
     (["@unitree"], "this script runs qw-warp's own policies only (evaluate.py, play.py --compare"),
     (["@policy-json-broken"], "POLICY policy-json-broken/policy.json"),
-    (["@policy-no-env-config"], "policy.json has no env_config"),
+    (["@policy-no-env-config"], "policy.json: it has no env_config"),
     (["@policy-onnx-truncated"], "is not a valid ONNX model"),
     (["@policy", "--domain", "-1"], "--domain must be an integer in [0, 232], got -1"),
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
@@ -684,10 +804,10 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--policy", "@file"], "--policy file.txt is not a folder"),
     (["--policy", "@empty"], "--policy empty has no policy.onnx"),
     (["--policy", "@policy-json-broken"], "--policy policy-json-broken/policy.json"),
-    (["--policy", "@policy-joints"], "joint_names must be the 12 leg joints"),
-    (["--policy", "@policy-no-ranges"], "gives no joint ranges"),
+    (["--policy", "@policy-joints"], "joint_names must hold 12 entries, got 10"),
+    (["--policy", "@policy-no-ranges"], "it has no pd_gains[0].joint_range"),
     (["--policy", "@policy-onnx-truncated"], "is not a valid ONNX model"),
-    (["--policy", "@policy-no-env-config"], "policy.json has no env_config"),
+    (["--policy", "@policy-no-env-config"], "policy.json: it has no env_config"),
     (["--domain", "233"], "--domain must be an integer in [0, 232], got 233"),
     (["--domain", "many"], "--domain"),
     (["--state-hz", "2000"], "--state-hz must be a finite number in [50, 1000], got 2000.0"),
@@ -700,7 +820,86 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--fast"], "unknown option(s) --fast"),
     (["extra"], "unknown option(s) extra"),
 ]
+POLICY_ARGS = {
+    "rollout.py": [*ROLLOUT_DEFAULTS, "@policy-{}"],
+    "evaluate.py": [*EVALUATE_DEFAULTS, "@policy-{}"],
+    "play.py": [*VIEWER_DEFAULTS, "@policy-{}"],
+    "play_mujoco.py": [*PLAY_DEFAULTS, "@policy-{}"],
+    "deploy_g1.py": ["@policy-{}", *LO, *NOBODY],
+    "sim_robot.py": ["--domain", "231", "@policy-{}"],
+    "ship_policy.py": ["@run-{}", "dest"],
+    "upgrade_policy.py": ["@policy-{}"],
+    "bench_g1_runner.py": ["--policy", "@policy-{}"],
+    "bench_play.py": [*BENCH_PLAY_DEFAULTS, "--policy", "@policy-{}"],
+    "bench_physics.py": [*BENCH_PHYSICS_DEFAULTS, "--policy", "@policy-{}"],
+    "physics_guard.py": ["--policy", "@policy-{}"],
+}
+"""How each script that takes a policy folder is given one (``{}``: the case's name)."""
+ISSUE_41_POLICY_CASES = [
+    (script, [token.format(name) for token in args], ISSUE_41_MESSAGES[name])
+    for script, args in POLICY_ARGS.items()
+    for name in ISSUE_41_POLICIES
+]
+"""The policy folders of issue 41 that went wrong, each refused by every script that takes one."""
+NOT_UTF8 = os.fsdecode(b"caf\xe9")
+ODD = {
+    "@fifo": "FIFO (named pipe)",
+    "@socket": "a socket",
+    "/dev/null": "a character device",
+    "@dangling": "is a dangling symlink",
+    "@loop": "is a symlink loop",
+    NOT_UTF8: "the path is not valid UTF-8",
+}
+"""Paths that are neither a regular file nor a folder (or not to be looked at), and what is said of them."""
+OUTPUTS = [
+    ("train_warp.py", [*TRAIN_DEFAULTS, "--out"], ("@fifo", NOT_UTF8)),
+    ("evaluate.py", [*EVALUATE_DEFAULTS, "@policy", "--out"], ("@socket", "@dangling")),
+    ("ship_policy.py", ["@run"], ("@loop", "/dev/null")),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--out"], ("@fifo", "@dangling")),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--video"], ("@socket", NOT_UTF8)),
+    ("deploy_g1.py", ["@policy", *LO, *NOBODY, "--out"], ("/dev/null", "@loop")),
+    ("sim_robot.py", ["--domain", "231", "@policy", "--out"], ("/dev/null", "@fifo")),
+    ("bench_env.py", [*BENCH_ENV_DEFAULTS, "--out"], ("@socket", "@loop")),
+    ("bench_train.py", [*BENCH_TRAIN_DEFAULTS, "--out"], ("@dangling", NOT_UTF8)),
+    ("bench_scaling.py", [*BENCH_SCALING_DEFAULTS, "--out"], ("@fifo", "@loop")),
+    ("bench_physics.py", [*BENCH_PHYSICS_DEFAULTS, "--out"], ("/dev/null", "@dangling")),
+    ("physics_guard.py", ["--out"], ("@socket", NOT_UTF8)),
+    ("bench_play.py", [*BENCH_PLAY_DEFAULTS, "--out"], ("@fifo", "@loop")),
+    ("bench_g1_runner.py", ["--out"], ("/dev/null", "@dangling")),
+]
+"""Every output path of every script (but the run folder export_onnx.py writes in, which must be a run),
+each given two of :data:`ODD`."""
+INPUTS = [
+    ("ship_policy.py", ["@run", "dest", "--report"]),
+    ("upgrade_policy.py", ["@policy-card", "--report"]),
+    ("play_mujoco.py", [*PLAY_DEFAULTS, "@policy", "--report"]),
+    ("sim_robot.py", ["--domain", "231", "@policy", "--remote"]),
+]
+"""The JSON files scripts read, each given a FIFO (which would be read forever)."""
+ISSUE_41_PATH_CASES = [
+    *[(script, [*args, path], ODD[path]) for script, args, paths in OUTPUTS for path in paths],
+    *[(script, [*args, "@fifo"], "fifo is a FIFO (named pipe), not a JSON file") for script, args in INPUTS],
+]
+DIVERGING_CASES = [  # no report, figure or MUJOCO_LOG.TXT may be left behind: the folder is compared
+    ("evaluate.py", [*EVALUATE_DEFAULTS, "@policy-diverges"], "the MuJoCo Warp simulation diverged"),
+    ("rollout.py", [*ROLLOUT_DEFAULTS, "@policy-diverges"], "the MuJoCo Warp simulation diverged"),
+    (
+        "play_mujoco.py",
+        [*PLAY_DEFAULTS, "@policy-diverges", "--out", "summary.json"],
+        "the C MuJoCo simulation of walk 0 diverged at t = ",
+    ),
+    (
+        "play.py",
+        [*VIEWER_DEFAULTS, "@policy-diverges"],
+        "the viewer's simulation stopped: the C MuJoCo simulation of walk 0 diverged",
+    ),
+]
+"""A simulation that diverges stops the evaluation, the sim-to-sim runner and the viewer with one line."""
 CASES = [
+    *ISSUE_41_POLICY_CASES,
+    *DIVERGING_CASES,
+    *ISSUE_41_PATH_CASES,
+    *[("train_warp.py", args, message) for args, message in RESUME_LENGTH_CASES],
     *[("upgrade_policy.py", args, message) for args, message in UPGRADE_CASES],
     *[("bench_g1_runner.py", args, message) for args, message in BENCH_G1_CASES],
     *[("deploy_g1.py", args, message) for args, message in DEPLOY_CASES],
@@ -756,8 +955,8 @@ class Outcome:
     """A case's run: what the script printed and returned, and its folder's tree before and after."""
 
     result: subprocess.CompletedProcess[str]
-    before: set[str]
-    after: set[str]
+    before: dict[str, str]
+    after: dict[str, str]
 
 
 @pytest.fixture(scope="module")
@@ -789,9 +988,9 @@ def outcomes(
         prepared.append(((script, args), folder, argv))
 
     def run_case(folder: pathlib.Path, script: str, argv: list[str]) -> Outcome:
-        before = tree(folder)
+        before = contents(folder)
         result = run(SCRIPTS / script, *argv, cwd=folder)
-        return Outcome(result, before, tree(folder))
+        return Outcome(result, before, contents(folder))
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     workers = max(1, min(4, cores))
@@ -828,7 +1027,7 @@ def test_help_lists_verbose_and_exits_0(tmp_path: pathlib.Path, script: str) -> 
     result = run(SCRIPTS / script, "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "--verbose" in result.stdout and not result.stderr
-    assert tree(tmp_path) == set()
+    assert contents(tmp_path) == {}
 
 
 def test_resume_honours_no_export_and_output_is_quiet(tmp_path: pathlib.Path) -> None:

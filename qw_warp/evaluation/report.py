@@ -33,7 +33,8 @@ from qw_warp.errors import ConfigError
 from qw_warp.evaluation.evaluate import PUSH_FORCE_N, Recording, Setting, record, summarize
 from qw_warp.evaluation.stats import fmt, mean_ci, relative_level_db
 from qw_warp.policy.jax_policy import ShippedPolicy
-from qw_warp.policy.unitree import SOURCE, UnitreePolicy
+from qw_warp.policy.unitree import SOURCE
+from qw_warp.policy.unitree_env import UnitreePolicy
 from qw_warp.sim.metrics import (
     FEET,
     NO_K,

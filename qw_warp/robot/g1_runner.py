@@ -10,7 +10,8 @@ States, each a name in the log::
     passive --start--> stand --pose reached--> hold --A--> walk
        ^                 |                       |           |
        +---- damping <---+-----------------------+-----------+   stop (select), lost LowState_, tilt,
-                                                                 joint out of range, non-finite action
+                                                                 joint out of range, non-finite action,
+                                                                 a command that fails its check
 
 * ``passive`` and ``damping``: every motor damps (kp 0, the policy's kd). ``passive`` is the start,
   ``damping`` follows a stop or a fault; from either only the start button leaves, to ``stand``.
@@ -22,13 +23,21 @@ States, each a name in the log::
 From ``walk`` (and ``stand``, ``hold``) the runner goes to ``damping`` on the stop button, when
 ``LowState_`` is older than ``lost_after`` control periods, when the pelvis tilts past ``max_tilt``,
 when a joint leaves its range by more than ``joint_margin``, or (in ``walk``) when the policy returns a
-non-finite action; the checks are :func:`fault`, apart from the control law. Nothing but the start
-button leaves ``damping``, and nothing but A leaves ``hold``: no command brings the robot back to
-walking without the operator.
+non-finite action or not one per leg joint; the checks are :func:`fault`, apart from the control law.
+Nothing but the start button leaves ``damping``, and nothing but A leaves ``hold``: no command brings
+the robot back to walking without the operator.
+
+Every ``LowCmd_`` the runner sends is made by :meth:`G1Runner.outgoing`, which checks it
+(:func:`command_fault`: finite numbers, gains and torques within ``policy.json``'s limits, targets within
+the joint ranges; the policy's leg targets are held to those ranges) and sends damping instead of one
+that fails, which latches as a fault does. However :func:`control_loop` ends (its steps done, Ctrl-C,
+SIGTERM or SIGHUP, or an exception in the policy, the observation or the messages), the runner goes to
+damping and sends it for :data:`DAMPING_HOLD_S`; an exception is then reported.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import math
@@ -43,7 +52,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from configs.env import G1_MOTORS
-from qw_warp.errors import ConfigError
+from qw_warp.errors import ConfigError, exception_line
 from qw_warp.policy.onnx_policy import OnnxPolicy, projected_gravity
 
 _WAIST_ROLL_PITCH = ("waist_roll_joint", "waist_pitch_joint")
@@ -227,39 +236,46 @@ class MotorLayout:
     """``[n]`` motor index of each joint."""
     kp: np.ndarray
     kd: np.ndarray
+    """``[n]`` the gains of ``policy.json``: the most the runner ever commands."""
+    effort: np.ndarray
+    """``[n]`` effort limits (N m)."""
     stand: np.ndarray
     """``[n]`` the standing pose: ``standing_pose`` for the legs, each held joint's target."""
     low: np.ndarray
     high: np.ndarray
     """``[n]`` joint range (rad)."""
+    reach_low: np.ndarray
+    reach_high: np.ndarray
+    """``[n]`` the targets a command may hold (rad): a held joint's range; for a policy joint, its range
+    widened to all that its clipped action reaches from the standing pose (``standing_pose +-
+    action_clip x action_scale``). A PD target past the joint's stop presses the joint against it, as
+    the policy did in training (``q_des`` is not clamped there), so the runner sends the policy's
+    targets as they come; one beyond what the policy can ask for is no policy's and goes to damping."""
 
     @classmethod
     def from_policy(cls, meta: dict[str, Any]) -> MotorLayout:
-        """From ``policy.json``; ``ConfigError`` if a joint is not a G1 motor or lacks a range."""
+        """From a ``policy.json`` that passed ``qw_warp.policy.folder``'s check; ``ConfigError`` if a
+        joint is not a G1 motor."""
         entries = [*meta["pd_gains"], *meta["held_joints"]]
         names = [e["joint"] for e in entries]
-        if [e["joint"] for e in meta["pd_gains"]] != list(meta["joint_names"]):
-            raise ConfigError("policy.json's pd_gains do not follow its joint_names")
         unknown = [n for n in names if n not in G1_MOTORS]
-        if unknown or len(set(names)) != len(names):
-            raise ConfigError(
-                f"policy.json commands joints that are not distinct G1 motors: {unknown or names}"
-            )
-        if any("joint_range" not in e for e in entries):
-            raise ConfigError(
-                "policy.json gives no joint ranges (format before the robot runner); "
-                "run scripts/upgrade_policy.py on the folder"
-            )
+        if unknown:
+            raise ConfigError(f"policy.json commands joints that are not G1 motors: {', '.join(unknown)}")
         ranges = np.array([e["joint_range"] for e in entries], float)
-        stand = [*meta["standing_pose"], *(e["target"] for e in meta["held_joints"])]
+        stand = np.array([*meta["standing_pose"], *(e["target"] for e in meta["held_joints"])], float)
+        reach = np.zeros(len(entries))
+        reach[: len(meta["pd_gains"])] = float(meta["action_clip"]) * float(meta["action_scale"])
         return cls(
             names=tuple(names),
             motor=np.array([G1_MOTORS.index(n) for n in names]),
             kp=np.array([e["kp"] for e in entries], float),
             kd=np.array([e["kd"] for e in entries], float),
-            stand=np.array(stand, float),
+            effort=np.array([e["effort_limit"] for e in entries], float),
+            stand=stand,
             low=ranges[:, 0],
             high=ranges[:, 1],
+            reach_low=np.minimum(ranges[:, 0], stand - reach),
+            reach_high=np.maximum(ranges[:, 1], stand + reach),
         )
 
 
@@ -332,8 +348,60 @@ def fault(
             f"{layout.names[j]} at {q[j]:.3f} rad, outside its range [{layout.low[j]:.3f}, "
             f"{layout.high[j]:.3f}] by more than {limits.joint_margin:g} rad"
         )
+    if targets is not None and targets.shape != (12,):
+        return f"the policy returned {targets.size} actions, not 12"
     if targets is not None and not np.all(np.isfinite(targets)):
         return "the policy returned a non-finite action"
+    return None
+
+
+def command_fault(cmd: MotorCommand, layout: MotorLayout) -> str | None:
+    """Why ``cmd`` must not go to the robot, or ``None``: every ``LowCmd_`` the runner sends passes this
+    check first (``G1Runner.outgoing``), whatever state and rate it is sent at.
+
+    A command is good when its targets, velocities, gains and feed-forward torques are finite numbers,
+    one per motor; only the motors ``policy.json`` commands are enabled or given gains or torque; each
+    of those has gains within ``[0, policy.json's]``, a torque within its effort limit, and, where it
+    holds a position (kp > 0), a target within its joint range, or for a policy joint within what the
+    policy can ask for (:attr:`MotorLayout.reach_low`).
+    """
+    n = len(G1_MOTORS)
+    for name in ("q", "dq", "kp", "kd", "tau"):
+        values = np.asarray(getattr(cmd, name), float)
+        if values.shape != (n,):
+            return f"its {name} holds {values.size} values, not one per motor ({n})"
+        bad = ~np.isfinite(values)
+        if bad.any():
+            m = int(np.argmax(bad))
+            return f"its {name} of {G1_MOTORS[m]} is {values[m]}, not a finite number"
+    commanded = np.zeros(n, bool)
+    commanded[layout.motor] = True
+    stray = ~commanded & (np.asarray(cmd.enabled, bool) | (cmd.kp != 0) | (cmd.kd != 0) | (cmd.tau != 0))
+    if stray.any():
+        return f"it drives {G1_MOTORS[int(np.argmax(stray))]}, which policy.json does not command"
+    motor = layout.motor
+    rules = (
+        ("kp", cmd.kp[motor], 0.0, layout.kp),
+        ("kd", cmd.kd[motor], 0.0, layout.kd),
+        ("tau", cmd.tau[motor], -layout.effort, layout.effort),
+    )
+    for name, values, low, high in rules:
+        outside = ~((values >= low) & (values <= high))
+        if outside.any():
+            j = int(np.argmax(outside))
+            return (
+                f"its {name} of {layout.names[j]} is {values[j]:g}, outside "
+                f"[{np.broadcast_to(low, values.shape)[j]:g}, {high[j]:g}] (policy.json's limits)"
+            )
+    q = cmd.q[motor]
+    outside = (cmd.kp[motor] > 0) & ~((q >= layout.reach_low) & (q <= layout.reach_high))
+    if outside.any():
+        j = int(np.argmax(outside))
+        return (
+            f"its target of {layout.names[j]} is {q[j]:.3f} rad, outside "
+            f"[{layout.reach_low[j]:.3f}, {layout.reach_high[j]:.3f}] (the joint's range and what the "
+            "policy's clipped action reaches)"
+        )
     return None
 
 
@@ -444,7 +512,8 @@ class G1Runner:
         self.state, self.entered = after, now
         if after is State.STAND:
             assert robot is not None
-            self.stand_up = StandUp.towards(robot.q[self.layout.motor], self.layout.stand, self.limits)
+            start = np.clip(robot.q[self.layout.motor], self.layout.low, self.layout.high)
+            self.stand_up = StandUp.towards(start, self.layout.stand, self.limits)
         if after is State.WALK:
             self.policy.restart()
 
@@ -474,7 +543,7 @@ class G1Runner:
             cause = fault(robot, age, self.layout, self.limits, self.targets)
             if cause is not None:
                 self._go(State.DAMPING, cause, now, robot)
-        return self._motor_command(now, robot)
+        return self.outgoing(now, robot)
 
     def _walk_targets(self, robot: RobotState) -> np.ndarray:
         legs = self.layout.motor[:12]
@@ -484,7 +553,25 @@ class G1Runner:
         self.policy.push(obs[None])
         return self.policy.infer()[0]
 
+    def outgoing(self, now: float, robot: RobotState | None) -> MotorCommand:
+        """The ``LowCmd_`` of the state the runner is in at ``now``, checked (:func:`command_fault`):
+        every command the runner sends is made here. One that fails the check is replaced by damping,
+        which latches as every fault does; should damping itself fail it (a layout that never passed
+        ``policy.json``'s check), every motor is switched off."""
+        cmd = self._motor_command(now, robot)
+        cause = command_fault(cmd, self.layout)
+        if cause is None:
+            return cmd
+        self._go(State.DAMPING, f"a bad command withheld: {cause}", now, robot)
+        cmd = self._motor_command(now, robot)
+        if command_fault(cmd, self.layout) is None:
+            return cmd
+        off = np.zeros(len(G1_MOTORS))
+        return MotorCommand(off, off, off, off, off, np.zeros(len(G1_MOTORS), bool), cmd.mode_machine)
+
     def _motor_command(self, now: float, robot: RobotState | None) -> MotorCommand:
+        """The command of the state the runner is in: damping, the stand-up, the standing pose, or the
+        policy's leg targets as they come (:attr:`MotorLayout.reach_low`)."""
         n = len(G1_MOTORS)
         layout = self.layout
         cmd = MotorCommand(
@@ -547,13 +634,15 @@ def use_realtime_priority(priority: int) -> None:
 
 
 def stop_on_terminate() -> None:
-    """Make SIGTERM (``kill``) interrupt this process as Ctrl-C does, so that a runner told to stop
-    goes to damping (and a simulator writes its ``--out``) before it exits."""
+    """Make SIGTERM (``kill``) and SIGHUP (the terminal closing) interrupt this process as Ctrl-C does,
+    so that a runner told to stop goes to damping (and a simulator writes its ``--out``) before it
+    exits, where either signal would end it at once."""
 
     def interrupt(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, interrupt)
+    for number in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(number, interrupt)
 
 
 LOCKSTEP_WAIT_S = 1.0
@@ -570,6 +659,8 @@ class LoopReport:
     """The policy's command ``[5]`` at each step."""
     lateness: list[float] = dataclasses.field(default_factory=list)
     """Real time only: how late (s) each step's command was sent, after its deadline."""
+    error: str | None = None
+    """The exception that ended the loop (its type and message), if one did."""
 
     def lateness_figures(self) -> dict[str, float | int]:
         """p50, p99 and the worst lateness (ms) over the steps, and the deadlines missed by more than a
@@ -587,6 +678,11 @@ class LoopReport:
         }
 
 
+DAMPING_HOLD_S = 1.0
+"""How long (s) a runner keeps sending damping when it stops, whatever stopped it: a single last
+command could be lost, and the robot keeps the last one it got."""
+
+
 def control_loop(
     runner: G1Runner,
     link: Link,
@@ -602,6 +698,10 @@ def control_loop(
     command; the clock is the step count, and a state that does not come within
     :data:`LOCKSTEP_WAIT_S` leaves the period without one. Transitions and, once a second, the command
     go to ``say``.
+
+    However the loop ends (its steps done, Ctrl-C or a signal, or an exception anywhere in it: the
+    policy, the observation, the messages), the runner goes to damping and sends it for
+    :data:`DAMPING_HOLD_S`; an exception is then in the report's ``error``.
     """
     dt = runner.dt
     report = LoopReport()
@@ -637,9 +737,29 @@ def control_loop(
             step += 1
     except KeyboardInterrupt:
         say("interrupted")
+    except Exception as err:  # whatever it is, the robot must not keep the last command
+        report.error = exception_line(err)
     now = (step * dt) if lockstep else time.monotonic() - start
-    runner.stop(now, "the runner stops")
-    link.send(runner.step(robot, now))
+    runner.stop(now, "the runner stops" if report.error is None else f"an error: {report.error}")
+    failure = hold_damping(runner, link, robot, now)
+    if report.error is None and failure is not None:
+        report.error = f"damping could not be sent ({failure})"
     for transition in runner.transitions[shown:]:
         say(transition.line())
     return report
+
+
+def hold_damping(runner: G1Runner, link: Link, robot: RobotState | None, now: float) -> str | None:
+    """Send the runner's command (damping: it has stopped) every control period for
+    :data:`DAMPING_HOLD_S` of wall time, through a second Ctrl-C and past a send that fails; returns
+    the first failure (:func:`qw_warp.errors.exception_line`), if any."""
+    failure = None
+    start = time.monotonic()
+    for i in range(int(math.ceil(DAMPING_HOLD_S / runner.dt)) + 1):
+        with contextlib.suppress(KeyboardInterrupt):  # stopping already
+            time.sleep(max(0.0, start + i * runner.dt - time.monotonic()))
+        try:
+            link.send(runner.outgoing(now + i * runner.dt, robot))
+        except Exception as err:  # the next period tries again
+            failure = failure or exception_line(err)
+    return failure
