@@ -240,8 +240,16 @@ def test_the_command_check_refuses_every_kind_of_bad_command() -> None:
         ("kp", -1.0, "its kp of left_knee_joint is -1, outside [0, 150]"),
         ("kd", LAYOUT.kd[j] * 2, "its kd of left_knee_joint is 8, outside [0, 4]"),
         ("tau", LAYOUT.effort[j] + 1.0, "its tau of left_knee_joint is 140, outside [-139, 139]"),
-        ("q", LAYOUT.high[j] + 0.01, "its target of left_knee_joint is 2.890 rad, outside the joint's range"),
+        # A policy joint's target may lie past its stop, up to what the clipped action reaches from the
+        # standing pose: 10 x 0.25 rad about the knee's 0.669, past the stop at 2.880 up to 3.169.
+        ("q", 3.169 + 0.01, "its target of left_knee_joint is 3.179 rad, outside [-1.831, 3.169]"),
+        ("q", -1.831 - 0.01, "its target of left_knee_joint is -1.841 rad, outside [-1.831, 3.169]"),
     ]
+    waist = G1_MOTORS.index("waist_yaw_joint")
+    w = LAYOUT.names.index("waist_yaw_joint")
+    held = walking_command()
+    held.q[waist] = LAYOUT.high[w] + 0.01  # a held joint: its range alone
+    assert command_fault(held, LAYOUT).startswith("its target of waist_yaw_joint is")
     for field, value, message in cases:
         cmd = walking_command()
         getattr(cmd, field)[knee] = value
@@ -293,7 +301,9 @@ def test_walking_targets_past_a_joint_stop_go_as_they_come_and_beyond_reach_to_d
     runner, now = walking_runner()
     meta = runner.policy.meta
     reach = meta["action_clip"] * meta["action_scale"]
-    past_stop = np.where(np.arange(12) % 2, LAYOUT.high[:12] + 0.5, LAYOUT.low[:12] - 0.5)
+    ankles = np.array([4, 5, 10, 11])  # pitch and roll of each foot: ranges of 0.5-1.4 rad
+    past_stop = LAYOUT.stand[:12].copy()
+    past_stop[ankles] = np.where(ankles % 2, LAYOUT.high[ankles] + 0.5, LAYOUT.low[ankles] - 0.5)
     assert np.all(np.abs(past_stop - LAYOUT.stand[:12]) <= reach)  # what a policy can ask for
     runner.targets = past_stop
     cmd = runner._motor_command(now, standing(received=now))
