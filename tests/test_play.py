@@ -4,6 +4,7 @@ bad inputs: ``test_bad_inputs.py``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 import socket
@@ -39,6 +40,20 @@ def test_a_command_change_reaches_the_policy_at_the_next_control_step() -> None:
     snapshot = loop.step()
     np.testing.assert_allclose(snapshot.seen_commands[0], [0.6, 0.0, 0.5, 0.73, 0.25], atol=1e-6)
     np.testing.assert_allclose(robot.seen_command(1), [0.6, 0.0, 0.5, 0.73, 0.0], atol=1e-6)  # the K = 0 twin
+
+
+def test_a_snapshot_keeps_the_step_it_was_taken_at() -> None:
+    """The front ends read snapshots on their own threads while the loop steps on: a snapshot shares
+    no array with the simulation (it once shared the command the policy was given, so that a page
+    could read the new step's command beside the old step's)."""
+    loop = PlayLoop([QUIET], command=WALK)
+    before = loop.step()
+    frozen = dataclasses.asdict(before)  # a deep copy
+    loop.request_command("K", 0.0)
+    loop.request_command("vx", 0.6)
+    loop.step()
+    np.testing.assert_equal(dataclasses.asdict(before), frozen)
+    assert before.seen_commands[0][4] == pytest.approx(1.0) and before.command[4] == 1.0
 
 
 def test_desktop_keys_queue_commands_pushes_and_pause() -> None:

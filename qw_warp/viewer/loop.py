@@ -203,8 +203,9 @@ class PolicyWalks:
         return observation[self.command_slice] / self.command_scale
 
     def seen_command(self, walk: int = 0) -> np.ndarray:
-        """The command in the walk's last observation, unscaled: what the policy was given."""
-        return self.seen[walk]
+        """The command in the walk's last observation, unscaled: what the policy was given (a copy: a
+        snapshot keeps the step it was taken at while the loop steps on)."""
+        return self.seen[walk].copy()
 
     def recording(self, steps: int | None = None) -> Recording:
         """The last ``steps`` control steps since the start (all kept with ``None``) as a ``Recording``,
