@@ -172,18 +172,28 @@ def serve(args: DeployArgs, policy: Any) -> None:
     g1_dds.leave(0)
 
 
+def no_state(args: DeployArgs, wrong_crc: int) -> str:
+    """Why the wait for the first ``LowState_`` ended without one: none came, or every one that came
+    had a wrong CRC (``wrong_crc`` of them)."""
+    from qw_warp.robot import g1_dds
+
+    where = f"on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} --domain {args.domain})"
+    if wrong_crc == 0:
+        return f"no LowState_ arrived {where}: is the robot (or sim_robot.py) on and in this domain?"
+    return (
+        f"no LowState_ with a right CRC arrived {where}: {wrong_crc} arrived with a wrong CRC; Unitree's "
+        "simulator (unitree_mujoco) sends none"
+    )
+
+
 def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
     """Wait for the robot, check it, say what will happen, run, report."""
-    from qw_warp.robot import g1_dds
     from qw_warp.robot.g1_runner import DAMPING_HOLD_S, check_robot_motors, control_loop
 
     try:
         first = link.wait_newer(-1, args.wait_s)
         if first is None:
-            raise ConfigError(
-                f"no LowState_ arrived on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} "
-                f"--domain {args.domain}): is the robot (or sim_robot.py) on and in this domain?"
-            )
+            raise ConfigError(no_state(args, link.states.refused))
         kind = check_robot_motors(runner.layout, first.mode_machine)
         print(plan(runner, kind, args), flush=True)
         steps = None if args.seconds is None else int(round(args.seconds / runner.dt))

@@ -41,7 +41,7 @@ NO_JAX = "import runpy, sys; sys.modules.update(jax=None, warp=None, mujoco=None
 
 def domain(test: int) -> int:
     """A DDS domain of this test alone (and of this session: sessions on one machine differ by pid)."""
-    return 20 + (os.getpid() % 16) * 12 + test
+    return 20 + (os.getpid() % 8) * 24 + test
 
 
 @dataclasses.dataclass

@@ -147,25 +147,43 @@ def motor_command(kit: Any, msg: Any) -> MotorCommand | None:
 
 class Inbox:
     """Samples of one topic as they arrive (on the SDK's listener thread), each with its arrival time
-    (``time.monotonic``): the latest one, or every one in order."""
+    (``time.monotonic``): the latest one, or every one in order. With ``accept``, a sample for which it
+    is false is counted (:attr:`refused`) and otherwise dropped, as if it had not come."""
 
-    def __init__(self, kit: Any, topic: str, message_type: Any, keep_all: bool = False):
+    def __init__(
+        self,
+        kit: Any,
+        topic: str,
+        message_type: Any,
+        keep_all: bool = False,
+        accept: Callable[[Any], bool] | None = None,
+    ):
         self._lock = threading.Condition()
         self._latest: tuple[Any, float] | None = None
         self._all: queue.Queue[tuple[Any, float]] | None = queue.Queue() if keep_all else None
+        self._accept = accept
+        self.arrived = 0
+        """Samples that arrived, accepted or not."""
+        self.refused = 0
+        """Samples that ``accept`` refused."""
         self._subscriber = kit.channel.ChannelSubscriber(topic, message_type)
         self._subscriber.Init(self._arrived, 0)
 
     def _arrived(self, msg: Any) -> None:
         now = time.monotonic()
+        accepted = self._accept is None or self._accept(msg)
         with self._lock:
+            self.arrived += 1
+            if not accepted:
+                self.refused += 1
+                return
             self._latest = (msg, now)
             self._lock.notify_all()
         if self._all is not None:
             self._all.put((msg, now))
 
     def latest(self) -> tuple[Any, float] | None:
-        """The last sample and its arrival time."""
+        """The last sample accepted and its arrival time."""
         with self._lock:
             return self._latest
 
@@ -197,28 +215,26 @@ def publisher(kit: Any, topic: str, message_type: Any) -> Any:
 
 
 class RobotLink:
-    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.robot.g1_runner.Link``). A
-    ``LowState_`` whose CRC is wrong is ignored, as if it had not come."""
+    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.robot.g1_runner.Link``).
 
-    def __init__(self, kit: Any):
+    A ``LowState_`` whose CRC is wrong is checked as it arrives and ignored, as if it had not come:
+    waiting for one never ends on it, and once running it counts as no state. With ``check_crc`` off
+    (Unitree's simulator, which sends none) every ``LowState_`` is taken as it comes."""
+
+    def __init__(self, kit: Any, check_crc: bool = True):
         self.kit = kit
-        self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_)
+        accept = (lambda msg: kit.crc.Crc(msg) == msg.crc) if check_crc else None
+        self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_, accept=accept)
         self.writer = publisher(kit, LOWCMD_TOPIC, kit.LowCmd_)
         self.msg = kit.new_cmd()
-        self._good: tuple[Any, float] | None = None
-
-    def _checked(self, sample: tuple[Any, float] | None) -> tuple[Any, float] | None:
-        if sample is not None and self.kit.crc.Crc(sample[0]) == sample[0].crc:
-            self._good = sample
-        return self._good
 
     def latest(self, since: float) -> RobotState | None:
-        sample = self._checked(self.states.latest())
+        sample = self.states.latest()
         return None if sample is None else robot_state(sample[0], sample[1] - since)
 
     def wait_newer(self, tick: int, timeout: float) -> RobotState | None:
-        sample = self._checked(self.states.wait_for(lambda msg: msg.tick > tick, timeout))
-        return None if sample is None or sample[0].tick <= tick else robot_state(sample[0], sample[1])
+        sample = self.states.wait_for(lambda msg: msg.tick > tick, timeout)
+        return None if sample is None else robot_state(sample[0], sample[1])
 
     def send(self, cmd: MotorCommand) -> None:
         fill_low_cmd(self.kit, self.msg, cmd)
