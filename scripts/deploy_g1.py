@@ -6,9 +6,10 @@
 Reads only policy.json and policy.onnx, checked whole first (qw_warp.policy.folder); needs numpy, onnx,
 onnxruntime, jsonschema and unitree_sdk2py (pip install -e ".[robot]"), neither JAX, Warp nor MuJoCo.
 It waits for the robot's LowState_, checks that the robot's motors are the ones policy.json commands,
-prints what it will do, and only then sends LowCmd_ on rt/lowcmd at 50 Hz: passive (damping) until the
-start button, a stand-up to the standing pose, hold until A, then the policy. select (the stop button),
-every fault and every command that fails the runner's check go to damping; an exception in the loop
+prints what it will do, and only then sends LowCmd_ on rt/lowcmd, 500 a second (--send-hz), the policy
+stepping at 50 Hz: passive (damping) until the start button, a stand-up to the standing pose, hold until
+A, then the policy. select (the stop button), every fault (checked on the latest LowState_ at every
+LowCmd_) and every command that fails the runner's check go to damping; an exception in the loop
 sends damping for a second, then ends the run with one error: line and exit status 2. See the README,
 "On the robot".
 
@@ -45,8 +46,12 @@ class DeployArgs:
     """How long to wait for the first LowState_."""
     seconds: float | None = None
     """Stop (to damping) after this long (default: at Ctrl-C)."""
+    send_hz: float | None = None
+    """LowCmd_ per second (50 to 1000, a whole multiple of the policy's control rate), the policy
+    stepping at its control rate in between; default 500, and with --lockstep the control rate."""
     lockstep: bool = False
-    """One control step per LowState_ (against sim_robot.py --lockstep only; never on the robot)."""
+    """One LowCmd_ per LowState_, one per control period (against sim_robot.py --lockstep only, which
+    advances a control period per LowCmd_; never on the robot)."""
     max_tilt: float = 0.5
     """Damping when the pelvis tilts past this (rad)."""
     joint_margin: float = 0.1
@@ -95,10 +100,28 @@ def validate(args: DeployArgs) -> dict[str, Any]:
     check_finite(args.stand_speed, "--stand-speed", 0.0, 5.0, low_open=True)
     check_finite(args.deadband, "--deadband", 0.0, 0.5, high_open=True)
     check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
+    send_hz(args, meta)
     if args.out is not None:
         check_output_file(args.out, "--out")
     check_interface(args.net)
     return meta
+
+
+def send_hz(args: DeployArgs, meta: dict[str, Any]) -> float:
+    """The ``LowCmd_`` rate of ``args``, checked against the policy's control rate."""
+    from qw_warp.robot.g1_runner import SEND_HZ, SEND_HZ_RANGE, messages_per_step
+
+    rate = float(meta["control_rate_hz"])
+    if args.send_hz is None:
+        return rate if args.lockstep else SEND_HZ
+    check_finite(args.send_hz, "--send-hz", *SEND_HZ_RANGE)
+    if args.lockstep and args.send_hz != rate:
+        raise ConfigError(
+            f"--lockstep sends one LowCmd_ per control period (sim_robot.py --lockstep advances one per "
+            f"LowCmd_): --send-hz {args.send_hz:g} must be the policy's {rate:g} Hz with it"
+        )
+    messages_per_step(args.send_hz, 1.0 / rate)
+    return args.send_hz
 
 
 def plan(runner: Any, kind: str, args: DeployArgs) -> str:
@@ -112,8 +135,9 @@ def plan(runner: Any, kind: str, args: DeployArgs) -> str:
         [
             f"deploy_g1: {args.policy} ({meta['training']['config']}) on a {kind}, "
             f"DDS {args.net} domain {args.domain}",
-            f"  sends LowCmd_ on rt/lowcmd at {meta['control_rate_hz']:g} Hz (mode_pr 0, mode_machine "
-            f"echoed), reads LowState_ on rt/lowstate{' in lockstep' if args.lockstep else ''}",
+            f"  sends LowCmd_ on rt/lowcmd at {send_hz(args, meta):g} Hz (mode_pr 0, mode_machine echoed), "
+            f"the policy at {meta['control_rate_hz']:g} Hz; reads LowState_ on rt/lowstate"
+            + (" in lockstep" if args.lockstep else ""),
             f"  policy joints on motors: {legs}; {len(layout.motor) - 12} held joints at their targets",
             f"  gains kp {sorted(set(layout.kp.tolist()))}, kd {sorted(set(layout.kd.tolist()))}; "
             "damping: kp 0, the same kd",
@@ -197,14 +221,16 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
         kind = check_robot_motors(runner.layout, first.mode_machine)
         print(plan(runner, kind, args), flush=True)
         steps = None if args.seconds is None else int(round(args.seconds / runner.dt))
-        report = control_loop(runner, link, steps, args.lockstep, lambda line: print(line, flush=True))
+        say = lambda line: print(line, flush=True)  # noqa: E731
+        report = control_loop(runner, link, steps, args.lockstep, say, send_hz(args, runner.policy.meta))
     finally:
         link.close()
     figures = report.lateness_figures()
     if figures:
         print(
             f"deploy_g1: loop lateness p50 {figures['p50_ms']:.2f} ms, p99 {figures['p99_ms']:.2f} ms, "
-            f"worst {figures['worst_ms']:.2f} ms over {figures['steps']} steps ({figures['missed']} missed)",
+            f"worst {figures['worst_ms']:.2f} ms over {figures['messages']} LowCmd_ ({figures['missed']} "
+            f"more than a period late, {figures['skipped']} skipped)",
             flush=True,
         )
     if args.out is not None:
@@ -223,12 +249,8 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
                 for t in runner.transitions
             ],
             "lateness": figures,
-            "steps": {
-                "time": report.time,
-                "state": report.state,
-                "command": report.command,
-                "lateness_s": report.lateness,
-            },
+            "steps": {"time": report.time, "state": report.state, "command": report.command},
+            "lateness_s": report.lateness,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         write_json(args.out, result)

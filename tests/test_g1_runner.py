@@ -10,6 +10,7 @@ import math
 import pathlib
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from configs.env import G1_MOTORS
 from qw_warp.errors import ConfigError
 from qw_warp.policy.onnx_policy import OnnxPolicy
 from qw_warp.robot.g1_runner import (
+    DAMPING_HOLD_S,
     G1Runner,
     MotorCommand,
     MotorLayout,
@@ -30,6 +32,7 @@ from qw_warp.robot.g1_runner import (
     check_robot_motors,
     command_fault,
     command_ranges,
+    control_loop,
     encode_remote,
     fault,
     parse_remote,
@@ -333,3 +336,100 @@ def test_the_stand_up_starts_from_the_joints_held_to_their_ranges() -> None:
 def test_a_wrong_sized_action_is_a_fault() -> None:
     state = standing()
     assert fault(state, 0.0, LAYOUT, LIMITS, np.zeros(11)) == "the policy returned 11 actions, not 12"
+
+
+def test_a_fault_between_two_control_steps_reaches_the_next_command() -> None:
+    """Between control steps the runner sends the last step's targets without stepping the policy, but
+    checks every state it reads: a joint out of range, a stale state and the stop button go to damping
+    at the next command, not the next control period."""
+    knee = G1_MOTORS.index("left_knee_joint")
+    high = LAYOUT.high[LAYOUT.names.index("left_knee_joint")]
+    out_of_range = standing()
+    out_of_range.q[knee] = high + 0.2
+    for state, cause in (
+        (out_of_range, "left_knee_joint at"),
+        (standing(Remote(keys=frozenset({"select"}))), "stop button"),
+        (None, "LowState_ lost"),
+    ):
+        runner, now = walking_runner()
+        steps, targets = runner.policy.episode_step, runner.targets.copy()
+        fresh = standing(received=now + 0.002)
+        cmd = runner.between(fresh, now + 0.002)
+        assert runner.state is State.WALK and runner.policy.episode_step == steps
+        np.testing.assert_array_equal(cmd.q[LAYOUT.motor[:12]], targets)
+        assert (cmd.kp[LAYOUT.motor] == LAYOUT.kp).all()
+        if state is not None:
+            state = dataclasses.replace(state, received=now + 0.004)
+        cmd = runner.between(state, now + 0.004)
+        assert runner.state is State.DAMPING and runner.transitions[-1].cause.startswith(cause), cause
+        assert not cmd.kp.any() and command_fault(cmd, LAYOUT) is None
+
+
+class ScriptedLink:
+    """A robot that answers every command at once, upright with its joints at 0 (the remote and faults
+    from given command numbers on), recording what it was sent."""
+
+    def __init__(
+        self, remote: dict[int, Remote], bad_knee_at: int | None = None, stall_at: int | None = None
+    ):
+        self.remote, self.bad_knee_at, self.stall_at = remote, bad_knee_at, stall_at
+        self.sent: list[MotorCommand] = []
+        self.current = Remote()
+
+    def _state(self) -> RobotState:
+        n = len(self.sent)
+        self.current = self.remote.get(n, self.current)
+        state = standing(self.current)
+        state.tick, state.q[:] = n + 1, 0.0  # straight joints: the stand-up has a way to go
+        if self.bad_knee_at is not None and n >= self.bad_knee_at:
+            state.q[G1_MOTORS.index("left_knee_joint")] = 3.5
+        return state
+
+    def latest(self, since: float) -> RobotState:
+        return dataclasses.replace(self._state(), received=time.monotonic() - since)
+
+    def wait_newer(self, tick: int, timeout: float) -> RobotState:
+        return self._state()
+
+    def send(self, cmd: MotorCommand) -> None:
+        if len(self.sent) == self.stall_at:
+            time.sleep(0.009)
+        self.sent.append(cmd)
+
+
+def test_the_loop_sends_every_slot_and_steps_the_policy_once_per_control_period() -> None:
+    """At 500 Hz in lockstep: ten commands per control period, each checked; the stand-up's target moves
+    at every one of them; the policy steps once per period; a fault in the state read before command k
+    makes command k damping."""
+    remote = {3: Remote(keys=frozenset({"start"})), 15: Remote()}  # a press held across a control step
+    remote |= {1403: Remote(keys=frozenset({"A"})), 1415: Remote()}
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    link = ScriptedLink(remote, bad_knee_at=1425)
+    report = control_loop(runner, link, 200, lockstep=True, say=lambda line: None, send_hz=500.0)
+    hold = DAMPING_HOLD_S / 0.002 + 1  # the second of damping after the run
+    assert len(link.sent) == 2000 + hold and len(report.time) == 200
+    assert report.time[:3] == pytest.approx([0.0, 0.02, 0.04])
+    assert all(command_fault(cmd, LAYOUT) is None for cmd in link.sent)
+    times = {t.after: t.time for t in runner.transitions}
+    assert times[State.STAND] == pytest.approx(0.02)  # the press read before command 3, at the next step
+    assert times[State.HOLD] == pytest.approx(2.52) and times[State.WALK] == pytest.approx(2.82)
+    moving = [cmd.q[LAYOUT.motor] for cmd in link.sent[10:1260]]  # the stand-up: 2.5 s from 0.02 s
+    assert all(np.any(a != b) for a, b in zip(moving, moving[1:], strict=False))
+    assert runner.policy.episode_step == 2  # stepped at 2.82 and 2.84 s, then the fault at command 1425
+    damping = runner.transitions[-1]  # damping latched: the end of the run moves nothing
+    assert damping.after is State.DAMPING and damping.cause.startswith("left_knee_joint at 3.500 rad")
+    assert damping.time == pytest.approx(1425 * 0.002)
+    assert link.sent[1424].kp.any() and not any(cmd.kp.any() for cmd in link.sent[1425:])
+
+
+def test_a_late_command_skips_the_slots_it_passed_and_keeps_the_grid() -> None:
+    runner = G1Runner(OnnxPolicy(QUIET), LIMITS)
+    link = ScriptedLink({}, stall_at=52)
+    report = control_loop(runner, link, 25, lockstep=False, say=lambda line: None, send_hz=500.0)
+    figures = report.lateness_figures()
+    assert figures["messages"] + figures["skipped"] == 250 and figures["skipped"] >= 3
+    assert figures["period_ms"] == pytest.approx(2.0) and figures["missed"] >= 1
+    slots = np.array(report.time) / 0.002
+    np.testing.assert_allclose(slots, np.round(slots), atol=1e-6)  # every command on the grid
+    periods = np.floor(np.round(slots) / 10)
+    assert (np.diff(periods) >= 1).all() and len(periods) >= 24  # at most one step per control period

@@ -27,10 +27,13 @@ non-finite action or not one per leg joint; the checks are :func:`fault`, apart 
 Nothing but the start button leaves ``damping``, and nothing but A leaves ``hold``: no command brings
 the robot back to walking without the operator.
 
-Every ``LowCmd_`` the runner sends is made by :meth:`G1Runner.outgoing`, which checks it
-(:func:`command_fault`: finite numbers, gains and torques within ``policy.json``'s limits, targets within
-the joint ranges; the policy's leg targets are held to those ranges) and sends damping instead of one
-that fails, which latches as a fault does. However :func:`control_loop` ends (its steps done, Ctrl-C,
+The runner sends ``LowCmd_`` more often than the policy steps (:func:`control_loop`: by default
+:data:`SEND_HZ` a second, ten per control period): between two control steps :meth:`G1Runner.between`
+checks the latest state as a step does and sends the command of the state the runner is in, so that a
+fault reaches the next ``LowCmd_``. Every ``LowCmd_`` the runner sends is made by
+:meth:`G1Runner.outgoing`, which checks it (:func:`command_fault`: finite numbers, gains and torques
+within ``policy.json``'s limits, targets within what the policy can ask for) and sends damping instead of
+one that fails, which latches as a fault does. However :func:`control_loop` ends (its steps done, Ctrl-C,
 SIGTERM or SIGHUP, or an exception in the policy, the observation or the messages), the runner goes to
 damping and sends it for :data:`DAMPING_HOLD_S`; an exception is then reported.
 """
@@ -517,6 +520,20 @@ class G1Runner:
         if after is State.WALK:
             self.policy.restart()
 
+    def _age(self, robot: RobotState | None, now: float) -> float:
+        """How old ``robot`` is at ``now``, in control periods (none: infinitely)."""
+        return math.inf if robot is None else (now - robot.received) / self.dt
+
+    def _watch(self, robot: RobotState | None, now: float) -> None:
+        """In a state that moves the robot, the stop button and :func:`fault` on the latest state."""
+        if self.state not in ACTIVE:
+            return
+        remote = robot.remote if robot is not None else Remote()
+        age = self._age(robot, now)
+        cause = "stop button" if "select" in remote.keys else fault(robot, age, self.layout, self.limits)
+        if cause is not None:
+            self._go(State.DAMPING, cause, now, robot)
+
     def step(self, robot: RobotState | None, now: float) -> MotorCommand:
         """One control period at ``now`` (s, the runner's clock) with the latest robot state: the
         transitions it causes (appended to :attr:`transitions`), then the command of the state reached."""
@@ -524,11 +541,8 @@ class G1Runner:
         pressed = frozenset() if self.keys is None else remote.keys - self.keys
         self.keys = remote.keys
         self.command = self.sticks.command(remote, pressed, self.command, self.dt)
-        age = math.inf if robot is None else (now - robot.received) / self.dt
-        if self.state in ACTIVE:
-            cause = "stop button" if "select" in remote.keys else fault(robot, age, self.layout, self.limits)
-            if cause is not None:
-                self._go(State.DAMPING, cause, now, robot)
+        age = self._age(robot, now)
+        self._watch(robot, now)
         if self.state in (State.PASSIVE, State.DAMPING):
             fresh = robot is not None and age < self.limits.lost_after
             if "start" in pressed and "select" not in remote.keys and fresh:
@@ -543,6 +557,14 @@ class G1Runner:
             cause = fault(robot, age, self.layout, self.limits, self.targets)
             if cause is not None:
                 self._go(State.DAMPING, cause, now, robot)
+        return self.outgoing(now, robot)
+
+    def between(self, robot: RobotState | None, now: float) -> MotorCommand:
+        """A command between two control steps, at ``now`` with the latest robot state: the stop button
+        and the faults checked on that state (so that a fault reaches the next ``LowCmd_``, not the next
+        control period), then the command of the state the runner is in, the stand-up's target moving on
+        with ``now``, the policy's targets those of the last step."""
+        self._watch(robot, now)
         return self.outgoing(now, robot)
 
     def _walk_targets(self, robot: RobotState) -> np.ndarray:
@@ -647,34 +669,56 @@ def stop_on_terminate() -> None:
 
 LOCKSTEP_WAIT_S = 1.0
 """How long a lockstep runner waits for the next state before it counts the period as missing."""
+SEND_HZ = 500.0
+"""How many ``LowCmd_`` a second the runner sends by default, the policy stepping at its own control rate
+in between: Unitree's own low-level examples send one every 2 ms, and Unitree's simulator applies each
+``LowCmd_`` once, holding its torque until the next (the README, "On the robot")."""
+SEND_HZ_RANGE = (50.0, 1000.0)
+
+
+def messages_per_step(send_hz: float, control_dt: float) -> int:
+    """How many ``LowCmd_`` go out per control period at ``send_hz``; ``ConfigError`` unless that is a
+    whole number."""
+    count = send_hz * control_dt
+    if not count >= 1 or abs(count - round(count)) > 1e-9:
+        raise ConfigError(
+            f"--send-hz {send_hz:g} must be a whole multiple of the policy's control rate "
+            f"({1 / control_dt:g} Hz)"
+        )
+    return int(round(count))
 
 
 @dataclasses.dataclass
 class LoopReport:
-    """What one run of :func:`control_loop` did, per control step and in sum."""
+    """What one run of :func:`control_loop` did, per control step, per message and in sum."""
 
+    period: float
+    """The time between two ``LowCmd_`` (s)."""
     time: list[float] = dataclasses.field(default_factory=list)
     state: list[str] = dataclasses.field(default_factory=list)
     command: list[list[float]] = dataclasses.field(default_factory=list)
-    """The policy's command ``[5]`` at each step."""
+    """The policy's command ``[5]`` at each control step."""
     lateness: list[float] = dataclasses.field(default_factory=list)
-    """Real time only: how late (s) each step's command was sent, after its deadline."""
+    """Real time only: how late (s) each ``LowCmd_`` was sent, after its deadline."""
+    skipped: int = 0
+    """Real time only: ``LowCmd_`` never sent, their deadline passed by more than a period."""
     error: str | None = None
     """The exception that ended the loop (its type and message), if one did."""
 
     def lateness_figures(self) -> dict[str, float | int]:
-        """p50, p99 and the worst lateness (ms) over the steps, and the deadlines missed by more than a
-        period."""
+        """p50, p99 and the worst lateness (ms) over the messages, those late by more than a period
+        (missed) and those skipped."""
         late = np.asarray(self.lateness) * 1e3
         if late.size == 0:
             return {}
-        period = 1e3 * (self.time[1] - self.time[0]) if len(self.time) > 1 else math.inf
         return {
-            "steps": int(late.size),
+            "messages": int(late.size),
+            "period_ms": 1e3 * self.period,
             "p50_ms": float(np.percentile(late, 50)),
             "p99_ms": float(np.percentile(late, 99)),
             "worst_ms": float(late.max()),
-            "missed": int((late > period).sum()),
+            "missed": int((late > 1e3 * self.period).sum()),
+            "skipped": self.skipped,
         }
 
 
@@ -689,59 +733,70 @@ def control_loop(
     steps: int | None,
     lockstep: bool,
     say: Callable[[str], None],
+    send_hz: float | None = None,
 ) -> LoopReport:
-    """Step ``runner`` every control period, ``steps`` times (``None``: until interrupted), then damp.
+    """Send ``runner``'s command ``send_hz`` times a second (default: once per control period), stepping
+    it once per control period, for ``steps`` control periods (``None``: until interrupted), then damp.
 
-    In real time (the robot's way) each step has a deadline on ``time.monotonic`` (one period after the
-    last; a step late by more than a period moves the schedule on) and takes the latest state. In
-    ``lockstep`` (``sim_robot.py --lockstep``) each step waits for the state that answers the last
-    command; the clock is the step count, and a state that does not come within
-    :data:`LOCKSTEP_WAIT_S` leaves the period without one. Transitions and, once a second, the command
-    go to ``say``.
+    Every message has its slot on a grid of ``1 / send_hz``; the first of each control period is a control
+    step (:meth:`G1Runner.step`), the others :meth:`G1Runner.between`, which checks the latest state too.
+    In real time (the robot's way) each message has its slot's deadline on ``time.monotonic`` and takes
+    the latest state; one that leaves more than a period late skips the slots whose deadlines it passed
+    (the grid stays; a control period without its slot steps at the first slot it has). In ``lockstep``
+    (``sim_robot.py --lockstep``) each message waits for the state that answers the last; the clock is the
+    slot count, and a state that does not come within :data:`LOCKSTEP_WAIT_S` leaves the slot without one.
+    Transitions and, once a second, the command go to ``say``.
 
     However the loop ends (its steps done, Ctrl-C or a signal, or an exception anywhere in it: the
     policy, the observation, the messages), the runner goes to damping and sends it for
     :data:`DAMPING_HOLD_S`; an exception is then in the report's ``error``.
     """
-    dt = runner.dt
-    report = LoopReport()
+    per_step = messages_per_step(send_hz or 1.0 / runner.dt, runner.dt)
+    period = runner.dt / per_step
+    report = LoopReport(period)
     start = time.monotonic()
-    deadline = start
     robot: RobotState | None = None
     shown = 0
-    step = 0
+    slot = 0
+    stepped = -1  # the control period last stepped
     try:
-        while steps is None or step < steps:
+        while steps is None or slot < steps * per_step:
+            now = slot * period
             if lockstep:
-                now = step * dt
                 newer = link.wait_newer(robot.tick if robot else -1, LOCKSTEP_WAIT_S)
                 if newer is not None:
                     robot = dataclasses.replace(newer, received=now)
             else:
-                time.sleep(max(0.0, deadline - time.monotonic()))
-                now = deadline - start
+                time.sleep(max(0.0, start + now - time.monotonic()))
                 robot = link.latest(start)
-            link.send(runner.step(robot, now))
+            control = slot // per_step != stepped
+            if control:
+                stepped = slot // per_step
+            link.send(runner.step(robot, now) if control else runner.between(robot, now))
+            slot += 1
             if not lockstep:
-                sent = time.monotonic()
-                report.lateness.append(sent - deadline)
-                deadline = max(deadline + dt, sent - dt)
-            report.time.append(now)
-            report.state.append(runner.state.value)
-            report.command.append([float(c) for c in runner.command])
+                sent = time.monotonic() - start
+                report.lateness.append(sent - now)
+                behind = int(sent / period) - slot  # slots whose deadline passed by more than a period
+                if behind > 0:
+                    report.skipped += behind
+                    slot += behind
+            if control:
+                report.time.append(now)
+                report.state.append(runner.state.value)
+                report.command.append([float(c) for c in runner.command])
+                if (len(report.time) - 1) % int(round(1.0 / runner.dt)) == 0:
+                    say(f"[{now:8.3f} s] {runner.status()}")
             for transition in runner.transitions[shown:]:
                 say(transition.line())
             shown = len(runner.transitions)
-            if step % int(round(1.0 / dt)) == 0:
-                say(f"[{now:8.3f} s] {runner.status()}")
-            step += 1
     except KeyboardInterrupt:
         say("interrupted")
     except Exception as err:  # whatever it is, the robot must not keep the last command
         report.error = exception_line(err)
-    now = (step * dt) if lockstep else time.monotonic() - start
+    now = (slot * period) if lockstep else time.monotonic() - start
     runner.stop(now, "the runner stops" if report.error is None else f"an error: {report.error}")
-    failure = hold_damping(runner, link, robot, now)
+    failure = hold_damping(runner, link, robot, now, period)
     if report.error is None and failure is not None:
         report.error = f"damping could not be sent ({failure})"
     for transition in runner.transitions[shown:]:
@@ -749,17 +804,19 @@ def control_loop(
     return report
 
 
-def hold_damping(runner: G1Runner, link: Link, robot: RobotState | None, now: float) -> str | None:
-    """Send the runner's command (damping: it has stopped) every control period for
-    :data:`DAMPING_HOLD_S` of wall time, through a second Ctrl-C and past a send that fails; returns
-    the first failure (:func:`qw_warp.errors.exception_line`), if any."""
+def hold_damping(
+    runner: G1Runner, link: Link, robot: RobotState | None, now: float, period: float
+) -> str | None:
+    """Send the runner's command (damping: it has stopped) every ``period`` for :data:`DAMPING_HOLD_S`
+    of wall time, through a second Ctrl-C and past a send that fails; returns the first failure
+    (:func:`qw_warp.errors.exception_line`), if any."""
     failure = None
     start = time.monotonic()
-    for i in range(int(math.ceil(DAMPING_HOLD_S / runner.dt)) + 1):
+    for i in range(int(math.ceil(DAMPING_HOLD_S / period)) + 1):
         with contextlib.suppress(KeyboardInterrupt):  # stopping already
-            time.sleep(max(0.0, start + i * runner.dt - time.monotonic()))
+            time.sleep(max(0.0, start + i * period - time.monotonic()))
         try:
-            link.send(runner.outgoing(now + i * runner.dt, robot))
+            link.send(runner.outgoing(now + i * period, robot))
         except Exception as err:  # the next period tries again
             failure = failure or exception_line(err)
     return failure
