@@ -7,7 +7,7 @@ Three walks of the shipped quiet policy with the default remote of sim_robot.py 
 gantry, hold, then 10 s at 0.4 m/s with K = 1):
   * over DDS in real time: ``sim_robot.py`` and ``deploy_g1.py`` as two processes on the loopback
     interface, as the robot and its computer; the runner's lateness (how late each LowCmd_ leaves
-    after its 50 Hz deadline: p50, p99, the worst) is measured here;
+    after its deadline, 500 a second by default: p50, p99, the worst) is measured here;
   * the same simulated robot and runner in one process in lockstep, without DDS (``walk_in_process``);
   * ``play_mujoco.py``'s walk at training's physics: MuJoCo's position actuators at 200 Hz, their
     damping integrated implicitly, against sim_robot's explicit motor-driver law at 1 kHz.
@@ -58,17 +58,21 @@ class BenchArgs:
     """Draw the walks here (PNG)."""
     rt_priority: int = 0
     """Run the runner under SCHED_FIFO at this priority (``deploy_g1.py --rt-priority``); 0: normal."""
+    send_hz: float = 500.0
+    """The runner's LowCmd_ rate (``deploy_g1.py --send-hz``)."""
     runs: int = 3
     """Real-time walks over DDS (each its own pair of processes): on a shared machine they differ."""
 
 
 def validate(args: BenchArgs) -> dict[str, Any]:
     from qw_warp.robot.g1_dds import check_interface
-    from qw_warp.robot.g1_runner import MotorLayout
+    from qw_warp.robot.g1_runner import SEND_HZ_RANGE, MotorLayout, messages_per_step
     from qw_warp.sim.metadata import check_against_model
 
     meta = check_policy_folder(args.policy, "--policy", check_against_model)
     MotorLayout.from_policy(meta)
+    check_finite(args.send_hz, "--send-hz", *SEND_HZ_RANGE)
+    messages_per_step(args.send_hz, 1.0 / meta["control_rate_hz"])
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)
     check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
@@ -106,7 +110,7 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
         deploy = subprocess.run(
             [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy.resolve()), *net]
             + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"]
-            + ["--rt-priority", str(args.rt_priority)],
+            + ["--rt-priority", str(args.rt_priority), "--send-hz", f"{args.send_hz:g}"],
             cwd=folder,
             capture_output=True,
             text=True,
@@ -200,11 +204,11 @@ def main(args: BenchArgs) -> None:
             }
         )
         print(
-            f"run {i + 1}: runner loop lateness over {lateness['steps']} steps: p50 "
+            f"run {i + 1}: runner loop lateness over {lateness['messages']} LowCmd_: p50 "
             f"{lateness['p50_ms']:.2f} ms, p99 {lateness['p99_ms']:.2f} ms, "
-            f"worst {lateness['worst_ms']:.2f} ms, "
-            f"{lateness['missed']} deadlines missed by more than a period (load average {load[0]:.1f} -> "
-            f"{load[1]:.1f}); " + "; ".join(real_time[-1]["transitions"][3:])
+            f"worst {lateness['worst_ms']:.2f} ms, {lateness['missed']} more than a period late, "
+            f"{lateness['skipped']} skipped (load average {load[0]:.1f} -> {load[1]:.1f}); "
+            + "; ".join(real_time[-1]["transitions"][3:])
         )
     walks = {f"over DDS, real time, run {i + 1}": r["walk"] for i, r in enumerate(real_time)} | reference
     print(f"{'walk':34s} {'vx (m/s)':>9s} {'falls':>5s} " + " ".join(f"{'TD v ' + f:>12s}" for f in FEET))
@@ -216,6 +220,7 @@ def main(args: BenchArgs) -> None:
         "policy": os.path.relpath(args.policy.resolve(), SCRIPTS.parent),
         "state_hz": args.state_hz,
         "rt_priority": args.rt_priority,
+        "send_hz": args.send_hz,
         "real_time_runs": real_time,
         "walks": reference,
     }

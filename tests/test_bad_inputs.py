@@ -819,6 +819,8 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--domain", "233"], "--domain must be an integer in [0, 232], got 233"),
     (["--domain", "many"], "--domain"),
     (["--state-hz", "2000"], "--state-hz must be a finite number in [50, 1000], got 2000.0"),
+    (["--send-hz", "40"], "--send-hz must be a finite number in [50, 1000], got 40.0"),
+    (["--send-hz", "120"], "--send-hz 120 must be a whole multiple of the policy's control rate"),
     (["--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["--out", "@empty"], "--out empty is a folder, not a file"),
     (["--out", "missing/g1.json"], "does not exist"),
