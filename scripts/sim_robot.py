@@ -16,6 +16,15 @@ In real time (the default) it publishes ``LowState_`` at ``--state-hz`` (250 Hz;
 with ``deploy_g1.py --lockstep`` the walk is the same on any machine, however loaded. ``--out`` writes
 what it applied and, with ``--measure-from``, the walk's speed and foot impacts (the evaluation's
 summary, measured by FootMeter).
+
+``--like unitree-mujoco`` behaves towards the runner as Unitree's simulator (``unitree_mujoco``'s
+``simulate_python``) does: ``LowState_`` without a CRC, with tick and mode_machine 0, from a timer every
+physics step whether or not the physics kept up; every ``LowCmd_`` applied as it comes, whatever its CRC:
+the drivers' law evaluated once, on the joint state at the start of the last physics step, its torque
+held until the next ``LowCmd_``; one physics step per 1 / ``--physics-hz`` of wall time, falling behind
+the clock rather than catching up. Its physics runs at 500 Hz by default (``SIMULATE_DT = 0.002``;
+``--physics-hz 200`` is unitree_mujoco's shipped 0.005). Run ``deploy_g1.py --sim unitree-mujoco``
+against it.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import dataclasses
 import pathlib
 import sys
 import time
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -49,6 +59,9 @@ class SimArgs:
     """DDS domain id."""
     lockstep: bool = False
     """Advance one control period per LowCmd_ received (deterministic), instead of real time."""
+    like: Literal["unitree-mujoco"] | None = None
+    """Behave as Unitree's simulator does (unitree_mujoco's simulate_python): no CRC, tick and
+    mode_machine 0, each LowCmd_'s torque held until the next; real time only."""
     seconds: float | None = None
     """Stop after this much simulated time (default: at Ctrl-C, or in lockstep when the runner stops)."""
     remote: pathlib.Path | None = None
@@ -56,11 +69,13 @@ class SimArgs:
     up at 0.5 s, walk at 4 s at 0.4 m/s."""
     gantry_s: float = 3.5
     """The pelvis hangs from a gantry until then (s); 0: none."""
-    physics_hz: float = 1000.0
-    """Physics steps and motor-driver updates per second (>= 1000, a multiple of the control rate)."""
-    state_hz: float = 250.0
-    """LowState_ messages per second in real time. The robot sends 500; the SDK's CRC takes about 0.5 ms
-    of Python per LowState_, so on 2 cores the simulator keeps up with the clock more surely at 250."""
+    physics_hz: float | None = None
+    """Physics steps and motor-driver updates per second (a multiple of the control rate): 1000 by
+    default, at least 1000; with --like unitree-mujoco 500 by default, at least 200."""
+    state_hz: float | None = None
+    """LowState_ messages per second in real time: 250 by default (the robot sends 500; the SDK's CRC
+    takes about 0.5 ms of Python per LowState_, so on 2 cores the simulator keeps up with the clock more
+    surely at 250); with --like unitree-mujoco the physics rate, as its timer's period is SIMULATE_DT."""
     latency_ms: float = 0.0
     """Each LowCmd_ takes effect this long after it arrives."""
     drop: float = 0.0
@@ -73,8 +88,9 @@ class SimArgs:
     """... on the gyro (rad/s)."""
     seed: int = 0
     """Seed of the losses and the noise."""
-    mode_machine: int = 5
-    """The G1 type LowState_ reports (5: 29 motors, rev 1.0, the model's)."""
+    mode_machine: int | None = None
+    """The G1 type LowState_ reports (default 5: 29 motors, rev 1.0, the model's; 0 with --like
+    unitree-mujoco)."""
     push_at: float | None = None
     """Push the pelvis sideways from then (s) for 0.2 s."""
     push_n: float = 300.0
@@ -91,6 +107,33 @@ class SimArgs:
     """Write what was applied (and the measured walk) here as JSON."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Rates:
+    """The simulator's rates and the type it reports, with their defaults filled in."""
+
+    physics_hz: float
+    state_hz: float
+    mode_machine: int
+
+
+def rates(args: SimArgs, meta: dict) -> Rates:
+    """``--physics-hz``, ``--state-hz`` and ``--mode-machine``, or their defaults (another with
+    ``--like``), checked."""
+    from qw_warp.robot.g1_runner import SIM_MODE_MACHINE
+
+    like = args.like is not None
+    physics_hz = args.physics_hz if args.physics_hz is not None else (500.0 if like else 1000.0)
+    check_finite(physics_hz, "--physics-hz", 200.0 if like else 1000.0, 20000.0)
+    rate = meta["control_rate_hz"]
+    if abs(physics_hz / rate - round(physics_hz / rate)) > 1e-9:
+        raise ConfigError(f"--physics-hz {physics_hz:g} must be a whole multiple of the policy's {rate:g} Hz")
+    state_hz = args.state_hz if args.state_hz is not None else (physics_hz if like else 250.0)
+    check_finite(state_hz, "--state-hz", rate, physics_hz)
+    mode_machine = args.mode_machine if args.mode_machine is not None else (0 if like else SIM_MODE_MACHINE)
+    check_finite(mode_machine, "--mode-machine", 0, 255, integer=True)
+    return Rates(physics_hz, state_hz, mode_machine)
+
+
 def validate(args: SimArgs) -> tuple[dict, object]:
     """Every argument checked before DDS starts; policy.json and the scripted remote."""
     from qw_warp.robot.g1_dds import check_interface
@@ -102,13 +145,12 @@ def validate(args: SimArgs) -> tuple[dict, object]:
     if args.seconds is not None:
         check_finite(args.seconds, "--seconds", 0.0, 86400.0, low_open=True)
     check_finite(args.gantry_s, "--gantry-s", 0.0, 3600.0)
-    check_finite(args.physics_hz, "--physics-hz", 1000.0, 20000.0)
-    rate = meta["control_rate_hz"]
-    if abs(args.physics_hz / rate - round(args.physics_hz / rate)) > 1e-9:
+    if args.like is not None and args.lockstep:
         raise ConfigError(
-            f"--physics-hz {args.physics_hz:g} must be a whole multiple of the policy's {rate:g} Hz"
+            "--like unitree-mujoco runs in real time, as Unitree's simulator does (its tick stays 0: no "
+            "runner can step in lockstep with it); leave out --lockstep"
         )
-    check_finite(args.state_hz, "--state-hz", rate, args.physics_hz)
+    rates(args, meta)
     check_finite(args.latency_ms, "--latency-ms", 0.0, 1000.0)
     check_finite(args.drop, "--drop", 0.0, 1.0, high_open=True)
     for flag, value in (
@@ -118,7 +160,6 @@ def validate(args: SimArgs) -> tuple[dict, object]:
     ):
         check_finite(value, flag, 0.0, 10.0)
     check_finite(args.seed, "--seed", 0, 2**31 - 1, integer=True)
-    check_finite(args.mode_machine, "--mode-machine", 0, 255, integer=True)
     check_finite(args.push_n, "--push-n", -5000.0, 5000.0)
     for flag, value in (
         ("--push-at", args.push_at),
@@ -163,15 +204,18 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
     from qw_warp.robot import g1_dds
     from qw_warp.robot.sim_robot import SimOptions, SimRobot
 
+    rate = rates(args, meta)
+    like = args.like is not None
     options = SimOptions(
-        physics_hz=args.physics_hz,
+        physics_hz=rate.physics_hz,
+        like=args.like,
         latency_s=args.latency_ms / 1e3,
         drop=args.drop,
         noise_q=args.noise_q,
         noise_dq=args.noise_dq,
         noise_gyro=args.noise_gyro,
         seed=args.seed,
-        mode_machine=args.mode_machine,
+        mode_machine=rate.mode_machine,
         gantry_s=args.gantry_s,
         push_at=args.push_at,
         push_n=args.push_n,
@@ -188,12 +232,13 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
     def publish() -> None:
         state = robot.state()
         if state is not None:
-            g1_dds.fill_low_state(kit, message, state)
+            g1_dds.fill_low_state(kit, message, state, crc=not like)
             states.Write(message)
 
     def take(msg: object) -> bool:
-        """Hand a LowCmd_ to the motors; whether it counted (a wrong CRC moves nothing)."""
-        cmd = g1_dds.motor_command(kit, msg)
+        """Hand a LowCmd_ to the motors; whether it counted (a wrong CRC moves nothing, but in
+        unitree_mujoco, which never looks at it)."""
+        cmd = g1_dds.motor_command(kit, msg, check_crc=not like)
         if cmd is None:
             counts["rejected"] += 1
             return False
@@ -201,11 +246,12 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
         counts["lost"] += not robot.receive(cmd)
         return True
 
-    mode = "lockstep" if args.lockstep else f"real time, LowState_ at {args.state_hz:g} Hz"
+    mode = "lockstep" if args.lockstep else f"real time, LowState_ at {rate.state_hz:g} Hz"
+    ways = "as unitree_mujoco: no CRC, tick 0, each LowCmd_'s torque held until the next; " if like else ""
     print(
-        f"sim_robot: G1 (mode_machine {args.mode_machine}) from {args.policy}, physics at "
-        f"{args.physics_hz:g} Hz, {mode}; DDS on {args.net} domain {args.domain}; waiting for LowCmd_ on "
-        f"{g1_dds.LOWCMD_TOPIC}",
+        f"sim_robot: G1 (mode_machine {rate.mode_machine}) from {args.policy}, physics at "
+        f"{rate.physics_hz:g} Hz, {mode}; {ways}DDS on {args.net} domain {args.domain}; waiting for "
+        f"LowCmd_ on {g1_dds.LOWCMD_TOPIC}",
         flush=True,
     )
     ended = lambda: args.seconds is not None and robot.time >= args.seconds - 1e-9  # noqa: E731
@@ -213,7 +259,7 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
         first = None
         while first is None:  # the initial state until the runner's first valid command
             publish()
-            got = commands.next(WAITING_STATE_S if args.lockstep else 1.0 / args.state_hz)
+            got = commands.next(WAITING_STATE_S if args.lockstep else 1.0 / rate.state_hz)
             if got is not None and take(got[0]):
                 first = got
         if args.lockstep:
@@ -226,8 +272,23 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
                 if take(got[0]):
                     robot.advance(robot.control_dt)
                     publish()
+        elif like:  # a timer for LowState_, a step per period that never catches up, LowCmd_ as they come
+            step, state_period = 1.0 / rate.physics_hz, 1.0 / rate.state_hz
+            next_step = next_state = time.monotonic()
+            while not ended():
+                now = time.monotonic()
+                if now >= next_state:
+                    publish()
+                    next_state += state_period * (1 + int((now - next_state) / state_period))
+                if now >= next_step:
+                    robot.advance(step)
+                    next_step = now + step
+                got = commands.next(max(0.0, min(next_state, next_step) - time.monotonic()))
+                while got is not None:  # every LowCmd_ that came: the last one's torque is held
+                    take(got[0])
+                    got = commands.next(0.0)
         else:
-            start, next_state, step = time.monotonic(), 0.0, 1.0 / args.physics_hz
+            start, next_state, step = time.monotonic(), 0.0, 1.0 / rate.physics_hz
             while not ended():
                 while (got := commands.next(0.0)) is not None:
                     take(got[0])
@@ -240,7 +301,7 @@ def simulate(args: SimArgs, meta: dict, remote: object, kit: object) -> None:
                 robot.advance(min(int(behind / step), robot.substeps) * step)
                 if robot.time >= next_state - 1e-9:
                     publish()
-                    next_state = max(next_state + 1.0 / args.state_hz, robot.time)
+                    next_state = max(next_state + 1.0 / rate.state_hz, robot.time)
     except KeyboardInterrupt:
         pass
     finally:

@@ -788,6 +788,17 @@ SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop befo
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["@policy", "--physics-hz", "500"], "--physics-hz must be a finite number in [1000, 20000], got 500.0"),
     (["@policy", "--physics-hz", "1010"], "must be a whole multiple of the policy's 50 Hz"),
+    (
+        ["@policy", "--like", "unitree-mujoco", "--physics-hz", "100"],
+        "--physics-hz must be a finite number in [200, 20000], got 100.0",
+    ),
+    (["@policy", "--like", "unitree-mujoco", "--physics-hz", "230"], "must be a whole multiple of the"),
+    (
+        ["@policy", "--like", "unitree-mujoco", "--lockstep"],
+        "--like unitree-mujoco runs in real time, as Unitree's simulator does",
+    ),
+    (["@policy", "--like", "unitree_mujoco"], "invalid choice 'unitree_mujoco'"),
+    (["@policy", "--like", "unitree-mujoco", "--state-hz", "600"], "--state-hz must be a finite number in"),
     (["@policy", "--state-hz", "10"], "--state-hz must be a finite number in [50, 1000], got 10.0"),
     (["@policy", "--drop", "1"], "--drop must be a finite number in [0, 1), got 1.0"),
     (["@policy", "--noise-q", "nan"], "--noise-q must be a finite number in [0, 10], got nan"),

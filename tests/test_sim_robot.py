@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qw_warp.robot.g1_runner import MotorLayout, SafetyLimits, ScriptedRemote
-from qw_warp.robot.sim_robot import SimOptions, walk_in_process
+from configs.env import G1_MOTORS
+from qw_warp.robot.g1_runner import MotorCommand, MotorLayout, SafetyLimits, ScriptedRemote
+from qw_warp.robot.sim_robot import UNITREE_MUJOCO, SimOptions, SimRobot, walk_in_process
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 QUIET = ROOT / "policies" / "quiet"
@@ -385,3 +386,65 @@ def test_deploy_refuses_a_robot_whose_motors_do_not_match(tmp_path: pathlib.Path
         "error: the robot's motors do not match policy.json: mode_machine 10 is a G1 with 23"
     )
     assert "LowCmd_" not in result.stdout and not result.stdout
+
+
+def standing_command(layout: MotorLayout) -> MotorCommand:
+    """The standing pose with policy.json's gains on every motor it commands."""
+    n = len(G1_MOTORS)
+    cmd = MotorCommand(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, bool), 0)
+    cmd.q[layout.motor], cmd.kp[layout.motor], cmd.kd[layout.motor] = layout.stand, layout.kp, layout.kd
+    cmd.enabled[layout.motor] = True
+    return cmd
+
+
+def test_like_unitree_mujoco_evaluates_each_command_once_on_its_sensors_and_holds_the_torque() -> None:
+    """Unitree's simulator computes ``tau + kp (q* - q) + kd (dq* - dq)`` once, when a LowCmd_ arrives,
+    from its sensors (the state at the start of the last physics step), and holds it; the robot's
+    drivers evaluate the law at every step on that step's state. Its LowState_ reports those sensors,
+    with tick 0."""
+    layout = MotorLayout.from_policy(json.loads((QUIET / "policy.json").read_text()))
+    cmd = standing_command(layout)
+    remote = ScriptedRemote.from_entries(WALK, "test")
+
+    def law(robot: SimRobot, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        return cmd.kp * (cmd.q - qpos[robot.qpos_adr]) + cmd.kd * (cmd.dq - qvel[robot.dof_adr])
+
+    for like in (None, UNITREE_MUJOCO):
+        robot = SimRobot(QUIET, SimOptions(physics_hz=500.0, like=like, gantry_s=0.0), remote)
+        robot.advance(0.02)  # no command yet: no torque, the robot falls
+        sensed = robot.data.qpos.copy(), robot.data.qvel.copy()  # where the next step starts
+        robot.advance(0.002)
+        assert robot.receive(cmd)
+        robot.advance(0.004)  # the command takes effect at the first of these steps
+        last = robot.data.qpos.copy(), robot.data.qvel.copy()
+        robot.advance(0.002)
+        torque = robot.data.ctrl[robot.actuator]
+        once, every_step = law(robot, *sensed), law(robot, *last)
+        assert np.abs(once - every_step).max() > 0.1  # the robot moved in between
+        np.testing.assert_allclose(torque, once if like else every_step, rtol=1e-12, atol=1e-12)
+        state = robot.state()
+        reported = last if like else (robot.data.qpos, robot.data.qvel)
+        np.testing.assert_array_equal(state.q, reported[0][robot.qpos_adr])
+        np.testing.assert_array_equal(state.quaternion, reported[0][3:7])
+        assert state.tick == (0 if like else 28)
+
+
+def test_in_process_in_unitree_mujocos_ways_the_stand_up_fails_at_50_hz_and_walks_at_500() -> None:
+    """The runner and the simulated robot in unitree_mujoco's ways (physics at 2 ms, SIMULATE_DT = 0.002)
+    in one process: with a LowCmd_ every 20 ms the held torque sets the ankles oscillating and the
+    stand-up ends in damping, as in Unitree's simulator; with one every 2 ms the robot stands and walks."""
+    remote = ScriptedRemote.from_entries(WALK, "test")
+    options = SimOptions(physics_hz=500.0, like=UNITREE_MUJOCO)
+    robot, runner, _ = walk_in_process(QUIET, remote, 2.0, options, SafetyLimits(), send_hz=50.0)
+    (stand, damping) = [(t.after.value, t.cause) for t in runner.transitions]
+    assert stand == ("stand", "start button") and damping[0] == "damping"
+    assert damping[1].startswith(("left_ankle_roll_joint at", "right_ankle_roll_joint at"))
+    assert "outside its range" in damping[1] and runner.transitions[1].time < 1.0
+    robot, runner, _ = walk_in_process(QUIET, remote, WALK_S, options, SafetyLimits(), send_hz=500.0)
+    assert [(t.after.value, t.cause) for t in runner.transitions] == [
+        ("stand", "start button"),
+        ("hold", "standing pose reached"),
+        ("walk", "A button"),
+        ("damping", "the runner stops"),
+    ]
+    assert not robot.fallen() and robot.data.qpos[0] > 3.5  # 10 s at 0.4 m/s

@@ -101,8 +101,9 @@ def robot_state(msg: Any, received: float) -> RobotState:
     )
 
 
-def fill_low_state(kit: Any, msg: Any, state: RobotState) -> None:
-    """Write ``state`` into the ``LowState_`` ``msg``, with its CRC."""
+def fill_low_state(kit: Any, msg: Any, state: RobotState, crc: bool = True) -> None:
+    """Write ``state`` into the ``LowState_`` ``msg``, with its CRC (``crc`` off: 0, as Unitree's
+    simulator sends it)."""
     msg.tick = state.tick % 2**32
     msg.mode_machine = state.mode_machine
     msg.mode_pr = MODE_PR
@@ -113,7 +114,7 @@ def fill_low_state(kit: Any, msg: Any, state: RobotState) -> None:
     msg.imu_state.gyroscope = [float(x) for x in state.gyro]
     msg.imu_state.accelerometer = [float(x) for x in state.accel]
     msg.wireless_remote = encode_remote(state.remote)
-    msg.crc = kit.crc.Crc(msg)
+    msg.crc = kit.crc.Crc(msg) if crc else 0
 
 
 def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
@@ -127,10 +128,10 @@ def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
     msg.crc = kit.crc.Crc(msg)
 
 
-def motor_command(kit: Any, msg: Any) -> MotorCommand | None:
+def motor_command(kit: Any, msg: Any, check_crc: bool = True) -> MotorCommand | None:
     """The :class:`MotorCommand` of a ``LowCmd_``, or ``None`` when its CRC is wrong (the robot drops
-    it)."""
-    if kit.crc.Crc(msg) != msg.crc:
+    it; with ``check_crc`` off, as Unitree's simulator, it is not looked at)."""
+    if check_crc and kit.crc.Crc(msg) != msg.crc:
         return None
     motors = msg.motor_cmd[: len(G1_MOTORS)]
     field = lambda name: np.array([getattr(m, name) for m in motors], float)  # noqa: E731

@@ -14,7 +14,8 @@ shows what the difference does to a shipped policy's walk.
 The robot's sensors are what ``LowState_`` carries: motor q, dq and estimated torque, the pelvis IMU
 (orientation, angular velocity in the pelvis frame, specific force from ``mj_objectAcceleration``), and
 the remote, read from a script. Options add latency, lost messages, sensor noise and the faults the
-safety tests need. Foot impacts are measured by the project's one definition (``FootMeter``, fed with
+safety tests need; ``like="unitree-mujoco"`` drives the motors as Unitree's own simulator does
+(:attr:`SimOptions.like`). Foot impacts are measured by the project's one definition (``FootMeter``, fed with
 MuJoCo's measurements as ``qw_warp.evaluation.sim2sim`` does) and summarised by
 ``qw_warp.evaluation.evaluate.summarize``.
 """
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Any
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -49,6 +50,7 @@ from qw_warp.robot.g1_runner import (
     SafetyLimits,
     ScriptedRemote,
     control_loop,
+    messages_per_step,
     tilt,
 )
 from qw_warp.sim.model import build_model
@@ -61,6 +63,8 @@ GANTRY_DAMPER = (200.0, 10.0)
 tilt."""
 JOINT_FAULT_RAD = 0.5
 """How far past its range ``joint_fault_at`` reports the left knee (rad)."""
+UNITREE_MUJOCO = "unitree-mujoco"
+"""``SimOptions.like``: the ways of Unitree's simulator, ``unitree_mujoco``'s ``simulate_python``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +73,12 @@ class SimOptions:
 
     physics_hz: float = 1000.0
     """Physics steps (and motor-driver updates) per second."""
+    like: Literal["unitree-mujoco"] | None = None
+    """``"unitree-mujoco"``: the motors as Unitree's simulator drives them. It evaluates the drivers' law
+    once per ``LowCmd_``, as the command arrives, on its sensors (which hold the joint state at the start
+    of the last physics step), and holds that torque until the next ``LowCmd_``, every motor's whatever
+    its mode; its ``LowState_`` (tick 0) reports those sensors. ``None``: the robot's drivers, the law at
+    every physics step from the last command on the joint state of that step."""
     latency_s: float = 0.0
     """Each ``LowCmd_`` takes effect this long after it arrives."""
     drop: float = 0.0
@@ -152,6 +162,13 @@ class SimRobot:
         mujoco.mj_forward(model, self.data)
         self.rng = np.random.default_rng(options.seed)
         self.time = 0.0
+        self.due = 0.0
+        """The time :meth:`advance` was asked to reach (s): whole physics steps reach its nearest."""
+        self.sensed = (self.data.qpos.copy(), self.data.qvel.copy())
+        """``like="unitree-mujoco"``: ``qpos`` and ``qvel`` as its sensors hold them, at the start of the
+        last physics step."""
+        self.held = np.zeros(len(G1_MOTORS))
+        """``like="unitree-mujoco"``: the torque of the last ``LowCmd_``, held until the next."""
         self.applied: MotorCommand | None = None
         self.pending: list[tuple[float, MotorCommand]] = []
         self.measure_from = measure_from
@@ -171,7 +188,8 @@ class SimRobot:
             return None
         if o.drop and self.rng.random() < o.drop:
             return None
-        q, dq, gyro = d.qpos[self.qpos_adr].copy(), d.qvel[self.dof_adr].copy(), d.qvel[3:6].copy()
+        qpos, qvel = self.sensed if o.like else (d.qpos, d.qvel)
+        q, dq, gyro = qpos[self.qpos_adr].copy(), qvel[self.dof_adr].copy(), qvel[3:6].copy()
         for value, std in ((q, o.noise_q), (dq, o.noise_dq), (gyro, o.noise_gyro)):
             if std > 0:
                 value += self.rng.normal(0.0, std, value.shape)
@@ -183,12 +201,12 @@ class SimRobot:
         acc = np.zeros(6)
         mujoco.mj_objectAcceleration(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self.imu_site, acc, 1)
         return RobotState(
-            tick=int(round(self.time * 1000)),
+            tick=0 if o.like else int(round(self.time * 1000)),
             mode_machine=o.mode_machine,
             q=q,
             dq=dq,
             tau=d.actuator_force[self.actuator].copy(),
-            quaternion=d.qpos[3:7].copy(),
+            quaternion=qpos[3:7].copy(),
             gyro=gyro,
             accel=acc[3:].copy(),
             remote=self.remote.at(self.time),
@@ -201,14 +219,15 @@ class SimRobot:
         self.pending.append((self.time + self.options.latency_s, cmd))
         return True
 
-    def _torque(self) -> np.ndarray:
-        """``[29]`` the motor drivers' torques for the applied command (none yet: zero)."""
-        cmd, d = self.applied, self.data
+    def _torque(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """``[29]`` the motor drivers' torques for the applied command (none yet: zero) at the measured
+        ``qpos`` and ``qvel``."""
+        cmd = self.applied
         if cmd is None:
-            return np.zeros(29)
-        q, dq = d.qpos[self.qpos_adr], d.qvel[self.dof_adr]
+            return np.zeros(len(G1_MOTORS))
+        q, dq = qpos[self.qpos_adr], qvel[self.dof_adr]
         tau = cmd.kp * (cmd.q - q) + cmd.kd * (cmd.dq - dq) + cmd.tau
-        return np.where(cmd.enabled, tau, 0.0)
+        return tau if self.options.like else np.where(cmd.enabled, tau, 0.0)
 
     def _gantry(self) -> np.ndarray:
         """``[6]`` the gantry's force and torque on the pelvis (world frame): springs and dampers to
@@ -221,17 +240,21 @@ class SimRobot:
         return np.concatenate([force, torque])
 
     def advance(self, seconds: float) -> None:
-        """Run the physics for ``seconds`` (whole physics steps), the drivers' law at every step."""
+        """Run the physics ``seconds`` further (the whole physics steps nearest to where that ends), the
+        commands that have arrived taking effect at the start of each."""
         o, d, model = self.options, self.data, self.model
         base = self.layout.base_body
-        for _ in range(int(round(seconds * o.physics_hz))):
+        self.due += seconds
+        while self.time < self.due - 0.5 / o.physics_hz:
             while self.pending and self.pending[0][0] <= self.time + 1e-9:
                 _, self.applied = self.pending.pop(0)
+                if o.like:
+                    self.held = self._torque(*self.sensed)
                 for key in ("q", "dq", "kp", "kd", "tau"):
                     self.log[key].append(getattr(self.applied, key).tolist())
                 self.log["time"].append(self.time)
                 self.log["tilt"].append(tilt(d.qpos[3:7]))
-            d.ctrl[self.actuator] = self._torque()
+            d.ctrl[self.actuator] = self.held if o.like else self._torque(d.qpos, d.qvel)
             d.xfrc_applied[base] = self._gantry() if self.time < o.gantry_s else 0.0
             if o.push_at is not None and o.push_at <= self.time < o.push_at + PUSH_S:
                 d.xfrc_applied[base, 1] += o.push_n
@@ -244,6 +267,8 @@ class SimRobot:
                     d.ctrl.copy(),
                     d.xfrc_applied[base].copy(),
                 )
+            if o.like:
+                self.sensed = (d.qpos.copy(), d.qvel.copy())
             mujoco.mj_step(model, d)
             self.time += 1.0 / o.physics_hz
             check_diverged(d, "the simulated robot")
@@ -335,27 +360,31 @@ class SimRobot:
 
 class InProcessLink:
     """A :class:`SimRobot` driven without DDS (``qw_warp.robot.g1_runner.Link``): every command sent advances
-    it one control period, as ``sim_robot.py --lockstep`` does, until ``seconds`` of simulated time (as
-    ``sim_robot.py --seconds`` ends; the runner's damping after that is not simulated), and its state
-    is handed over as is."""
+    it ``period`` (as ``sim_robot.py --lockstep`` does, a control period), until ``seconds`` of simulated
+    time (as ``sim_robot.py --seconds`` ends; the runner's damping after that is not simulated), and the
+    state it reaches is handed over as is, once (its tick is not looked at: Unitree's simulator's is 0)."""
 
-    def __init__(self, robot: SimRobot, seconds: float):
+    def __init__(self, robot: SimRobot, seconds: float, period: float):
         self.robot = robot
         self.seconds = seconds
+        self.period = period
         self.last = robot.state()
+        self.fresh = True
+        """Whether :attr:`last` answers the last command and has not been handed over yet."""
 
     def latest(self, since: float) -> RobotState | None:
         return self.last
 
     def wait_newer(self, tick: int, timeout: float) -> RobotState | None:
-        return self.last if self.last is not None and self.last.tick > tick else None
+        state, self.fresh = (self.last if self.fresh else None), False
+        return state
 
     def send(self, cmd: MotorCommand) -> None:
-        if self.robot.time >= self.seconds - 1e-9:
+        if self.robot.due >= self.seconds - 1e-9:
             return
         self.robot.receive(cmd)
-        self.robot.advance(self.robot.control_dt)
-        self.last = self.robot.state()
+        self.robot.advance(self.period)
+        self.last, self.fresh = self.robot.state(), True
 
 
 def walk_in_process(
@@ -365,13 +394,16 @@ def walk_in_process(
     options: SimOptions,
     limits: SafetyLimits,
     measure_from: float | None = None,
+    send_hz: float | None = None,
 ) -> tuple[SimRobot, G1Runner, LoopReport]:
     """The runner and the simulated robot of ``sim_robot.py --lockstep --seconds <seconds + one period>``
     / ``deploy_g1.py --lockstep --seconds <seconds>`` in one process, without DDS: the same steps, with
-    nothing between them but a function call."""
+    nothing between them but a function call. With ``send_hz`` the runner sends that many commands a
+    second, each advancing the robot by one ``1 / send_hz`` (default: one per control period)."""
     robot = SimRobot(folder, options, remote, measure_from)
     runner = G1Runner(OnnxPolicy(folder), limits)
     steps = int(round(seconds / runner.dt))
-    link = InProcessLink(robot, (steps + 1) * runner.dt)
-    report = control_loop(runner, link, steps, lockstep=True, say=lambda line: None)
+    period = runner.dt / messages_per_step(send_hz or 1.0 / runner.dt, runner.dt)
+    link = InProcessLink(robot, (steps + 1) * runner.dt, period)
+    report = control_loop(runner, link, steps, lockstep=True, say=lambda line: None, send_hz=send_hz)
     return robot, runner, report
