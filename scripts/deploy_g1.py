@@ -24,7 +24,7 @@ import dataclasses
 import pathlib
 import sys
 import time
-from typing import Any
+from typing import Any, Literal
 
 import tyro
 
@@ -52,6 +52,10 @@ class DeployArgs:
     lockstep: bool = False
     """One LowCmd_ per LowState_, one per control period (against sim_robot.py --lockstep only, which
     advances a control period per LowCmd_; never on the robot)."""
+    sim: Literal["unitree-mujoco"] | None = None
+    """Run against Unitree's simulator (unitree_mujoco's simulate_python), whose LowState_ has no CRC,
+    tick 0 and mode_machine 0: take every LowState_ unchecked and the robot's type from policy.json's
+    motors. On a loopback interface only, in real time; never on a robot."""
     max_tilt: float = 0.5
     """Damping when the pelvis tilts past this (rad)."""
     joint_margin: float = 0.1
@@ -86,7 +90,7 @@ def check_policy(folder: pathlib.Path) -> dict[str, Any]:
 
 
 def validate(args: DeployArgs) -> dict[str, Any]:
-    from qw_warp.robot.g1_dds import check_interface
+    from qw_warp.robot.g1_dds import check_interface, is_loopback
 
     meta = check_policy(args.policy)
     check_finite(args.domain, "--domain", 0, 232, integer=True)
@@ -104,6 +108,16 @@ def validate(args: DeployArgs) -> dict[str, Any]:
     if args.out is not None:
         check_output_file(args.out, "--out")
     check_interface(args.net)
+    if args.sim is not None and args.lockstep:
+        raise ConfigError(
+            f"--sim {args.sim}: unitree_mujoco's tick stays 0 and it steps on its own clock, so no runner "
+            "can step in lockstep with it; leave out --lockstep"
+        )
+    if args.sim is not None and not is_loopback(args.net):
+        raise ConfigError(
+            f"--sim {args.sim} takes LowState_ unchecked, so it runs on a loopback interface only, where no "
+            f'robot can be (unitree_mujoco\'s config.py: INTERFACE = "lo"), not on --net {args.net}'
+        )
     return meta
 
 
@@ -187,7 +201,7 @@ def serve(args: DeployArgs, policy: Any) -> None:
     if args.rt_priority:
         use_realtime_priority(args.rt_priority)
     kit = g1_dds.connect(args.net, args.domain)
-    link = g1_dds.RobotLink(kit)
+    link = g1_dds.RobotLink(kit, check_crc=args.sim is None)
     try:
         run_on(args, runner, link)
     except QwWarpError as err:  # refused or failed once DDS runs: the same one line, then the same way out
@@ -202,11 +216,16 @@ def no_state(args: DeployArgs, wrong_crc: int) -> str:
     from qw_warp.robot import g1_dds
 
     where = f"on {g1_dds.LOWSTATE_TOPIC} within {args.wait_s:g} s (--net {args.net} --domain {args.domain})"
+    if args.sim is not None:
+        return (
+            f'no LowState_ arrived {where}: is unitree_mujoco running, with ROBOT = "g1" and its '
+            "DOMAIN_ID and INTERFACE those of --domain and --net?"
+        )
     if wrong_crc == 0:
         return f"no LowState_ arrived {where}: is the robot (or sim_robot.py) on and in this domain?"
     return (
         f"no LowState_ with a right CRC arrived {where}: {wrong_crc} arrived with a wrong CRC; Unitree's "
-        "simulator (unitree_mujoco) sends none"
+        "simulator (unitree_mujoco) sends none: against it, run with --sim unitree-mujoco (never on a robot)"
     )
 
 
@@ -218,7 +237,16 @@ def run_on(args: DeployArgs, runner: Any, link: Any) -> None:
         first = link.wait_newer(-1, args.wait_s)
         if first is None:
             raise ConfigError(no_state(args, link.states.refused))
-        kind = check_robot_motors(runner.layout, first.mode_machine)
+        if args.sim is None:
+            kind = check_robot_motors(runner.layout, first.mode_machine)
+        else:
+            kind = f"G1 with the {len(runner.layout.motor)} motors policy.json commands ({args.sim})"
+            print(
+                f"deploy_g1: --sim {args.sim}: LowState_ taken unchecked (no CRC; tick {first.tick} and "
+                f"mode_machine {first.mode_machine}, as unitree_mujoco sends them), the robot's type not "
+                "checked: never on a robot",
+                flush=True,
+            )
         print(plan(runner, kind, args), flush=True)
         steps = None if args.seconds is None else int(round(args.seconds / runner.dt))
         say = lambda line: print(line, flush=True)  # noqa: E731

@@ -30,6 +30,7 @@ from unitree_folder import SYNTHETIC_OBSERVATION_SIZE, synthetic_deploy_yaml, wr
 
 from configs.serialize import to_dict
 from configs.train import TrainConfig
+from qw_warp.robot.g1_dds import is_loopback
 
 POLICY = ROOT / "policies" / "quiet"
 
@@ -741,6 +742,8 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy", "second"], "unknown option(s) second"),
 ]
 LO = ("--net", "lo")
+NOT_LOOPBACK = next((name for _, name in socket.if_nameindex() if not is_loopback(name)), None)
+"""A network interface of this machine where a robot could be (``None`` on a machine with none)."""
 NOBODY = ("--domain", "231", "--wait-s", "0.3")  # a domain where no robot answers, should a case slip
 DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, but the one that waits for it
     ([*LO], "Missing from"),
@@ -771,6 +774,21 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
     (
         ["@policy", *LO, "--lockstep", "--send-hz", "500"],
         "--lockstep sends one LowCmd_ per control period (sim_robot.py --lockstep advances one per LowCmd_)",
+    ),
+    (["@policy", *LO, "--sim", "unitree"], "invalid choice 'unitree'"),
+    (
+        ["@policy", *LO, "--sim", "unitree-mujoco", "--lockstep"],
+        "--sim unitree-mujoco: unitree_mujoco's tick stays 0 and it steps on its own clock",
+    ),
+    *(
+        [
+            (
+                ["@policy", "--net", NOT_LOOPBACK, "--sim", "unitree-mujoco"],
+                "--sim unitree-mujoco takes LowState_ unchecked, so it runs on a loopback interface only",
+            )
+        ]
+        if NOT_LOOPBACK
+        else []
     ),
     (["@policy", *LO, "--out", "@empty"], "--out empty is a folder, not a file"),
     (["@policy", *LO, "--out", "missing/run.json"], "does not exist"),

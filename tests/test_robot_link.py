@@ -1,6 +1,7 @@
 """The runner's DDS edge (``qw_warp.robot.g1_dds.RobotLink``) against ``LowState_`` whose CRC is wrong,
 as Unitree's simulator sends them (crc, tick and mode_machine 0): the wait for a state never ends on one,
-and deploy_g1.py, finding none with a right CRC, waits the whole ``--wait-s`` and says how many came."""
+and deploy_g1.py, finding none with a right CRC (here from sim_robot.py in unitree_mujoco's ways), waits
+the whole ``--wait-s`` and says how many came."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import subprocess
 import sys
 import time
 
-from test_sim_robot import QUIET, deploy_command, domain
+from test_sim_robot import QUIET, SIM, deploy_command, domain
+
+from qw_warp.robot.sim_robot import UNITREE_MUJOCO
 
 WRONG_CRC_HZ = 200
 """unitree_mujoco's LowState_ rate (its default SIMULATE_DT, 5 ms)."""
@@ -65,14 +68,21 @@ g1_dds.leave(0)
 
 
 def test_deploy_waits_the_whole_wait_s_and_counts_the_states_with_a_wrong_crc(tmp_path: pathlib.Path) -> None:
-    sender = subprocess.Popen(
-        [sys.executable, "-c", publisher_code(13, 60.0, False)], stdout=subprocess.PIPE, text=True
+    """Against sim_robot.py in unitree_mujoco's ways (crc 0) without --sim: the runner waits its whole
+    --wait-s for a right CRC, and its one line says how many came and what to do."""
+    net = ("--net", "lo", "--domain", str(domain(13)))
+    sim = subprocess.Popen(
+        [sys.executable, str(SIM), QUIET, *net, "--like", UNITREE_MUJOCO, "--state-hz", str(WRONG_CRC_HZ)],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
-        assert sender.stdout.readline() == "publishing\n"
+        assert sim.stdout.readline().startswith("sim_robot:")
         started = time.monotonic()
         result = subprocess.run(
-            deploy_command(QUIET, "--net", "lo", "--domain", domain(13), "--wait-s", 3),
+            deploy_command(QUIET, *net, "--wait-s", 3),
             cwd=tmp_path,
             capture_output=True,
             text=True,
@@ -80,11 +90,14 @@ def test_deploy_waits_the_whole_wait_s_and_counts_the_states_with_a_wrong_crc(tm
         )
         waited = time.monotonic() - started
     finally:
-        sender.kill()
+        sim.kill()
     assert result.returncode == 2 and not result.stdout, result.stdout + result.stderr[-3000:]
     (line,) = result.stderr.splitlines()
     prefix = "error: no LowState_ with a right CRC arrived on rt/lowstate within 3 s (--net lo --domain "
     assert line.startswith(prefix), line
     count = int(line.split(": ")[2].split()[0])
-    assert line.endswith(f"{count} arrived with a wrong CRC; Unitree's simulator (unitree_mujoco) sends none")
-    assert waited >= 3.0 and count >= 2.0 * WRONG_CRC_HZ  # the whole wait, not the first sample
+    assert line.endswith(
+        f"{count} arrived with a wrong CRC; Unitree's simulator (unitree_mujoco) sends none: against it, "
+        "run with --sim unitree-mujoco (never on a robot)"
+    )
+    assert waited >= 3.0 and count >= WRONG_CRC_HZ  # the whole wait (a loaded machine: >= 1 s of them)

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 from typing import Any
@@ -448,3 +449,86 @@ def test_in_process_in_unitree_mujocos_ways_the_stand_up_fails_at_50_hz_and_walk
         ("damping", "the runner stops"),
     ]
     assert not robot.fallen() and robot.data.qpos[0] > 3.5  # 10 s at 0.4 m/s
+
+
+LIKE_STATE_HZ = 200
+"""sim_robot.py --like unitree-mujoco's LowState_ rate in these tests: unitree_mujoco's at its shipped
+SIMULATE_DT (5 ms). At the 500 Hz of a 2 ms step the DDS serialisation of both processes (about 0.5 ms
+of Python a LowState_ on each side) would take most of a core of a shared 2-core machine."""
+
+
+def like_unitree_mujoco_over_dds(
+    tmp: pathlib.Path, test: int, send_hz: float, seconds: float, measure_from: float | None = None
+) -> DdsRun:
+    """sim_robot.py --like unitree-mujoco in real time for ``seconds`` of its time (it may fall behind
+    the clock, as unitree_mujoco does), and deploy_g1.py --sim unitree-mujoco against it at ``send_hz``
+    until the simulator has ended (then SIGTERM: damping, exit 0). --lost-after 10 (200 ms): a stall
+    of this shared machine is not what these tests are about."""
+    (tmp / "remote.json").write_text(json.dumps(WALK))
+    net = ("--net", "lo", "--domain", str(domain(test)))
+    measure = () if measure_from is None else ("--measure-from", str(measure_from))
+    sim = subprocess.Popen(
+        [sys.executable, str(SIM), QUIET, *net, "--like", UNITREE_MUJOCO, "--seconds", f"{seconds:g}"]
+        + ["--state-hz", str(LIKE_STATE_HZ), "--remote", "remote.json", "--out", "sim.json", *measure],
+        cwd=tmp,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deploy = None
+    try:
+        ready = sim.stdout.readline()
+        assert ready.startswith("sim_robot:"), ready + sim.stderr.read()
+        deploy = subprocess.Popen(
+            deploy_command(
+                *(QUIET, *net, "--sim", UNITREE_MUJOCO, "--send-hz", send_hz, "--lost-after", 10),
+                *("--out", "deploy.json", "--wait-s", 120),
+            ),
+            cwd=tmp,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        _, err = sim.communicate(timeout=600)
+        assert sim.returncode == 0, err[-3000:]
+        deploy.send_signal(signal.SIGTERM)
+        out, err = deploy.communicate(timeout=60)
+        assert deploy.returncode == 0, err[-3000:]
+    finally:
+        sim.kill()
+        if deploy is not None:
+            deploy.kill()
+    outputs = [json.loads((tmp / name).read_text()) for name in ("sim.json", "deploy.json")]
+    return DdsRun(*outputs, out)
+
+
+def test_over_dds_in_unitree_mujocos_ways_the_stand_up_fails_at_50_hz(tmp_path: pathlib.Path) -> None:
+    dds = like_unitree_mujoco_over_dds(tmp_path, 14, 50.0, 2.0)
+    (stand, damping) = [(t["to"], t["cause"]) for t in dds.deploy["transitions"][:2]]
+    assert stand == ("stand", "start button") and damping[0] == "damping", dds.deploy["transitions"]
+    assert "_joint at " in damping[1] and "outside its range" in damping[1], damping
+    applied = dds.sim["applied"]
+    kp = np.array(applied["kp"])
+    assert kp.any() and dds.sim["rejected"] == 0
+
+
+def test_over_dds_in_unitree_mujocos_ways_the_robot_walks_at_500_hz(tmp_path: pathlib.Path) -> None:
+    dds = like_unitree_mujoco_over_dds(tmp_path, 15, 500.0, WALK_S, MEASURE_FROM)
+    output = dds.deploy_output
+    assert output.startswith(
+        "deploy_g1: --sim unitree-mujoco: LowState_ taken unchecked (no CRC; tick 0 and mode_machine 0, "
+    )
+    assert "at 500 Hz" in output and "G1 with the 29 motors policy.json commands" in output
+    transitions = [(t["to"], t["cause"]) for t in dds.deploy["transitions"]]
+    assert transitions[:3] == [
+        ("stand", "start button"),
+        ("hold", "standing pose reached"),
+        ("walk", "A button"),
+    ]
+    stop = transitions[3]  # the simulation's end, or the SIGTERM after it
+    assert stop[0] == "damping" and stop[1].startswith(("LowState_ lost", "the runner stops")), stop
+    sim, applied = dds.sim, dds.sim["applied"]
+    walking = [t for t, kp in zip(applied["time"], applied["kp"], strict=True) if any(kp)]
+    assert walking[-1] >= WALK_S - 0.05  # walked until the simulation's end
+    assert not sim["fallen"] and sim["summary"]["falls"] == 0 and sim["pelvis"][0] > 2.0
+    assert len(walking) / (walking[-1] - walking[0]) > 250  # LowCmd_ per second of the simulator's time

@@ -11,6 +11,7 @@ definitions are the SDK's own.
 from __future__ import annotations
 
 import os
+import pathlib
 import queue
 import socket
 import sys
@@ -70,6 +71,19 @@ def check_interface(net: str) -> None:
     names = [name for _, name in socket.if_nameindex()]
     if net not in names:
         raise ConfigError(f"--net {net!r} is not a network interface here (there are: {', '.join(names)})")
+
+
+IFF_LOOPBACK = 0x8
+"""Linux's flag of a loopback interface (``/sys/class/net/<name>/flags``)."""
+
+
+def is_loopback(net: str) -> bool:
+    """Whether the network interface ``net`` (one of this machine's) is a loopback interface, on which
+    no robot can be: by its flags on Linux, elsewhere by its name."""
+    flags = pathlib.Path("/sys/class/net") / net / "flags"
+    if flags.is_file():
+        return bool(int(flags.read_text(), 16) & IFF_LOOPBACK)
+    return net.startswith("lo")
 
 
 def connect(net: str, domain: int) -> Any:
