@@ -5,13 +5,19 @@ the whole ``--wait-s`` and says how many came."""
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import subprocess
 import sys
 import time
+import types
 
+import numpy as np
 from test_sim_robot import QUIET, SIM, deploy_command, domain
 
+from configs.env import G1_MOTORS
+from qw_warp.robot import g1_dds
+from qw_warp.robot.g1_runner import MotorCommand
 from qw_warp.robot.sim_robot import UNITREE_MUJOCO
 
 WRONG_CRC_HZ = 200
@@ -101,3 +107,32 @@ def test_deploy_waits_the_whole_wait_s_and_counts_the_states_with_a_wrong_crc(tm
         "run with --sim unitree-mujoco (never on a robot)"
     )
     assert waited >= 3.0 and count >= WRONG_CRC_HZ  # the whole wait (a loaded machine: >= 1 s of them)
+
+
+def test_every_lowcmd_sent_is_the_one_its_command_makes() -> None:
+    """RobotLink fills the message again only when the command differs from the last one: whatever
+    changes (a target, a gain, a motor's mode, mode_machine) or not, the bytes written are those of the
+    command filled into a fresh message, its CRC with them."""
+    kit = g1_dds.sdk()
+    written: list[bytes] = []
+    link = object.__new__(g1_dds.RobotLink)  # its messages, without DDS
+    link.kit, link.msg, link._filled = kit, kit.new_cmd(), None
+    link.writer = types.SimpleNamespace(Write=lambda msg: written.append(msg.serialize()))
+    n = len(G1_MOTORS)
+    zeros = np.zeros(n)
+    base = MotorCommand(zeros, zeros, np.full(n, 40.0), np.ones(n), zeros, np.ones(n, bool), 5)
+    changes = [{}, {}, {"q": 0.1}, {"q": 0.1}, {}, {"kp": 0.0}, {}, {"enabled": False}, {}]
+    changes.append({"mode_machine": 0})  # each a change from the command before it, of one field
+    expected = []
+    for change in changes:
+        cmd = dataclasses.replace(base, **{k: v for k, v in change.items() if k == "mode_machine"})
+        for name, value in change.items():
+            if name != "mode_machine":
+                field = getattr(cmd, name).copy()
+                field[3] = value
+                setattr(cmd, name, field)
+        link.send(cmd)
+        fresh = kit.new_cmd()
+        g1_dds.fill_low_cmd(kit, fresh, cmd)
+        expected.append(fresh.serialize())
+    assert written == expected and len(set(written)) == 5

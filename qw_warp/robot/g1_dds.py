@@ -142,6 +142,14 @@ def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
     msg.crc = kit.crc.Crc(msg)
 
 
+def same_command(a: MotorCommand, b: MotorCommand) -> bool:
+    """Whether ``a`` and ``b`` make the same ``LowCmd_``."""
+    fields = ("q", "dq", "kp", "kd", "tau", "enabled")
+    return a.mode_machine == b.mode_machine and all(
+        np.array_equal(getattr(a, name), getattr(b, name)) for name in fields
+    )
+
+
 def motor_command(kit: Any, msg: Any, check_crc: bool = True) -> MotorCommand | None:
     """The :class:`MotorCommand` of a ``LowCmd_``, or ``None`` when its CRC is wrong (the robot drops
     it; with ``check_crc`` off, as Unitree's simulator, it is not looked at)."""
@@ -242,6 +250,7 @@ class RobotLink:
         self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_, accept=accept)
         self.writer = publisher(kit, LOWCMD_TOPIC, kit.LowCmd_)
         self.msg = kit.new_cmd()
+        self._filled: MotorCommand | None = None
 
     def latest(self, since: float) -> RobotState | None:
         sample = self.states.latest()
@@ -252,7 +261,11 @@ class RobotLink:
         return None if sample is None else robot_state(sample[0], sample[1])
 
     def send(self, cmd: MotorCommand) -> None:
-        fill_low_cmd(self.kit, self.msg, cmd)
+        """Send ``cmd`` (the message is filled and its CRC computed again only when ``cmd`` differs
+        from the last: between control steps it is mostly the same)."""
+        if self._filled is None or not same_command(cmd, self._filled):
+            fill_low_cmd(self.kit, self.msg, cmd)
+            self._filled = cmd
         self.writer.Write(self.msg)
 
     def close(self) -> None:
