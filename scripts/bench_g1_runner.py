@@ -13,6 +13,11 @@ gantry, hold, then 10 s at 0.4 m/s with K = 1):
     damping integrated implicitly, against sim_robot's explicit motor-driver law at 1 kHz.
 The walks' speed and touchdown impact velocities come from the evaluation's summary (FootMeter); the
 figure shows the forward velocity of the first two and the impact velocities of all three.
+
+Then the same walk in one process with the simulated robot in Unitree's simulator's ways
+(``SimOptions(like="unitree-mujoco")``: each LowCmd_'s torque held until the next), at physics steps of
+5, 2 and 1 ms (unitree_mujoco's SIMULATE_DT) and LowCmd_ rates from 50 to 500 Hz: where it stops, and
+whether it fell.
 """
 
 from __future__ import annotations
@@ -40,6 +45,9 @@ WALK_STARTS_S = 4.02
 MEASURE_FROM_S = 6.2
 """The walks are measured from 2 s after the A button (the evaluation's warm-up)."""
 FEET = ("left", "right", "both")
+LIKE_PHYSICS_HZ = (200.0, 500.0, 1000.0)
+"""unitree_mujoco's SIMULATE_DT of 5 ms (its shipped value), 2 ms and 1 ms."""
+LIKE_SEND_HZ = (50.0, 100.0, 200.0, 500.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +131,39 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
     finally:
         sim.kill()
     return json.loads((folder / "sim.json").read_text()), json.loads((folder / "deploy.json").read_text())
+
+
+def like_unitree_mujoco(folder: pathlib.Path) -> list[dict[str, Any]]:
+    """The default remote's walk in one process in unitree_mujoco's ways at every physics step and
+    LowCmd_ rate of :data:`LIKE_PHYSICS_HZ` and :data:`LIKE_SEND_HZ`: the states reached, the first
+    way into damping, whether the robot lies on the floor at the end, how far the pelvis went."""
+    from qw_warp.robot.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote, State
+    from qw_warp.robot.sim_robot import UNITREE_MUJOCO, SimOptions, walk_in_process
+
+    remote = ScriptedRemote.from_entries(DEMO_REMOTE, "the default remote")
+    limits, rows = SafetyLimits(), []
+    for physics_hz in LIKE_PHYSICS_HZ:
+        for send_hz in LIKE_SEND_HZ:
+            options = SimOptions(physics_hz=physics_hz, like=UNITREE_MUJOCO)
+            robot, runner, _ = walk_in_process(folder, remote, WALK_S, options, limits, send_hz=send_hz)
+            stop = next(t for t in runner.transitions if t.after is State.DAMPING)
+            rows.append(
+                {
+                    "physics_hz": physics_hz,
+                    "send_hz": send_hz,
+                    "reached": [t.after.value for t in runner.transitions],
+                    "damping": {"time": stop.time, "from": stop.before.value, "cause": stop.cause},
+                    "fallen": robot.fallen(),
+                    "pelvis_x": float(robot.data.qpos[0]),
+                }
+            )
+            print(
+                f"unitree_mujoco's ways, physics step {1e3 / physics_hz:g} ms, LowCmd_ at {send_hz:g} Hz: "
+                f"{stop.before.value} -> damping at {stop.time:.2f} s ({stop.cause}); pelvis x "
+                f"{robot.data.qpos[0]:.2f} m{', fallen' if robot.fallen() else ''}",
+                flush=True,
+            )
+    return rows
 
 
 def walk_figures(summary: dict[str, Any]) -> dict[str, Any]:
@@ -223,6 +264,7 @@ def main(args: BenchArgs) -> None:
         "send_hz": args.send_hz,
         "real_time_runs": real_time,
         "walks": reference,
+        "unitree_mujoco_in_process": like_unitree_mujoco(args.policy),
     }
     if args.out is not None:
         write_json(args.out, result)
