@@ -1,13 +1,14 @@
 """Benchmark: the G1 runner's loop lateness on this machine, and its walk over DDS beside the same
 simulator stepped in-process and beside training's physics.
 
-    python scripts/bench_g1_runner.py --out docs/benchmarks/g1_runner.json --figure docs/robot_walk.png
+    python scripts/bench_g1_runner.py --out docs/benchmarks/g1_runner_500hz.json --figure docs/robot_walk.png
 
 Three walks of the shipped quiet policy with the default remote of sim_robot.py (stand up on the
 gantry, hold, then 10 s at 0.4 m/s with K = 1):
   * over DDS in real time: ``sim_robot.py`` and ``deploy_g1.py`` as two processes on the loopback
     interface, as the robot and its computer; the runner's lateness (how late each LowCmd_ leaves
-    after its deadline, 500 a second by default: p50, p99, the worst) is measured here;
+    after its slot, 500 a second by default: p50, p99, the worst, those more than a slot late and the
+    slots skipped) is measured here;
   * the same simulated robot and runner in one process in lockstep, without DDS (``walk_in_process``);
   * ``play_mujoco.py``'s walk at training's physics: MuJoCo's position actuators at 200 Hz, their
     damping integrated implicitly, against sim_robot's explicit motor-driver law at 1 kHz.
