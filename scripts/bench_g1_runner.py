@@ -1,18 +1,24 @@
 """Benchmark: the G1 runner's loop lateness on this machine, and its walk over DDS beside the same
 simulator stepped in-process and beside training's physics.
 
-    python scripts/bench_g1_runner.py --out docs/benchmarks/g1_runner.json --figure docs/robot_walk.png
+    python scripts/bench_g1_runner.py --out docs/benchmarks/g1_runner_500hz.json --figure docs/robot_walk.png
 
 Three walks of the shipped quiet policy with the default remote of sim_robot.py (stand up on the
 gantry, hold, then 10 s at 0.4 m/s with K = 1):
   * over DDS in real time: ``sim_robot.py`` and ``deploy_g1.py`` as two processes on the loopback
     interface, as the robot and its computer; the runner's lateness (how late each LowCmd_ leaves
-    after its 50 Hz deadline: p50, p99, the worst) is measured here;
+    after its slot, 500 a second by default: p50, p99, the worst, those more than a slot late and the
+    slots skipped) is measured here;
   * the same simulated robot and runner in one process in lockstep, without DDS (``walk_in_process``);
   * ``play_mujoco.py``'s walk at training's physics: MuJoCo's position actuators at 200 Hz, their
     damping integrated implicitly, against sim_robot's explicit motor-driver law at 1 kHz.
 The walks' speed and touchdown impact velocities come from the evaluation's summary (FootMeter); the
 figure shows the forward velocity of the first two and the impact velocities of all three.
+
+Then the same walk in one process with the simulated robot in Unitree's simulator's ways
+(``SimOptions(like="unitree-mujoco")``: each LowCmd_'s torque held until the next), at physics steps of
+5, 2 and 1 ms (unitree_mujoco's SIMULATE_DT) and LowCmd_ rates from 50 to 500 Hz: where it stops, and
+whether it fell.
 """
 
 from __future__ import annotations
@@ -40,6 +46,9 @@ WALK_STARTS_S = 4.02
 MEASURE_FROM_S = 6.2
 """The walks are measured from 2 s after the A button (the evaluation's warm-up)."""
 FEET = ("left", "right", "both")
+LIKE_PHYSICS_HZ = (200.0, 500.0, 1000.0)
+"""unitree_mujoco's SIMULATE_DT of 5 ms (its shipped value), 2 ms and 1 ms."""
+LIKE_SEND_HZ = (50.0, 100.0, 200.0, 500.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,17 +67,21 @@ class BenchArgs:
     """Draw the walks here (PNG)."""
     rt_priority: int = 0
     """Run the runner under SCHED_FIFO at this priority (``deploy_g1.py --rt-priority``); 0: normal."""
+    send_hz: float = 500.0
+    """The runner's LowCmd_ rate (``deploy_g1.py --send-hz``)."""
     runs: int = 3
     """Real-time walks over DDS (each its own pair of processes): on a shared machine they differ."""
 
 
 def validate(args: BenchArgs) -> dict[str, Any]:
     from qw_warp.robot.g1_dds import check_interface
-    from qw_warp.robot.g1_runner import MotorLayout
+    from qw_warp.robot.g1_runner import SEND_HZ_RANGE, MotorLayout, messages_per_step
     from qw_warp.sim.metadata import check_against_model
 
     meta = check_policy_folder(args.policy, "--policy", check_against_model)
     MotorLayout.from_policy(meta)
+    check_finite(args.send_hz, "--send-hz", *SEND_HZ_RANGE)
+    messages_per_step(args.send_hz, 1.0 / meta["control_rate_hz"])
     check_finite(args.domain, "--domain", 0, 232, integer=True)
     check_finite(args.state_hz, "--state-hz", meta["control_rate_hz"], 1000.0)
     check_finite(args.rt_priority, "--rt-priority", 0, 99, integer=True)
@@ -106,7 +119,7 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
         deploy = subprocess.run(
             [sys.executable, str(SCRIPTS / "deploy_g1.py"), str(args.policy.resolve()), *net]
             + ["--seconds", f"{WALK_S:g}", "--out", "deploy.json", "--wait-s", "60"]
-            + ["--rt-priority", str(args.rt_priority)],
+            + ["--rt-priority", str(args.rt_priority), "--send-hz", f"{args.send_hz:g}"],
             cwd=folder,
             capture_output=True,
             text=True,
@@ -119,6 +132,39 @@ def over_dds(args: BenchArgs, folder: pathlib.Path) -> tuple[dict[str, Any], dic
     finally:
         sim.kill()
     return json.loads((folder / "sim.json").read_text()), json.loads((folder / "deploy.json").read_text())
+
+
+def like_unitree_mujoco(folder: pathlib.Path) -> list[dict[str, Any]]:
+    """The default remote's walk in one process in unitree_mujoco's ways at every physics step and
+    LowCmd_ rate of :data:`LIKE_PHYSICS_HZ` and :data:`LIKE_SEND_HZ`: the states reached, the first
+    way into damping, whether the robot lies on the floor at the end, how far the pelvis went."""
+    from qw_warp.robot.g1_runner import DEMO_REMOTE, SafetyLimits, ScriptedRemote, State
+    from qw_warp.robot.sim_robot import UNITREE_MUJOCO, SimOptions, walk_in_process
+
+    remote = ScriptedRemote.from_entries(DEMO_REMOTE, "the default remote")
+    limits, rows = SafetyLimits(), []
+    for physics_hz in LIKE_PHYSICS_HZ:
+        for send_hz in LIKE_SEND_HZ:
+            options = SimOptions(physics_hz=physics_hz, like=UNITREE_MUJOCO)
+            robot, runner, _ = walk_in_process(folder, remote, WALK_S, options, limits, send_hz=send_hz)
+            stop = next(t for t in runner.transitions if t.after is State.DAMPING)
+            rows.append(
+                {
+                    "physics_hz": physics_hz,
+                    "send_hz": send_hz,
+                    "reached": [t.after.value for t in runner.transitions],
+                    "damping": {"time": stop.time, "from": stop.before.value, "cause": stop.cause},
+                    "fallen": robot.fallen(),
+                    "pelvis_x": float(robot.data.qpos[0]),
+                }
+            )
+            print(
+                f"unitree_mujoco's ways, physics step {1e3 / physics_hz:g} ms, LowCmd_ at {send_hz:g} Hz: "
+                f"{stop.before.value} -> damping at {stop.time:.2f} s ({stop.cause}); pelvis x "
+                f"{robot.data.qpos[0]:.2f} m{', fallen' if robot.fallen() else ''}",
+                flush=True,
+            )
+    return rows
 
 
 def walk_figures(summary: dict[str, Any]) -> dict[str, Any]:
@@ -200,11 +246,11 @@ def main(args: BenchArgs) -> None:
             }
         )
         print(
-            f"run {i + 1}: runner loop lateness over {lateness['steps']} steps: p50 "
+            f"run {i + 1}: runner loop lateness over {lateness['messages']} LowCmd_: p50 "
             f"{lateness['p50_ms']:.2f} ms, p99 {lateness['p99_ms']:.2f} ms, "
-            f"worst {lateness['worst_ms']:.2f} ms, "
-            f"{lateness['missed']} deadlines missed by more than a period (load average {load[0]:.1f} -> "
-            f"{load[1]:.1f}); " + "; ".join(real_time[-1]["transitions"][3:])
+            f"worst {lateness['worst_ms']:.2f} ms, {lateness['missed']} more than a period late, "
+            f"{lateness['skipped']} skipped (load average {load[0]:.1f} -> {load[1]:.1f}); "
+            + "; ".join(real_time[-1]["transitions"][3:])
         )
     walks = {f"over DDS, real time, run {i + 1}": r["walk"] for i, r in enumerate(real_time)} | reference
     print(f"{'walk':34s} {'vx (m/s)':>9s} {'falls':>5s} " + " ".join(f"{'TD v ' + f:>12s}" for f in FEET))
@@ -216,8 +262,10 @@ def main(args: BenchArgs) -> None:
         "policy": os.path.relpath(args.policy.resolve(), SCRIPTS.parent),
         "state_hz": args.state_hz,
         "rt_priority": args.rt_priority,
+        "send_hz": args.send_hz,
         "real_time_runs": real_time,
         "walks": reference,
+        "unitree_mujoco_in_process": like_unitree_mujoco(args.policy),
     }
     if args.out is not None:
         write_json(args.out, result)

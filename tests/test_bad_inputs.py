@@ -30,6 +30,7 @@ from unitree_folder import SYNTHETIC_OBSERVATION_SIZE, synthetic_deploy_yaml, wr
 
 from configs.serialize import to_dict
 from configs.train import TrainConfig
+from qw_warp.robot.g1_dds import is_loopback
 
 POLICY = ROOT / "policies" / "quiet"
 
@@ -741,6 +742,8 @@ UPGRADE_CASES = [  # rewrites policy.json (and the card) in place: every case mu
     (["@policy", "second"], "unknown option(s) second"),
 ]
 LO = ("--net", "lo")
+NOT_LOOPBACK = next((name for _, name in socket.if_nameindex() if not is_loopback(name)), None)
+"""A network interface of this machine where a robot could be (``None`` on a machine with none)."""
 NOBODY = ("--domain", "231", "--wait-s", "0.3")  # a domain where no robot answers, should a case slip
 DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, but the one that waits for it
     ([*LO], "Missing from"),
@@ -764,6 +767,29 @@ DEPLOY_CASES = [  # against no robot: every case must stop before DDS starts, bu
     (["@policy", *LO, "--lost-after", "0.5"], "--lost-after must be a finite number in [1, 50], got 0.5"),
     (["@policy", *LO, "--seconds", "-1"], "--seconds must be a finite number in (0, 86400], got -1.0"),
     (["@policy", *LO, "--deadband", "0.5"], "--deadband must be a finite number in [0, 0.5), got 0.5"),
+    (["@policy", *LO, "--send-hz", "20"], "--send-hz must be a finite number in [50, 1000], got 20.0"),
+    (["@policy", *LO, "--send-hz", "1e4"], "--send-hz must be a finite number in [50, 1000], got 10000.0"),
+    (["@policy", *LO, "--send-hz", "75"], "--send-hz 75 must be a whole multiple of the policy's control"),
+    (["@policy", *LO, "--send-hz", "nan"], "--send-hz must be a finite number in [50, 1000], got nan"),
+    (
+        ["@policy", *LO, "--lockstep", "--send-hz", "500"],
+        "--lockstep sends one LowCmd_ per control period (sim_robot.py --lockstep advances one per LowCmd_)",
+    ),
+    (["@policy", *LO, "--sim", "unitree"], "invalid choice 'unitree'"),
+    (
+        ["@policy", *LO, "--sim", "unitree-mujoco", "--lockstep"],
+        "--sim unitree-mujoco: unitree_mujoco's tick stays 0 and it steps on its own clock",
+    ),
+    *(
+        [
+            (
+                ["@policy", "--net", NOT_LOOPBACK, "--sim", "unitree-mujoco"],
+                "--sim unitree-mujoco takes LowState_ unchecked, so it runs on a loopback interface only",
+            )
+        ]
+        if NOT_LOOPBACK
+        else []
+    ),
     (["@policy", *LO, "--out", "@empty"], "--out empty is a folder, not a file"),
     (["@policy", *LO, "--out", "missing/run.json"], "does not exist"),
     (["@policy", *LO, "--fast"], "unknown option(s) --fast"),
@@ -780,6 +806,17 @@ SIM_CASES = [  # sim_robot.py would wait for a runner: every case must stop befo
     (["@policy", "--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["@policy", "--physics-hz", "500"], "--physics-hz must be a finite number in [1000, 20000], got 500.0"),
     (["@policy", "--physics-hz", "1010"], "must be a whole multiple of the policy's 50 Hz"),
+    (
+        ["@policy", "--like", "unitree-mujoco", "--physics-hz", "100"],
+        "--physics-hz must be a finite number in [200, 20000], got 100.0",
+    ),
+    (["@policy", "--like", "unitree-mujoco", "--physics-hz", "230"], "must be a whole multiple of the"),
+    (
+        ["@policy", "--like", "unitree-mujoco", "--lockstep"],
+        "--like unitree-mujoco runs in real time, as Unitree's simulator does",
+    ),
+    (["@policy", "--like", "unitree_mujoco"], "invalid choice 'unitree_mujoco'"),
+    (["@policy", "--like", "unitree-mujoco", "--state-hz", "600"], "--state-hz must be a finite number in"),
     (["@policy", "--state-hz", "10"], "--state-hz must be a finite number in [50, 1000], got 10.0"),
     (["@policy", "--drop", "1"], "--drop must be a finite number in [0, 1), got 1.0"),
     (["@policy", "--noise-q", "nan"], "--noise-q must be a finite number in [0, 10], got nan"),
@@ -811,6 +848,8 @@ BENCH_G1_CASES = [  # runs two robots' worth of processes when an input slips: e
     (["--domain", "233"], "--domain must be an integer in [0, 232], got 233"),
     (["--domain", "many"], "--domain"),
     (["--state-hz", "2000"], "--state-hz must be a finite number in [50, 1000], got 2000.0"),
+    (["--send-hz", "40"], "--send-hz must be a finite number in [50, 1000], got 40.0"),
+    (["--send-hz", "120"], "--send-hz 120 must be a whole multiple of the policy's control rate"),
     (["--net", "nosuch0"], "--net 'nosuch0' is not a network interface here"),
     (["--out", "@empty"], "--out empty is a folder, not a file"),
     (["--out", "missing/g1.json"], "does not exist"),

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 from typing import Any
@@ -18,8 +19,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from qw_warp.robot.g1_runner import MotorLayout, SafetyLimits, ScriptedRemote
-from qw_warp.robot.sim_robot import SimOptions, walk_in_process
+from configs.env import G1_MOTORS
+from qw_warp.robot.g1_runner import MotorCommand, MotorLayout, SafetyLimits, ScriptedRemote
+from qw_warp.robot.sim_robot import UNITREE_MUJOCO, SimOptions, SimRobot, walk_in_process
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 QUIET = ROOT / "policies" / "quiet"
@@ -41,7 +43,7 @@ NO_JAX = "import runpy, sys; sys.modules.update(jax=None, warp=None, mujoco=None
 
 def domain(test: int) -> int:
     """A DDS domain of this test alone (and of this session: sessions on one machine differ by pid)."""
-    return 20 + (os.getpid() % 16) * 12 + test
+    return 20 + (os.getpid() % 8) * 24 + test
 
 
 @dataclasses.dataclass
@@ -385,3 +387,148 @@ def test_deploy_refuses_a_robot_whose_motors_do_not_match(tmp_path: pathlib.Path
         "error: the robot's motors do not match policy.json: mode_machine 10 is a G1 with 23"
     )
     assert "LowCmd_" not in result.stdout and not result.stdout
+
+
+def standing_command(layout: MotorLayout) -> MotorCommand:
+    """The standing pose with policy.json's gains on every motor it commands."""
+    n = len(G1_MOTORS)
+    cmd = MotorCommand(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, bool), 0)
+    cmd.q[layout.motor], cmd.kp[layout.motor], cmd.kd[layout.motor] = layout.stand, layout.kp, layout.kd
+    cmd.enabled[layout.motor] = True
+    return cmd
+
+
+def test_like_unitree_mujoco_evaluates_each_command_once_on_its_sensors_and_holds_the_torque() -> None:
+    """Unitree's simulator computes ``tau + kp (q* - q) + kd (dq* - dq)`` once, when a LowCmd_ arrives,
+    from its sensors (the state at the start of the last physics step), and holds it; the robot's
+    drivers evaluate the law at every step on that step's state. Its LowState_ reports those sensors,
+    with tick 0."""
+    layout = MotorLayout.from_policy(json.loads((QUIET / "policy.json").read_text()))
+    cmd = standing_command(layout)
+    remote = ScriptedRemote.from_entries(WALK, "test")
+
+    def law(robot: SimRobot, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        return cmd.kp * (cmd.q - qpos[robot.qpos_adr]) + cmd.kd * (cmd.dq - qvel[robot.dof_adr])
+
+    for like in (None, UNITREE_MUJOCO):
+        robot = SimRobot(QUIET, SimOptions(physics_hz=500.0, like=like, gantry_s=0.0), remote)
+        robot.advance(0.02)  # no command yet: no torque, the robot falls
+        sensed = robot.data.qpos.copy(), robot.data.qvel.copy()  # where the next step starts
+        robot.advance(0.002)
+        assert robot.receive(cmd)
+        robot.advance(0.004)  # the command takes effect at the first of these steps
+        last = robot.data.qpos.copy(), robot.data.qvel.copy()
+        robot.advance(0.002)
+        torque = robot.data.ctrl[robot.actuator]
+        once, every_step = law(robot, *sensed), law(robot, *last)
+        assert np.abs(once - every_step).max() > 0.1  # the robot moved in between
+        np.testing.assert_allclose(torque, once if like else every_step, rtol=1e-12, atol=1e-12)
+        state = robot.state()
+        reported = last if like else (robot.data.qpos, robot.data.qvel)
+        np.testing.assert_array_equal(state.q, reported[0][robot.qpos_adr])
+        np.testing.assert_array_equal(state.quaternion, reported[0][3:7])
+        assert state.tick == (0 if like else 28)
+
+
+def test_in_process_in_unitree_mujocos_ways_the_stand_up_fails_at_50_hz_and_walks_at_500() -> None:
+    """The runner and the simulated robot in unitree_mujoco's ways (physics at 2 ms, SIMULATE_DT = 0.002)
+    in one process: with a LowCmd_ every 20 ms the held torque sets the ankles oscillating and the
+    stand-up ends in damping, as in Unitree's simulator; with one every 2 ms the robot stands and walks."""
+    remote = ScriptedRemote.from_entries(WALK, "test")
+    options = SimOptions(physics_hz=500.0, like=UNITREE_MUJOCO)
+    robot, runner, _ = walk_in_process(QUIET, remote, 2.0, options, SafetyLimits(), send_hz=50.0)
+    (stand, damping) = [(t.after.value, t.cause) for t in runner.transitions]
+    assert stand == ("stand", "start button") and damping[0] == "damping"
+    assert damping[1].startswith(("left_ankle_roll_joint at", "right_ankle_roll_joint at"))
+    assert "outside its range" in damping[1] and runner.transitions[1].time < 1.0
+    robot, runner, _ = walk_in_process(QUIET, remote, WALK_S, options, SafetyLimits(), send_hz=500.0)
+    assert [(t.after.value, t.cause) for t in runner.transitions] == [
+        ("stand", "start button"),
+        ("hold", "standing pose reached"),
+        ("walk", "A button"),
+        ("damping", "the runner stops"),
+    ]
+    assert not robot.fallen() and robot.data.qpos[0] > 3.5  # 10 s at 0.4 m/s
+
+
+LIKE_STATE_HZ = 200
+"""sim_robot.py --like unitree-mujoco's LowState_ rate in these tests: unitree_mujoco's at its shipped
+SIMULATE_DT (5 ms). At the 500 Hz of a 2 ms step the DDS serialisation of both processes (about 0.5 ms
+of Python a LowState_ on each side) would take most of a core of a shared 2-core machine."""
+
+
+def like_unitree_mujoco_over_dds(
+    tmp: pathlib.Path, test: int, send_hz: float, seconds: float, measure_from: float | None = None
+) -> DdsRun:
+    """sim_robot.py --like unitree-mujoco in real time for ``seconds`` of its time (it may fall behind
+    the clock, as unitree_mujoco does), and deploy_g1.py --sim unitree-mujoco against it at ``send_hz``
+    until the simulator has ended (then SIGTERM: damping, exit 0). --lost-after 10 (200 ms): a stall
+    of this shared machine is not what these tests are about."""
+    (tmp / "remote.json").write_text(json.dumps(WALK))
+    net = ("--net", "lo", "--domain", str(domain(test)))
+    measure = () if measure_from is None else ("--measure-from", str(measure_from))
+    sim = subprocess.Popen(
+        [sys.executable, str(SIM), QUIET, *net, "--like", UNITREE_MUJOCO, "--seconds", f"{seconds:g}"]
+        + ["--state-hz", str(LIKE_STATE_HZ), "--remote", "remote.json", "--out", "sim.json", *measure],
+        cwd=tmp,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deploy = None
+    try:
+        ready = sim.stdout.readline()
+        assert ready.startswith("sim_robot:"), ready + sim.stderr.read()
+        deploy = subprocess.Popen(
+            deploy_command(
+                *(QUIET, *net, "--sim", UNITREE_MUJOCO, "--send-hz", send_hz, "--lost-after", 10),
+                *("--out", "deploy.json", "--wait-s", 120),
+            ),
+            cwd=tmp,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        _, err = sim.communicate(timeout=600)
+        assert sim.returncode == 0, err[-3000:]
+        deploy.send_signal(signal.SIGTERM)
+        out, err = deploy.communicate(timeout=60)
+        assert deploy.returncode == 0, err[-3000:]
+    finally:
+        sim.kill()
+        if deploy is not None:
+            deploy.kill()
+    outputs = [json.loads((tmp / name).read_text()) for name in ("sim.json", "deploy.json")]
+    return DdsRun(*outputs, out)
+
+
+def test_over_dds_in_unitree_mujocos_ways_the_stand_up_fails_at_50_hz(tmp_path: pathlib.Path) -> None:
+    dds = like_unitree_mujoco_over_dds(tmp_path, 14, 50.0, 2.0)
+    (stand, damping) = [(t["to"], t["cause"]) for t in dds.deploy["transitions"][:2]]
+    assert stand == ("stand", "start button") and damping[0] == "damping", dds.deploy["transitions"]
+    assert "_joint at " in damping[1] and "outside its range" in damping[1], damping
+    applied = dds.sim["applied"]
+    kp = np.array(applied["kp"])
+    assert kp.any() and dds.sim["rejected"] == 0
+
+
+def test_over_dds_in_unitree_mujocos_ways_the_robot_walks_at_500_hz(tmp_path: pathlib.Path) -> None:
+    dds = like_unitree_mujoco_over_dds(tmp_path, 15, 500.0, WALK_S, MEASURE_FROM)
+    output = dds.deploy_output
+    assert output.startswith(
+        "deploy_g1: --sim unitree-mujoco: LowState_ taken unchecked (no CRC; tick 0 and mode_machine 0, "
+    )
+    assert "at 500 Hz" in output and "G1 with the 29 motors policy.json commands" in output
+    transitions = [(t["to"], t["cause"]) for t in dds.deploy["transitions"]]
+    assert transitions[:3] == [
+        ("stand", "start button"),
+        ("hold", "standing pose reached"),
+        ("walk", "A button"),
+    ]
+    stop = transitions[3]  # the simulation's end, or the SIGTERM after it
+    assert stop[0] == "damping" and stop[1].startswith(("LowState_ lost", "the runner stops")), stop
+    sim, applied = dds.sim, dds.sim["applied"]
+    walking = [t for t, kp in zip(applied["time"], applied["kp"], strict=True) if any(kp)]
+    assert walking[-1] >= WALK_S - 0.05  # walked until the simulation's end
+    assert not sim["fallen"] and sim["summary"]["falls"] == 0 and sim["pelvis"][0] > 2.0
+    assert len(walking) / (walking[-1] - walking[0]) > 250  # LowCmd_ per second of the simulator's time

@@ -11,6 +11,7 @@ definitions are the SDK's own.
 from __future__ import annotations
 
 import os
+import pathlib
 import queue
 import socket
 import sys
@@ -72,6 +73,19 @@ def check_interface(net: str) -> None:
         raise ConfigError(f"--net {net!r} is not a network interface here (there are: {', '.join(names)})")
 
 
+IFF_LOOPBACK = 0x8
+"""Linux's flag of a loopback interface (``/sys/class/net/<name>/flags``)."""
+
+
+def is_loopback(net: str) -> bool:
+    """Whether the network interface ``net`` (one of this machine's) is a loopback interface, on which
+    no robot can be: by its flags on Linux, elsewhere by its name."""
+    flags = pathlib.Path("/sys/class/net") / net / "flags"
+    if flags.is_file():
+        return bool(int(flags.read_text(), 16) & IFF_LOOPBACK)
+    return net.startswith("lo")
+
+
 def connect(net: str, domain: int) -> Any:
     """Join DDS domain ``domain`` on the interface ``net``; the SDK."""
     check_interface(net)
@@ -101,8 +115,9 @@ def robot_state(msg: Any, received: float) -> RobotState:
     )
 
 
-def fill_low_state(kit: Any, msg: Any, state: RobotState) -> None:
-    """Write ``state`` into the ``LowState_`` ``msg``, with its CRC."""
+def fill_low_state(kit: Any, msg: Any, state: RobotState, crc: bool = True) -> None:
+    """Write ``state`` into the ``LowState_`` ``msg``, with its CRC (``crc`` off: 0, as Unitree's
+    simulator sends it)."""
     msg.tick = state.tick % 2**32
     msg.mode_machine = state.mode_machine
     msg.mode_pr = MODE_PR
@@ -113,7 +128,7 @@ def fill_low_state(kit: Any, msg: Any, state: RobotState) -> None:
     msg.imu_state.gyroscope = [float(x) for x in state.gyro]
     msg.imu_state.accelerometer = [float(x) for x in state.accel]
     msg.wireless_remote = encode_remote(state.remote)
-    msg.crc = kit.crc.Crc(msg)
+    msg.crc = kit.crc.Crc(msg) if crc else 0
 
 
 def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
@@ -127,10 +142,18 @@ def fill_low_cmd(kit: Any, msg: Any, cmd: MotorCommand) -> None:
     msg.crc = kit.crc.Crc(msg)
 
 
-def motor_command(kit: Any, msg: Any) -> MotorCommand | None:
+def same_command(a: MotorCommand, b: MotorCommand) -> bool:
+    """Whether ``a`` and ``b`` make the same ``LowCmd_``."""
+    fields = ("q", "dq", "kp", "kd", "tau", "enabled")
+    return a.mode_machine == b.mode_machine and all(
+        np.array_equal(getattr(a, name), getattr(b, name)) for name in fields
+    )
+
+
+def motor_command(kit: Any, msg: Any, check_crc: bool = True) -> MotorCommand | None:
     """The :class:`MotorCommand` of a ``LowCmd_``, or ``None`` when its CRC is wrong (the robot drops
-    it)."""
-    if kit.crc.Crc(msg) != msg.crc:
+    it; with ``check_crc`` off, as Unitree's simulator, it is not looked at)."""
+    if check_crc and kit.crc.Crc(msg) != msg.crc:
         return None
     motors = msg.motor_cmd[: len(G1_MOTORS)]
     field = lambda name: np.array([getattr(m, name) for m in motors], float)  # noqa: E731
@@ -147,25 +170,43 @@ def motor_command(kit: Any, msg: Any) -> MotorCommand | None:
 
 class Inbox:
     """Samples of one topic as they arrive (on the SDK's listener thread), each with its arrival time
-    (``time.monotonic``): the latest one, or every one in order."""
+    (``time.monotonic``): the latest one, or every one in order. With ``accept``, a sample for which it
+    is false is counted (:attr:`refused`) and otherwise dropped, as if it had not come."""
 
-    def __init__(self, kit: Any, topic: str, message_type: Any, keep_all: bool = False):
+    def __init__(
+        self,
+        kit: Any,
+        topic: str,
+        message_type: Any,
+        keep_all: bool = False,
+        accept: Callable[[Any], bool] | None = None,
+    ):
         self._lock = threading.Condition()
         self._latest: tuple[Any, float] | None = None
         self._all: queue.Queue[tuple[Any, float]] | None = queue.Queue() if keep_all else None
+        self._accept = accept
+        self.arrived = 0
+        """Samples that arrived, accepted or not."""
+        self.refused = 0
+        """Samples that ``accept`` refused."""
         self._subscriber = kit.channel.ChannelSubscriber(topic, message_type)
         self._subscriber.Init(self._arrived, 0)
 
     def _arrived(self, msg: Any) -> None:
         now = time.monotonic()
+        accepted = self._accept is None or self._accept(msg)
         with self._lock:
+            self.arrived += 1
+            if not accepted:
+                self.refused += 1
+                return
             self._latest = (msg, now)
             self._lock.notify_all()
         if self._all is not None:
             self._all.put((msg, now))
 
     def latest(self) -> tuple[Any, float] | None:
-        """The last sample and its arrival time."""
+        """The last sample accepted and its arrival time."""
         with self._lock:
             return self._latest
 
@@ -197,31 +238,34 @@ def publisher(kit: Any, topic: str, message_type: Any) -> Any:
 
 
 class RobotLink:
-    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.robot.g1_runner.Link``). A
-    ``LowState_`` whose CRC is wrong is ignored, as if it had not come."""
+    """The runner's side: ``LowState_`` in, ``LowCmd_`` out (``qw_warp.robot.g1_runner.Link``).
 
-    def __init__(self, kit: Any):
+    A ``LowState_`` whose CRC is wrong is checked as it arrives and ignored, as if it had not come:
+    waiting for one never ends on it, and once running it counts as no state. With ``check_crc`` off
+    (Unitree's simulator, which sends none) every ``LowState_`` is taken as it comes."""
+
+    def __init__(self, kit: Any, check_crc: bool = True):
         self.kit = kit
-        self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_)
+        accept = (lambda msg: kit.crc.Crc(msg) == msg.crc) if check_crc else None
+        self.states = Inbox(kit, LOWSTATE_TOPIC, kit.LowState_, accept=accept)
         self.writer = publisher(kit, LOWCMD_TOPIC, kit.LowCmd_)
         self.msg = kit.new_cmd()
-        self._good: tuple[Any, float] | None = None
-
-    def _checked(self, sample: tuple[Any, float] | None) -> tuple[Any, float] | None:
-        if sample is not None and self.kit.crc.Crc(sample[0]) == sample[0].crc:
-            self._good = sample
-        return self._good
+        self._filled: MotorCommand | None = None
 
     def latest(self, since: float) -> RobotState | None:
-        sample = self._checked(self.states.latest())
+        sample = self.states.latest()
         return None if sample is None else robot_state(sample[0], sample[1] - since)
 
     def wait_newer(self, tick: int, timeout: float) -> RobotState | None:
-        sample = self._checked(self.states.wait_for(lambda msg: msg.tick > tick, timeout))
-        return None if sample is None or sample[0].tick <= tick else robot_state(sample[0], sample[1])
+        sample = self.states.wait_for(lambda msg: msg.tick > tick, timeout)
+        return None if sample is None else robot_state(sample[0], sample[1])
 
     def send(self, cmd: MotorCommand) -> None:
-        fill_low_cmd(self.kit, self.msg, cmd)
+        """Send ``cmd`` (the message is filled and its CRC computed again only when ``cmd`` differs
+        from the last: between control steps it is mostly the same)."""
+        if self._filled is None or not same_command(cmd, self._filled):
+            fill_low_cmd(self.kit, self.msg, cmd)
+            self._filled = cmd
         self.writer.Write(self.msg)
 
     def close(self) -> None:
