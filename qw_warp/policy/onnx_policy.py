@@ -59,6 +59,18 @@ def projected_gravity(quaternion: np.ndarray) -> np.ndarray:
     return -np.array([2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)])
 
 
+def runner_session(path: pathlib.Path) -> Any:
+    """An onnxruntime session of the policy graph at ``path`` as a runner steps it: on the CPU, one
+    thread that does not spin (the network is small, and a runner shares its cores with the robot's
+    other processes, or on a 2-core machine with the simulator)."""
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
 class OnnxPolicy:
     """Observation history, ONNX inference and joint targets for a batch of walks, from ``policy.json``.
 
@@ -77,18 +89,9 @@ class OnnxPolicy:
         observation_noise: np.ndarray | None = None,
         seed: int = 0,
     ):
-        import onnxruntime
-
         self.meta = read_policy_metadata(folder)
         meta = self.meta
-        # One thread that does not spin: the network is small, and a runner shares its cores with the
-        # robot's other processes (on this 2-core machine, with the simulator).
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = options.inter_op_num_threads = 1
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = onnxruntime.InferenceSession(
-            str(folder / "policy.onnx"), options, providers=["CPUExecutionProvider"]
-        )
+        self.session = runner_session(folder / ONNX_FILE)
         self.joint_names: list[str] = list(meta["joint_names"])
         self.stand = np.asarray(meta["standing_pose"], float)
         self.scales = meta["observation_scales"]

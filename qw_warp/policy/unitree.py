@@ -74,7 +74,7 @@ import numpy as np
 
 from configs.env import G1_MOTORS
 from qw_warp.errors import ConfigError
-from qw_warp.policy.onnx_policy import METADATA_FILE
+from qw_warp.policy.onnx_policy import METADATA_FILE, runner_session
 
 DEPLOY_FILE = pathlib.Path("params") / "deploy.yaml"
 """Where ``unitree_rl_lab`` writes a policy's deploy config in its folder (``export_deploy_cfg.py``)."""
@@ -466,15 +466,8 @@ class UnitreeStepper:
         observation_noise: np.ndarray | None = None,
         seed: int = 0,
     ):
-        import onnxruntime
-
         self.deploy = read_deploy_config(folder)
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = options.inter_op_num_threads = 1
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = onnxruntime.InferenceSession(
-            str(folder / ONNX_FILE), options, providers=["CPUExecutionProvider"]
-        )
+        self.session = runner_session(folder / ONNX_FILE)
         # The exported graph has a fixed batch of one (as the deploy code feeds it): one call per walk.
         batch = self.session.get_inputs()[0].shape[0]
         self.batch_of_one = batch == 1
