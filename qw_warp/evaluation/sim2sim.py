@@ -106,14 +106,7 @@ class PolicyRunner(OnnxPolicy):
 
     def observe_one(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> np.ndarray:
         """``o_t`` of one walk (Eq. 3)."""
-        return self.observation(
-            data.qvel[3:6],
-            projected_gravity(data.qpos[3:7]),
-            data.qpos[self.qpos_adr],
-            data.qvel[self.dof_adr],
-            command,
-            walk,
-        )
+        return self.observation(*policy_readings(data, self.qpos_adr, self.dof_adr), command, walk)
 
     def observe(self, datas: list[mujoco.MjData], commands: np.ndarray) -> np.ndarray:
         """``[walks, n_obs]`` observations; the history shifts by one (or is filled at the start)."""
@@ -128,6 +121,15 @@ class PolicyRunner(OnnxPolicy):
             data.ctrl[self.actuator] = targets[walk]
             for actuator, target in self.held:
                 data.ctrl[actuator] = target
+
+
+def policy_readings(
+    data: mujoco.MjData, qpos_adr: np.ndarray, dof_adr: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What a policy reads of a walk's ``MjData``: the pelvis's angular velocity (rad/s, pelvis frame:
+    the free joint's ``qvel[3:6]``), the gravity direction in the pelvis frame, and the positions (rad)
+    and velocities (rad/s) of the joints at ``qpos_adr`` / ``dof_adr``, in that order."""
+    return data.qvel[3:6], projected_gravity(data.qpos[3:7]), data.qpos[qpos_adr], data.qvel[dof_adr]
 
 
 def joint_addresses(model: mujoco.MjModel, joints: tuple[str, ...] | list[str]) -> tuple[np.ndarray, ...]:
@@ -176,14 +178,7 @@ class UnitreeRunner(UnitreeStepper):
 
     def frame_of(self, data: mujoco.MjData, command: np.ndarray, walk: int = 0) -> dict[str, np.ndarray]:
         """One walk's raw frame (``UnitreeStepper.frame``) from its ``MjData``."""
-        return self.frame(
-            data.qvel[3:6],
-            projected_gravity(data.qpos[3:7]),
-            data.qpos[self.qpos_adr],
-            data.qvel[self.dof_adr],
-            command,
-            walk,
-        )
+        return self.frame(*policy_readings(data, self.qpos_adr, self.dof_adr), command, walk)
 
     def observe(self, datas: list[mujoco.MjData], commands: np.ndarray) -> np.ndarray:
         """``[walks, N]`` observations, after each term's history shifts by one (or is filled)."""
