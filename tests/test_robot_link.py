@@ -13,7 +13,7 @@ import time
 import types
 
 import numpy as np
-from test_sim_robot import QUIET, SIM, deploy_command, domain
+from test_sim_robot import QUIET, deploy_command, domain, start_sim_robot
 
 from configs.env import G1_MOTORS
 from qw_warp.robot import g1_dds
@@ -77,15 +77,8 @@ def test_deploy_waits_the_whole_wait_s_and_counts_the_states_with_a_wrong_crc(tm
     """Against sim_robot.py in unitree_mujoco's ways (crc 0) without --sim: the runner waits its whole
     --wait-s for a right CRC, and its one line says how many came and what to do."""
     net = ("--net", "lo", "--domain", str(domain(13)))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--like", UNITREE_MUJOCO, "--state-hz", str(WRONG_CRC_HZ)],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    sim = start_sim_robot(tmp_path, *net, "--like", UNITREE_MUJOCO, "--state-hz", str(WRONG_CRC_HZ))
     try:
-        assert sim.stdout.readline().startswith("sim_robot:")
         started = time.monotonic()
         result = subprocess.run(
             deploy_command(QUIET, *net, "--wait-s", 3),

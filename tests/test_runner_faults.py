@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_sim_robot import DEPLOY, FAST_WALK, NO_JAX, QUIET, SIM, domain
+from test_sim_robot import DEPLOY, FAST_WALK, NO_JAX, QUIET, domain, start_sim_robot
 
 from qw_warp.robot.g1_runner import DAMPING_HOLD_S
 
@@ -73,17 +73,20 @@ class FaultRun:
 def run_fault(tmp: pathlib.Path, fault: str, test: int) -> FaultRun:
     (tmp / "remote.json").write_text(json.dumps(FAST_WALK))
     net = ("--net", "lo", "--domain", str(domain(test)))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--lockstep", "--seconds", "8", "--gantry-s", "2.7"]
-        + ["--remote", "remote.json", "--out", "sim.json"],
-        cwd=tmp,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    sim = start_sim_robot(
+        tmp,
+        *net,
+        "--lockstep",
+        "--seconds",
+        "8",
+        "--gantry-s",
+        "2.7",
+        "--remote",
+        "remote.json",
+        "--out",
+        "sim.json",
     )
     try:
-        ready = sim.stdout.readline()
-        assert ready.startswith("sim_robot:"), ready + sim.stderr.read()
         runner = subprocess.run(
             [sys.executable, "-c", runner_code(fault, test)],
             cwd=tmp,

@@ -66,6 +66,23 @@ class DdsRun:
         )
 
 
+def start_sim_robot(cwd: pathlib.Path, *args: object) -> subprocess.Popen[str]:
+    """sim_robot.py on the shipped quiet policy with ``args``, started in ``cwd``, once it has said that
+    it is up (its first line); its stderr is the failure's message if it never does."""
+    sim = subprocess.Popen(
+        [sys.executable, str(SIM), QUIET, *map(str, args)],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    ready = sim.stdout.readline()
+    if not ready.startswith("sim_robot:"):
+        sim.kill()
+        raise AssertionError(ready + sim.stderr.read())
+    return sim
+
+
 def deploy_command(*args: object) -> list[str]:
     """deploy_g1.py ``args``, started with JAX, Warp and MuJoCo unimportable."""
     argv = [str(DEPLOY), *map(str, args)]
@@ -88,17 +105,20 @@ def over_dds(
     (tmp / "remote.json").write_text(json.dumps(remote))
     net = ("--net", "lo", "--domain", str(domain(test)))
     measure = () if measure_from is None else ("--measure-from", str(measure_from))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--lockstep", "--seconds", f"{seconds + DT:g}"]
-        + ["--remote", "remote.json", "--out", "sim.json", *measure, *sim_args],
-        cwd=tmp,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    sim = start_sim_robot(
+        tmp,
+        *net,
+        "--lockstep",
+        "--seconds",
+        f"{seconds + DT:g}",
+        "--remote",
+        "remote.json",
+        "--out",
+        "sim.json",
+        *measure,
+        *sim_args,
     )
     try:
-        ready = sim.stdout.readline()
-        assert ready.startswith("sim_robot:"), ready + sim.stderr.read()
         deploy = subprocess.run(
             deploy_command(
                 QUIET, *net, "--lockstep", "--seconds", seconds, "--out", "deploy.json", "--wait-s", 120
@@ -318,13 +338,7 @@ def test_a_lowcmd_with_a_bad_crc_moves_nothing(tmp_path: pathlib.Path) -> None:
     """A damping LowCmd_, five with a wrong CRC that would pull every joint, then the same pull with
     the right CRC: the simulated robot rejects the five, and applies the other two."""
     net = ("--net", "lo", "--domain", str(domain(7)))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--lockstep", "--seconds", "0.04", "--out", "sim.json"],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    sim = start_sim_robot(tmp_path, *net, "--lockstep", "--seconds", "0.04", "--out", "sim.json")
     sender = f"""
 import time
 import numpy as np
@@ -348,7 +362,6 @@ link.send(command(100.0))
 time.sleep(0.5)
 """
     try:
-        assert sim.stdout.readline().startswith("sim_robot:")
         sent = subprocess.run([sys.executable, "-c", sender], capture_output=True, text=True, timeout=120)
         assert sent.returncode == 0, sent.stderr[-3000:]
         _, err = sim.communicate(timeout=60)
@@ -363,15 +376,8 @@ time.sleep(0.5)
 
 def test_deploy_refuses_a_robot_whose_motors_do_not_match(tmp_path: pathlib.Path) -> None:
     net = ("--net", "lo", "--domain", str(domain(8)))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--lockstep", "--mode-machine", "10"],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    sim = start_sim_robot(tmp_path, *net, "--lockstep", "--mode-machine", "10")
     try:
-        assert sim.stdout.readline().startswith("sim_robot:")
         result = subprocess.run(
             deploy_command(QUIET, *net, "--wait-s", 120),
             cwd=tmp_path,
@@ -467,18 +473,23 @@ def like_unitree_mujoco_over_dds(
     (tmp / "remote.json").write_text(json.dumps(WALK))
     net = ("--net", "lo", "--domain", str(domain(test)))
     measure = () if measure_from is None else ("--measure-from", str(measure_from))
-    sim = subprocess.Popen(
-        [sys.executable, str(SIM), QUIET, *net, "--like", UNITREE_MUJOCO, "--seconds", f"{seconds:g}"]
-        + ["--state-hz", str(LIKE_STATE_HZ), "--remote", "remote.json", "--out", "sim.json", *measure],
-        cwd=tmp,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    sim = start_sim_robot(
+        tmp,
+        *net,
+        "--like",
+        UNITREE_MUJOCO,
+        "--seconds",
+        f"{seconds:g}",
+        "--state-hz",
+        str(LIKE_STATE_HZ),
+        "--remote",
+        "remote.json",
+        "--out",
+        "sim.json",
+        *measure,
     )
     deploy = None
     try:
-        ready = sim.stdout.readline()
-        assert ready.startswith("sim_robot:"), ready + sim.stderr.read()
         deploy = subprocess.Popen(
             deploy_command(
                 *(QUIET, *net, "--sim", UNITREE_MUJOCO, "--send-hz", send_hz, "--lost-after", 10),

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import json
 import pathlib
-import subprocess
-import sys
 
 import mujoco
 import numpy as np
 import onnxruntime
 import pytest
+from script_runs import ROOT, SCRIPTS, run
 from unitree_folder import SYNTHETIC_OBSERVATION_SIZE, synthetic_deploy_yaml, write_unitree_folder
 
 from qw_warp.errors import ConfigError
@@ -20,7 +19,6 @@ from qw_warp.evaluation.evaluate import Setting, summarize
 from qw_warp.evaluation.sim2sim import UnitreeRunner, simulated_policy, start_walks, walk_mujoco
 from qw_warp.policy.unitree import check_unitree_folder, read_deploy_config
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "policies" / "reference" / "unitree-g1-velocity-v0"
 
 # The reference policy's joints in policy order, with kp, kd and default position: Unitree's
@@ -231,17 +229,12 @@ def test_synthetic_folder_through_evaluate(tmp_path: pathlib.Path) -> None:
     folder = write_unitree_folder(tmp_path / "synthetic-g1")
     for extra in (["--quick"], ["--sweep-episodes", "1", "--push-trials", "1"]):
         out = tmp_path / f"report{len(extra)}"
-        result = subprocess.run(
-            [
-                sys.executable,
-                str(ROOT / "scripts" / "evaluate.py"),
-                str(folder),
-                *("--episodes", "1", "--warmup-s", "0", "--duration-s", "4.5", "--out", str(out)),
-                *extra,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=600,
+        result = run(
+            SCRIPTS / "evaluate.py",
+            folder,
+            *("--episodes", "1", "--warmup-s", "0", "--duration-s", "4.5", "--out", out),
+            *extra,
+            cwd=tmp_path,
         )
         assert result.returncode == 0, result.stderr[-3000:]
         report = json.loads((out / "report.json").read_text())
@@ -267,17 +260,12 @@ def test_beside_a_qw_warp_baseline_in_one_report(tmp_path: pathlib.Path) -> None
     level on the stiff-contact reference against the baseline's."""
     folder = write_unitree_folder(tmp_path / "synthetic-g1")
     out = tmp_path / "report"
-    result = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "evaluate.py"),
-            str(ROOT / "policies" / "baseline"),
-            str(folder),
-            *("--quick", "--episodes", "1", "--warmup-s", "0", "--duration-s", "1", "--out", str(out)),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    result = run(
+        SCRIPTS / "evaluate.py",
+        ROOT / "policies" / "baseline",
+        folder,
+        *("--quick", "--episodes", "1", "--warmup-s", "0", "--duration-s", "1", "--out", out),
+        cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads((out / "report.json").read_text())
